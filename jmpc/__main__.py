@@ -1,0 +1,5 @@
+import sys
+
+from jmpc.cli import main
+
+sys.exit(main())

@@ -1,0 +1,74 @@
+"""Benchmark plants, tasks and data generators, and a registry by name.
+
+Example::
+
+    bm = jmpc.benchmarks.get("cartpole")
+    ds = bm.generate(jax.random.key(0), 500, 200)
+    x1 = bm.plant.step(bm.plant.params, x0, u0)
+"""
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+from jmpc.errors import JmpcError
+from jmpc.types import Plant, System, Task
+
+
+class Benchmark(NamedTuple):
+    """A benchmark: system, true plant, its task (and multi-task set), and data generator.
+
+    ``generate(key, num_trajectories, length) -> Dataset`` draws random-control data.
+    """
+
+    name: str
+    system: System
+    plant: Plant
+    task: Task
+    tasks: tuple
+    generate: Callable
+
+
+def _pendulum():
+    from jmpc.benchmarks import pendulum as p
+    return Benchmark("pendulum", p.SYSTEM, p.PLANT, p.TASK, (p.TASK,), p.generate)
+
+
+def _cartpole():
+    from jmpc.benchmarks import cartpole as c
+    return Benchmark("cartpole", c.SYSTEM, c.PLANT, c.TASK, (c.TASK,), c.generate)
+
+
+def _cartpole_multitask():
+    from jmpc.benchmarks import cartpole as c
+    tasks = c.multitask_tasks()
+    return Benchmark("cartpole-multitask", c.SYSTEM, c.PLANT, tasks[2], tasks, c.generate)
+
+
+def _halfcheetah():
+    from jmpc.benchmarks import halfcheetah as h
+    return h.benchmark()
+
+
+_REGISTRY: dict[str, Callable[[], Benchmark]] = {
+    "pendulum": _pendulum,
+    "cartpole": _cartpole,
+    "cartpole-multitask": _cartpole_multitask,
+    "halfcheetah": _halfcheetah,
+}
+
+
+def names() -> list[str]:
+    """Registered benchmark names."""
+    return sorted(_REGISTRY)
+
+
+def register(name: str, factory: Callable[[], Benchmark]) -> None:
+    """Register a user benchmark factory under ``name``."""
+    _REGISTRY[name] = factory
+
+
+def get(name: str) -> Benchmark:
+    """The benchmark called ``name`` (see :func:`names`)."""
+    if name not in _REGISTRY:
+        raise JmpcError(f"unknown benchmark {name!r}; choose from {', '.join(names())}")
+    return _REGISTRY[name]()

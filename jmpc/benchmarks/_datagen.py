@@ -1,0 +1,45 @@
+"""Random-control trajectory generation for JAX plants: one scan per trajectory, vmapped."""
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jmpc.data import Dataset, make_dataset
+from jmpc.types import PRNGKey, StepFn
+
+
+@partial(jax.jit, static_argnames=("step", "num_trajectories", "length"))
+def random_rollouts(step: StepFn, params, key: PRNGKey, num_trajectories: int, length: int,
+                    x0_low, x0_high, u_low, u_high):
+    """Roll ``step`` under uniform random controls from uniform random initial states.
+
+    Returns:
+      xs (N, T+1, n), us (N, T, m).
+    """
+    x0_low, x0_high = jnp.asarray(x0_low), jnp.asarray(x0_high)
+    u_low, u_high = jnp.asarray(u_low), jnp.asarray(u_high)
+
+    def one(k):
+        k0, ku = jax.random.split(k)
+        x0 = jax.random.uniform(k0, x0_low.shape, x0_low.dtype, x0_low, x0_high)
+        us = jax.random.uniform(ku, (length,) + u_low.shape, u_low.dtype, u_low, u_high)
+
+        def body(x, u):
+            xn = step(params, x, u)
+            return xn, xn
+
+        _, xs = jax.lax.scan(body, x0, us)
+        return jnp.concatenate([x0[None], xs]), us
+
+    return jax.vmap(one)(jax.random.split(key, num_trajectories))
+
+
+def generate_dataset(step: StepFn, params, key: PRNGKey, num_trajectories: int, length: int,
+                     x0_low, x0_high, u_low, u_high) -> Dataset:
+    """:func:`random_rollouts` validated into a :class:`~jmpc.data.Dataset`."""
+    xs, us = random_rollouts(step, params, key, int(num_trajectories), int(length),
+                             x0_low, x0_high, u_low, u_high)
+    return make_dataset(np.asarray(xs), np.asarray(us))

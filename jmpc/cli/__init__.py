@@ -1,0 +1,50 @@
+"""``jmpc`` command line: a thin layer over the library.
+
+Each subcommand lives in ``jmpc/cli/<name>.py`` with ``add_parser(subparsers)`` (which sets
+``func``). Any :class:`~jmpc.errors.JmpcError` is printed as one line and exits with code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+SUBCOMMANDS = ("data", "sysid", "control", "tune", "evaluate", "demo")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, like JmpcError
+        self.exit(2, f"jmpc: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="jmpc", description="Automatic synthesis of data-driven MPC controllers in JAX.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for name in SUBCOMMANDS:
+        try:
+            mod = importlib.import_module(f"jmpc.cli.{name}")
+        except ModuleNotFoundError as e:
+            if e.name != f"jmpc.cli.{name}":
+                raise
+            continue
+        mod.add_parser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    from jmpc.errors import JmpcError
+
+    args = build_parser().parse_args(argv)
+    try:
+        rc = args.func(args)
+    except JmpcError as e:
+        print(f"jmpc: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("jmpc: interrupted", file=sys.stderr)
+        return 130
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,83 @@
+"""The SysID model interface.
+
+A model is a :class:`Model` NamedTuple of pure functions made by a factory that closes over its
+hyperparameters (``arx(history=3)``, ``mlp(numhiddenlayers=2, ...)``):
+
+- ``fit(dataset, key) -> params``: train on a :class:`~jmpc.data.Dataset` (outside or inside jit).
+- ``init(params, x0 (n,)) -> z``: model state from a first measured state (z = x for Markov
+  models; ARX carries its history window, Koopman its lifted state).
+- ``step(params, z, u (m,)) -> z``: one predicted step; pure, jittable, differentiable where
+  ``info.differentiable``.
+- ``observe(params, z) -> x (n,)``: the state estimate in z.
+- ``update(params, z, u, x_next) -> z``: advance z after applying u and then measuring x_next
+  (the controller's measurement update). Markov models return ``x_next``.
+
+``traits`` declares what optimizers may rely on (:class:`ModelTraits`). Jacobians come from JAX
+autodiff: :func:`linearize`.
+"""
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jmpc.types import Array, Params
+
+
+class ModelTraits(NamedTuple):
+    """What a model guarantees: ``markov`` (z == x), ``linear`` (step affine in (z, u)),
+    ``differentiable`` (smooth enough for iLQR / direct transcription), ``jittable_fit``
+    (``fit`` can be vmapped over bootstrap keys)."""
+
+    markov: bool = True
+    linear: bool = False
+    differentiable: bool = True
+    jittable_fit: bool = False
+
+
+class Model(NamedTuple):
+    """A SysID model as pure functions (see module docstring)."""
+
+    name: str
+    fit: Callable[..., Params]
+    init: Callable[[Params, Array], Any]
+    step: Callable[[Params, Any, Array], Any]
+    observe: Callable[[Params, Any], Array]
+    update: Callable[[Params, Any, Array, Array], Any]
+    traits: ModelTraits
+
+
+def markov_model(name: str, fit, step, traits: ModelTraits = ModelTraits()) -> Model:
+    """Build a Markov :class:`Model` (z = x) from ``fit`` and ``step(params, x, u) -> x_next``."""
+    return Model(
+        name=name,
+        fit=fit,
+        init=lambda params, x0: x0,
+        step=step,
+        observe=lambda params, z: z,
+        update=lambda params, z, u, x_next: x_next,
+        traits=traits._replace(markov=True),
+    )
+
+
+def known(plant_step, plant_params, name: str = "true") -> Model:
+    """A plant's true dynamics used as the controller's model; ``fit`` returns ``plant_params``."""
+    return markov_model(name, lambda dataset, key: plant_params, plant_step, ModelTraits(jittable_fit=True))
+
+
+def linearize(model: Model, params: Params, z, u) -> tuple[Array, Array]:
+    """Jacobians (A = d step / dz, B = d step / du) at (z, u), by forward-mode autodiff."""
+    return jax.jacfwd(model.step, argnums=(1, 2))(params, z, u)
+
+
+def rollout(model: Model, params: Params, x0: Array, us: Array) -> Array:
+    """Open-loop predicted states (T+1, n) from x0 under controls us (T, m); one ``lax.scan``."""
+    z0 = model.init(params, x0)
+
+    def body(z, u):
+        zn = model.step(params, z, u)
+        return zn, model.observe(params, zn)
+
+    _, xs = jax.lax.scan(body, z0, us)
+    return jnp.concatenate([x0[None], xs])

@@ -1,0 +1,203 @@
+"""Tasks and performance metrics: construction, validation and the JSON task file."""
+from __future__ import annotations
+
+import json
+import os
+from typing import Sequence
+
+import jax.numpy as jnp
+import numpy as np
+
+from jmpc.errors import JmpcError
+from jmpc.types import Metric, System, Task
+
+
+def threshold_metric(delta: float, dims: Sequence[int], norm: str = "inf") -> Metric:
+    """J = number of visited states x_0..x_T with ||x[dims] - goal[dims]|| > delta (thesis eq. 5.1).
+
+    Args:
+      delta: threshold.
+      dims: state indices measured.
+      norm: ``"inf"`` (max-abs) or ``"2"`` (Euclidean).
+    """
+    if norm not in ("inf", "2"):
+        raise JmpcError(f"threshold metric norm must be 'inf' or '2', got {norm!r}")
+    if not delta > 0:
+        raise JmpcError(f"threshold metric delta must be positive, got {delta}")
+    idx = np.asarray(dims, dtype=np.int64)
+
+    def fn(xs, us, goal):
+        e = xs[:, idx] - goal[idx]
+        d = jnp.max(jnp.abs(e), axis=-1) if norm == "inf" else jnp.sqrt(jnp.sum(e * e, axis=-1))
+        return jnp.sum(jnp.where(d > delta, 1.0, 0.0).astype(xs.dtype))
+
+    return Metric("threshold", fn, {"kind": "threshold", "delta": float(delta), "dims": idx.tolist(), "norm": norm})
+
+
+def quadratic_metric(Q, R) -> Metric:
+    """J = sum_t (x_t - goal)^T Q (x_t - goal) + sum_t u_t^T R u_t; Q, R diagonal vectors or matrices."""
+    Qm, Rm = np.asarray(Q, float), np.asarray(R, float)
+    Qm = np.diag(Qm) if Qm.ndim == 1 else Qm
+    Rm = np.diag(Rm) if Rm.ndim == 1 else Rm
+
+    def fn(xs, us, goal):
+        e = xs - goal
+        return jnp.sum((e @ Qm) * e) + jnp.sum((us @ Rm) * us)
+
+    return Metric("quadratic", fn, {"kind": "quadratic", "Q": Qm.tolist(), "R": Rm.tolist()})
+
+
+def goal_region_metric(dims: Sequence[int], low, high) -> Metric:
+    """J = number of visited states with x[dims] outside the box [low, high] (thesis eq. 6.3)."""
+    idx = np.asarray(dims, dtype=np.int64)
+    lo, hi = np.asarray(low, float), np.asarray(high, float)
+    if lo.shape != (len(idx),) or hi.shape != (len(idx),):
+        raise JmpcError(f"goal_region low/high must each have {len(idx)} entries (one per dim)")
+    if np.any(lo > hi):
+        raise JmpcError(f"goal_region low must be <= high, got low={lo.tolist()} high={hi.tolist()}")
+
+    def fn(xs, us, goal):
+        v = xs[:, idx]
+        out = jnp.any((v < lo) | (v > hi), axis=-1)
+        return jnp.sum(out.astype(xs.dtype))
+
+    return Metric("goal_region", fn, {"kind": "goal_region", "dims": idx.tolist(), "low": lo.tolist(), "high": hi.tolist()})
+
+
+def metric_from_spec(spec: dict, n: int) -> Metric:
+    """Build a Metric from its JSON spec (``{"kind": ...}``)."""
+    if not isinstance(spec, dict) or "kind" not in spec:
+        raise JmpcError("metric must be an object with a 'kind'")
+    kind = spec["kind"]
+    try:
+        if kind == "threshold":
+            dims = spec.get("dims", list(range(n)))
+            _check_dims(dims, n)
+            return threshold_metric(float(spec["delta"]), dims, str(spec.get("norm", "inf")))
+        if kind == "quadratic":
+            return quadratic_metric(spec["Q"], spec["R"])
+        if kind == "goal_region":
+            _check_dims(spec["dims"], n)
+            return goal_region_metric(spec["dims"], spec["low"], spec["high"])
+    except KeyError as e:
+        raise JmpcError(f"metric {kind!r} is missing key {e}") from None
+    raise JmpcError(f"unknown metric kind {kind!r} (threshold, quadratic, goal_region)")
+
+
+def _check_dims(dims, n):
+    if not all(isinstance(d, int) and 0 <= d < n for d in dims):
+        raise JmpcError(f"metric dims must be state indices in [0, {n}), got {dims}")
+
+
+def make_task(
+    system: System,
+    metric: Metric,
+    u_min,
+    u_max,
+    init_states,
+    steps: int,
+    goal=None,
+    x_min=None,
+    x_max=None,
+    name: str = "task",
+    props: dict | None = None,
+) -> Task:
+    """Validate and build a Task (see :class:`jmpc.types.Task`).
+
+    Raises:
+      JmpcError: wrong shapes, inverted or non-finite control bounds, non-positive steps, NaN.
+    """
+    n, m = system.n, system.m
+    u_min = np.asarray(u_min, float).reshape(-1)
+    u_max = np.asarray(u_max, float).reshape(-1)
+    if u_min.shape != (m,) or u_max.shape != (m,):
+        raise JmpcError(f"u_min/u_max must have {m} entries, got {u_min.size} and {u_max.size}")
+    if not (np.all(np.isfinite(u_min)) and np.all(np.isfinite(u_max))):
+        raise JmpcError("control bounds must be finite")
+    if np.any(u_min >= u_max):
+        i = int(np.argmax(u_min >= u_max))
+        raise JmpcError(f"inverted control bounds for {system.control_names[i]!r}: u_min={u_min[i]} >= u_max={u_max[i]}")
+    x_min = np.full(n, -np.inf) if x_min is None else np.asarray(x_min, float).reshape(-1)
+    x_max = np.full(n, np.inf) if x_max is None else np.asarray(x_max, float).reshape(-1)
+    if x_min.shape != (n,) or x_max.shape != (n,):
+        raise JmpcError(f"x_min/x_max must have {n} entries")
+    if np.any(np.isnan(x_min)) or np.any(np.isnan(x_max)):
+        raise JmpcError("state bounds contain NaN")
+    if np.any(x_min >= x_max):
+        i = int(np.argmax(x_min >= x_max))
+        raise JmpcError(f"inverted state bounds for {system.state_names[i]!r}: x_min={x_min[i]} >= x_max={x_max[i]}")
+    x0 = np.asarray(init_states, float)
+    if x0.ndim == 1:
+        x0 = x0[None]
+    if x0.ndim != 2 or x0.shape[1] != n or x0.shape[0] == 0:
+        raise JmpcError(f"init_states must be a non-empty list of {n}-dim states, got shape {x0.shape}")
+    if not np.all(np.isfinite(x0)):
+        raise JmpcError("init_states contain NaN/inf")
+    if not isinstance(steps, (int, np.integer)) or isinstance(steps, bool) or steps < 1:
+        raise JmpcError(f"steps must be a positive integer, got {steps!r}")
+    goal = np.zeros(n) if goal is None else np.asarray(goal, float).reshape(-1)
+    if goal.shape != (n,) or not np.all(np.isfinite(goal)):
+        raise JmpcError(f"goal must be {n} finite numbers")
+    return Task(str(name), system, metric, u_min, u_max, x_min, x_max, x0, int(steps), goal, dict(props or {}))
+
+
+def task_from_dict(d: dict, source: str = "task") -> Task:
+    """Build a Task from the JSON task-file schema (keys name, dt, state_names, control_names,
+    u_min, u_max, optional x_min/x_max, init_states, steps, goal, metric)."""
+    if not isinstance(d, dict):
+        raise JmpcError(f"{source}: a task must be a JSON object")
+    need = ["dt", "state_names", "control_names", "u_min", "u_max", "init_states", "steps", "metric"]
+    missing = [k for k in need if k not in d]
+    if missing:
+        raise JmpcError(f"{source}: task is missing keys {missing}")
+    try:
+        dt = float(d["dt"])
+    except (TypeError, ValueError):
+        raise JmpcError(f"{source}: dt must be a number") from None
+    if not dt > 0:
+        raise JmpcError(f"{source}: dt must be positive, got {dt}")
+    sn, cn = d["state_names"], d["control_names"]
+    if not (isinstance(sn, list) and sn and all(isinstance(s, str) for s in sn)):
+        raise JmpcError(f"{source}: state_names must be a non-empty list of strings")
+    if not (isinstance(cn, list) and cn and all(isinstance(s, str) for s in cn)):
+        raise JmpcError(f"{source}: control_names must be a non-empty list of strings")
+    system = System(tuple(sn), tuple(cn), dt)
+    try:
+        metric = metric_from_spec(d["metric"], system.n)
+        return make_task(
+            system, metric, d["u_min"], d["u_max"], d["init_states"], d["steps"], d.get("goal"),
+            d.get("x_min"), d.get("x_max"), d.get("name", "task"),
+            {k: v for k, v in d.items() if k not in need + ["name", "goal", "x_min", "x_max"]},
+        )
+    except JmpcError as e:
+        raise JmpcError(f"{source}: {e}") from None
+    except (TypeError, ValueError) as e:
+        raise JmpcError(f"{source}: bad value ({e})") from None
+
+
+def load_task(path: str) -> Task:
+    """Read a task JSON file (schema: :func:`task_from_dict`)."""
+    if not os.path.exists(path):
+        raise JmpcError(f"task file not found: {path}")
+    try:
+        with open(path) as fh:
+            d = json.load(fh)
+    except json.JSONDecodeError as e:
+        raise JmpcError(f"{path}: invalid JSON ({e.msg} at line {e.lineno})") from None
+    return task_from_dict(d, path)
+
+
+def task_to_dict(task: Task) -> dict:
+    """The JSON-able form of a task (inverse of :func:`task_from_dict`)."""
+    fin = lambda a: [float(v) if np.isfinite(v) else (1e308 if v > 0 else -1e308) for v in a]
+    d = {
+        "name": task.name, "dt": task.system.dt,
+        "state_names": list(task.system.state_names), "control_names": list(task.system.control_names),
+        "u_min": task.u_min.tolist(), "u_max": task.u_max.tolist(),
+        "init_states": task.init_states.tolist(), "steps": task.steps, "goal": task.goal.tolist(),
+        "metric": task.metric.spec,
+    }
+    if np.any(np.isfinite(task.x_min)) or np.any(np.isfinite(task.x_max)):
+        d["x_min"], d["x_max"] = fin(task.x_min), fin(task.x_max)
+    d.update(task.props)
+    return d
