@@ -60,18 +60,24 @@ class Dataset(NamedTuple):
 
         Example: ``train, val, test = ds.split((0.7, 0.15, 0.15), key)``.
         """
-        fr = np.asarray(fractions, dtype=float)
-        if np.any(fr <= 0) or abs(fr.sum() - 1.0) > 1e-6:
-            raise JmpcError(f"split fractions must be positive and sum to 1, got {list(fractions)}")
+        try:
+            fr = np.asarray(fractions, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise JmpcError(f"split fractions must be numbers, got {fractions!r}") from None
+        if fr.size == 0 or not np.all(np.isfinite(fr)) or np.any(fr <= 0) or abs(fr.sum() - 1.0) > 1e-6:
+            raise JmpcError(f"split fractions must be positive and sum to 1, got {fr.tolist()}")
         N = self.num_trajectories
         if N < len(fr):
             raise JmpcError(f"cannot split {N} trajectories into {len(fr)} parts")
         perm = np.asarray(jax.random.permutation(key, N))
-        counts = np.floor(fr * N).astype(int)
-        counts = np.maximum(counts, 1)
-        counts[-1] = N - counts[:-1].sum()
-        if counts[-1] < 1:
-            raise JmpcError(f"cannot split {N} trajectories into {len(fr)} non-empty parts")
+        # largest remainder: counts within 1 of fr * N, at least 1 each
+        raw = fr * N
+        counts = np.floor(raw).astype(int)
+        for i in np.argsort(-(raw - counts), kind="stable")[: N - counts.sum()]:
+            counts[i] += 1
+        while np.any(counts < 1):
+            counts[np.argmin(counts)] += 1
+            counts[np.argmax(counts)] -= 1
         bounds = np.concatenate([[0], np.cumsum(counts)])
         return tuple(self.take(perm[a:b]) for a, b in zip(bounds[:-1], bounds[1:]))
 
@@ -104,8 +110,11 @@ def make_dataset(x, u, lengths=None, system: System | None = None) -> Dataset:
       JmpcError: wrong ranks/shapes, empty data, NaN/inf in valid entries, lengths out of range.
     """
     try:
-        x = np.asarray(x, dtype=np.float64)
-        u = np.asarray(u, dtype=np.float64)
+        x, u = np.asarray(x), np.asarray(u)
+        if np.iscomplexobj(x) or np.iscomplexobj(u):
+            raise TypeError("complex values")
+        x = x.astype(np.float64)
+        u = u.astype(np.float64)
     except (TypeError, ValueError) as e:
         raise JmpcError(f"dataset arrays must be numeric: {e}") from None
     if x.ndim != 3:
@@ -124,6 +133,8 @@ def make_dataset(x, u, lengths=None, system: System | None = None) -> Dataset:
         lengths = np.asarray(lengths)
         if lengths.shape != (N,):
             raise JmpcError(f"lengths must have shape ({N},), got {lengths.shape}")
+        if not np.issubdtype(lengths.dtype, np.number) or np.issubdtype(lengths.dtype, np.complexfloating):
+            raise JmpcError(f"lengths must be integers, got dtype {lengths.dtype}")
         if not np.all(np.isfinite(lengths)) or np.any(lengths != np.round(lengths)):
             raise JmpcError("lengths must be integers")
         lengths = lengths.astype(np.int64)
@@ -167,8 +178,37 @@ def load_npz(path: str, system: System | None = None) -> Dataset:
 
 
 def save_npz(path: str, ds: Dataset) -> None:
-    """Write a Dataset to ``.npz`` (keys x, u, lengths)."""
-    np.savez_compressed(path, x=ds.x, u=ds.u, lengths=ds.lengths)
+    """Write a Dataset to ``.npz`` (keys x, u, lengths) at exactly ``path``.
+
+    Raises:
+      JmpcError: the file cannot be written.
+    """
+    try:
+        with open(path, "wb") as fh:  # a file object: NumPy would append ".npz" to a bare name
+            np.savez_compressed(fh, x=ds.x, u=ds.u, lengths=ds.lengths)
+    except OSError as e:
+        raise JmpcError(f"cannot write {path}: {e.strerror or e}") from None
+
+
+def save_csv(path: str, ds: Dataset, system: System) -> None:
+    """Write a Dataset as CSV (columns traj, t, state names, control names; see :func:`load_csv`).
+
+    Raises:
+      JmpcError: data does not match ``system`` or the file cannot be written.
+    """
+    if ds.n != system.n or ds.m != system.m:
+        raise JmpcError(f"data has n={ds.n}, m={ds.m}; system expects n={system.n}, m={system.m}")
+    try:
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["traj", "t", *system.state_names, *system.control_names])
+            for i in range(ds.num_trajectories):
+                L = int(ds.lengths[i])
+                for t in range(L + 1):
+                    us = [repr(float(v)) for v in ds.u[i, t]] if t < L else [""] * ds.m
+                    w.writerow([i, t, *(repr(float(v)) for v in ds.x[i, t]), *us])
+    except OSError as e:
+        raise JmpcError(f"cannot write {path}: {e.strerror or e}") from None
 
 
 def load_csv(path: str, system: System) -> Dataset:
@@ -179,6 +219,13 @@ def load_csv(path: str, system: System) -> Dataset:
     """
     if not os.path.exists(path):
         raise JmpcError(f"data file not found: {path}")
+    try:
+        return _read_csv(path, system)
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise JmpcError(f"{path}: cannot read CSV ({type(e).__name__}: {e})") from None
+
+
+def _read_csv(path: str, system: System) -> Dataset:
     with open(path, newline="") as fh:
         reader = csv.DictReader(fh)
         cols = reader.fieldnames or []
@@ -189,11 +236,14 @@ def load_csv(path: str, system: System) -> Dataset:
         rows: dict[str, list] = {}
         for lineno, r in enumerate(reader, start=2):
             try:
-                t = int(float(r["t"]))
+                tf = float(r["t"])
+                if tf != int(tf):
+                    raise ValueError
+                t = int(tf)
                 xs = [float(r[c]) for c in system.state_names]
                 us = [float(r[c]) if r[c] not in ("", None) else np.nan for c in system.control_names]
-            except (TypeError, ValueError):
-                raise JmpcError(f"{path}: line {lineno}: non-numeric value") from None
+            except (TypeError, ValueError, OverflowError):
+                raise JmpcError(f"{path}: line {lineno}: non-numeric value (or non-integer t)") from None
             rows.setdefault(r["traj"], []).append((t, xs, us))
     if not rows:
         raise JmpcError(f"{path}: dataset is empty")

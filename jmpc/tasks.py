@@ -36,13 +36,22 @@ def threshold_metric(delta: float, dims: Sequence[int], norm: str = "inf") -> Me
 
 def quadratic_metric(Q, R) -> Metric:
     """J = sum_t (x_t - goal)^T Q (x_t - goal) + sum_t u_t^T R u_t; Q, R diagonal vectors or matrices."""
-    Qm, Rm = np.asarray(Q, float), np.asarray(R, float)
+    try:
+        Qm, Rm = np.asarray(Q, float), np.asarray(R, float)
+    except (TypeError, ValueError):
+        raise JmpcError("quadratic metric Q and R must be numeric vectors or square matrices") from None
     Qm = np.diag(Qm) if Qm.ndim == 1 else Qm
     Rm = np.diag(Rm) if Rm.ndim == 1 else Rm
+    for name, A in (("Q", Qm), ("R", Rm)):
+        if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] == 0:
+            raise JmpcError(f"quadratic metric {name} must be a vector or a square matrix, got shape {A.shape}")
+        if not np.all(np.isfinite(A)):
+            raise JmpcError(f"quadratic metric {name} contains NaN/inf")
 
     def fn(xs, us, goal):
         e = xs - goal
-        return jnp.sum((e @ Qm) * e) + jnp.sum((us @ Rm) * us)
+        Qd, Rd = jnp.asarray(Qm, xs.dtype), jnp.asarray(Rm, xs.dtype)
+        return jnp.sum((e @ Qd) * e) + jnp.sum((us @ Rd) * us)
 
     return Metric("quadratic", fn, {"kind": "quadratic", "Q": Qm.tolist(), "R": Rm.tolist()})
 
@@ -53,6 +62,8 @@ def goal_region_metric(dims: Sequence[int], low, high) -> Metric:
     lo, hi = np.asarray(low, float), np.asarray(high, float)
     if lo.shape != (len(idx),) or hi.shape != (len(idx),):
         raise JmpcError(f"goal_region low/high must each have {len(idx)} entries (one per dim)")
+    if np.any(np.isnan(lo)) or np.any(np.isnan(hi)):
+        raise JmpcError("goal_region low/high contain NaN")
     if np.any(lo > hi):
         raise JmpcError(f"goal_region low must be <= high, got low={lo.tolist()} high={hi.tolist()}")
 
@@ -64,28 +75,65 @@ def goal_region_metric(dims: Sequence[int], low, high) -> Metric:
     return Metric("goal_region", fn, {"kind": "goal_region", "dims": idx.tolist(), "low": lo.tolist(), "high": hi.tolist()})
 
 
+def halfcheetah_metric(dt: float, ctrl_weight: float = 0.1, offset: float = 200.0) -> Metric:
+    """J = offset - sum_t [(x_{t+1,0} - x_{t,0})/dt - ctrl_weight ||u_t||^2] (offset minus the Gym reward).
+
+    Args:
+      dt: sample time (x0 is the root's forward position).
+      ctrl_weight: control-cost weight (Gym: 0.1).
+      offset: constant added (the paper: 200, the number of steps).
+    """
+    if not dt > 0:
+        raise JmpcError(f"halfcheetah metric dt must be positive, got {dt}")
+    dt, w, c = float(dt), float(ctrl_weight), float(offset)
+
+    def fn(xs, us, goal):
+        forward = (xs[-1, 0] - xs[0, 0]) / dt  # telescoped sum of (x0_{t+1} - x0_t)/dt
+        return c - (forward - w * jnp.sum(us * us)).astype(xs.dtype)
+
+    return Metric("halfcheetah", fn, {"kind": "halfcheetah", "dt": dt, "ctrl_weight": w, "offset": c})
+
+
 def metric_from_spec(spec: dict, n: int) -> Metric:
     """Build a Metric from its JSON spec (``{"kind": ...}``)."""
     if not isinstance(spec, dict) or "kind" not in spec:
         raise JmpcError("metric must be an object with a 'kind'")
     kind = spec["kind"]
     try:
-        if kind == "threshold":
-            dims = spec.get("dims", list(range(n)))
-            _check_dims(dims, n)
-            return threshold_metric(float(spec["delta"]), dims, str(spec.get("norm", "inf")))
-        if kind == "quadratic":
-            return quadratic_metric(spec["Q"], spec["R"])
-        if kind == "goal_region":
-            _check_dims(spec["dims"], n)
-            return goal_region_metric(spec["dims"], spec["low"], spec["high"])
+        m = _metric_from_spec(spec, kind, n)
     except KeyError as e:
         raise JmpcError(f"metric {kind!r} is missing key {e}") from None
-    raise JmpcError(f"unknown metric kind {kind!r} (threshold, quadratic, goal_region)")
+    except (TypeError, ValueError) as e:
+        if isinstance(e, JmpcError):
+            raise
+        raise JmpcError(f"metric {kind!r} has a bad value ({e})") from None
+    if m is None:
+        raise JmpcError(f"unknown metric kind {kind!r} (threshold, quadratic, goal_region, halfcheetah)")
+    if m.kind == "quadratic" and np.asarray(m.spec["Q"]).shape[0] != n:
+        raise JmpcError(f"quadratic metric Q must be {n} x {n} (one row per state)")
+    return m
+
+
+def _metric_from_spec(spec: dict, kind, n: int):
+    if kind == "threshold":
+        dims = spec.get("dims", list(range(n)))
+        _check_dims(dims, n)
+        return threshold_metric(float(spec["delta"]), dims, str(spec.get("norm", "inf")))
+    if kind == "quadratic":
+        return quadratic_metric(spec["Q"], spec["R"])
+    if kind == "goal_region":
+        _check_dims(spec["dims"], n)
+        return goal_region_metric(spec["dims"], spec["low"], spec["high"])
+    if kind == "halfcheetah":
+        return halfcheetah_metric(float(spec["dt"]), float(spec.get("ctrl_weight", 0.1)),
+                                  float(spec.get("offset", 200.0)))
+    return None
 
 
 def _check_dims(dims, n):
-    if not all(isinstance(d, int) and 0 <= d < n for d in dims):
+    if not isinstance(dims, list) or not dims:
+        raise JmpcError(f"metric dims must be a non-empty list of state indices, got {dims!r}")
+    if not all(isinstance(d, int) and not isinstance(d, bool) and 0 <= d < n for d in dims):
         raise JmpcError(f"metric dims must be state indices in [0, {n}), got {dims}")
 
 
@@ -164,6 +212,8 @@ def task_from_dict(d: dict, source: str = "task") -> Task:
     system = System(tuple(sn), tuple(cn), dt)
     try:
         metric = metric_from_spec(d["metric"], system.n)
+        if metric.kind == "quadratic" and np.asarray(metric.spec["R"]).shape[0] != system.m:
+            raise JmpcError(f"quadratic metric R must be {system.m} x {system.m} (one row per control)")
         return make_task(
             system, metric, d["u_min"], d["u_max"], d["init_states"], d["steps"], d.get("goal"),
             d.get("x_min"), d.get("x_max"), d.get("name", "task"),
@@ -184,6 +234,8 @@ def load_task(path: str) -> Task:
             d = json.load(fh)
     except json.JSONDecodeError as e:
         raise JmpcError(f"{path}: invalid JSON ({e.msg} at line {e.lineno})") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise JmpcError(f"{path}: cannot read task file ({type(e).__name__})") from None
     return task_from_dict(d, path)
 
 

@@ -28,8 +28,14 @@ class CartpoleParams(NamedTuple):
 DEFAULT_PARAMS = CartpoleParams(*(jnp.asarray(v) for v in (9.8, 1.0, 1.0, 1.0, 0.05)))
 
 
+def _cast(p, x):
+    """Parameters in the dtype of the state, so float32 in gives float32 out (also under x64)."""
+    return jax.tree_util.tree_map(lambda a: jnp.asarray(a, x.dtype), p)
+
+
 def dynamics(p: CartpoleParams, x, u):
     """Continuous time x_dot = [omega, g sin(theta)/L - b omega/(m L^2) + u cos(theta)/L, dx, u]."""
+    p, u = _cast(p, x), u.astype(x.dtype)
     theta, omega, dx = x[0], x[1], x[3]
     domega = p.g * jnp.sin(theta) / p.L - p.b * omega / (p.m * p.L**2) + u[0] * jnp.cos(theta) / p.L
     return jnp.stack([omega, domega, dx, u[0]])
@@ -37,7 +43,7 @@ def dynamics(p: CartpoleParams, x, u):
 
 def step(p: CartpoleParams, x, u):
     """One explicit Euler step of length ``p.dt``."""
-    return x + p.dt * dynamics(p, x, u)
+    return x + _cast(p, x).dt * dynamics(p, x, u)
 
 
 PLANT = Plant(step, DEFAULT_PARAMS)

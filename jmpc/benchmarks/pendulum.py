@@ -29,8 +29,14 @@ class PendulumParams(NamedTuple):
 DEFAULT_PARAMS = PendulumParams(*(jnp.asarray(v) for v in (9.8, 1.0, 1.0, 0.1, 0.05)))
 
 
+def _cast(p, x):
+    """Parameters in the dtype of the state, so float32 in gives float32 out (also under x64)."""
+    return jax.tree_util.tree_map(lambda a: jnp.asarray(a, x.dtype), p)
+
+
 def dynamics(p: PendulumParams, x, u):
     """Continuous time x_dot; with phi = theta + pi: omega_dot = (u - b omega)/(m L^2) - g sin(phi)/L."""
+    p, u = _cast(p, x), u.astype(x.dtype)
     theta, omega = x[0], x[1]
     phi = theta + jnp.pi
     domega = (u[0] - p.b * omega) / (p.m * p.L**2) - p.g * jnp.sin(phi) / p.L
@@ -41,6 +47,7 @@ def make_step(substeps: int = 10):
     """A plant step ``step(params, x, u)`` integrating over ``params.dt`` with RK4 substeps."""
 
     def step(p: PendulumParams, x, u):
+        p, u = _cast(p, x), u.astype(x.dtype)
         h = p.dt / substeps
 
         def rk4(x, _):
