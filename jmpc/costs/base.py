@@ -12,8 +12,9 @@ assume (``quadratic``: LQR/QP-ready; ``twice_differentiable``: iLQR/DT-ready).
 """
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from jmpc.types import Array, Params
@@ -33,12 +34,24 @@ class Cost(NamedTuple):
 
 
 def add(*costs: Cost) -> Cost:
-    """The sum of cost terms (each reads the same ``p``)."""
-    return Cost(
-        lambda p, x, u, t: sum(c.stage(p, x, u, t) for c in costs),
-        lambda p, x: sum(c.terminal(p, x) for c in costs),
-        CostTraits(all(c.traits.quadratic for c in costs), all(c.traits.twice_differentiable for c in costs)),
-    )
+    """The sum of cost terms (each reads the same ``p``; each term reads its own key of it)."""
+    if not costs:
+        raise ValueError("add() needs at least one cost term")
+
+    def stage(p, x, u, t):
+        out = costs[0].stage(p, x, u, t)
+        for c in costs[1:]:
+            out = out + c.stage(p, x, u, t)
+        return out
+
+    def terminal(p, x):
+        out = costs[0].terminal(p, x)
+        for c in costs[1:]:
+            out = out + c.terminal(p, x)
+        return out
+
+    return Cost(stage, terminal,
+                CostTraits(all(c.traits.quadratic for c in costs), all(c.traits.twice_differentiable for c in costs)))
 
 
 def scale(cost: Cost, key: str) -> Cost:
@@ -49,7 +62,24 @@ def scale(cost: Cost, key: str) -> Cost:
 def horizon_cost(cost: Cost, p: Params, xs: Array, us: Array) -> Array:
     """L over a plan: xs (H+1, n), us (H, m)."""
     t = jnp.arange(us.shape[0])
-    import jax
-
     stage = jax.vmap(cost.stage, in_axes=(None, 0, 0, 0))(p, xs[:-1], us, t)
     return jnp.sum(stage) + cost.terminal(p, xs[-1])
+
+
+class TaskTransformer(NamedTuple):
+    """Thesis 6.2: maps (task, configuration) to an objective.
+
+    ``cost`` is the static :class:`Cost` (identical for every task, so one compiled controller
+    serves all tasks); ``params(task, stats) -> p`` the traced parameters of one task, reading
+    task properties such as ``task.goal``; ``stats`` = ``Dataset.statistics()`` (or None when
+    the objective does not use data statistics). Stacking ``params`` of several tasks with
+    :func:`stack_params` gives a batch to ``vmap`` over.
+    """
+
+    cost: Cost
+    params: Callable[[Any, Any], Params]
+
+
+def stack_params(ps) -> Params:
+    """Stack a sequence of same-structure parameter pytrees on a new leading axis (for vmap)."""
+    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *ps)

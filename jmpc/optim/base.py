@@ -50,6 +50,7 @@ class Problem(NamedTuple):
     observe: Callable[[Params, Any], Array]
     cost: Cost
     horizon: int
+    init: Callable[[Params, Array], Any] = None  # model.init(mp, x) -> z (LQR's operating point); None: z = x
 
 
 class ProblemParams(NamedTuple):

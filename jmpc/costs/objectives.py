@@ -1,0 +1,125 @@
+"""Task transformers (thesis 6.2) with their ConfigSpaces (Table 4.1), registered as components.
+
+A transformer maps (task, configuration) to an objective: the :class:`Cost` is static and shared
+by all tasks and configurations of one structure; the weights, goal and data statistics are the
+traced parameters ``transformer.params(task, stats)``.
+"""
+from __future__ import annotations
+
+import functools
+from typing import Any, Callable
+
+import jax.numpy as jnp
+import numpy as np
+
+from jmpc.components import Component, register
+from jmpc.costs.base import Cost, TaskTransformer, add
+from jmpc.costs.gaussreg import gaussian_reg, gaussian_reg_params
+from jmpc.costs.quadratic import quadratic
+from jmpc.errors import JmpcError
+
+WEIGHT_RANGE = (1e-3, 1e4)
+REG_RANGE = (1e-4, 1e2)
+
+
+def quad_space(system):
+    """ConfigSpace of the quadratic objective: qdiagvals1..n, fdiagvals1..n, rdiagvals1..m (log)."""
+    import ConfigSpace as CS
+
+    cs = CS.ConfigurationSpace()
+    for prefix, k in (("qdiagvals", system.n), ("fdiagvals", system.n), ("rdiagvals", system.m)):
+        cs.add([CS.Float(f"{prefix}{i + 1}", WEIGHT_RANGE, default=1.0, log=True) for i in range(k)])
+    return cs
+
+
+def quad_gaussreg_space(system):
+    """quad_space plus stateregweight, controlregweight (log)."""
+    import ConfigSpace as CS
+
+    cs = quad_space(system)
+    cs.add([CS.Float("stateregweight", REG_RANGE, default=1e-2, log=True),
+            CS.Float("controlregweight", REG_RANGE, default=1e-2, log=True)])
+    return cs
+
+
+def _diag(config, prefix, k):
+    try:
+        return np.array([float(config[f"{prefix}{i + 1}"]) for i in range(k)])
+    except KeyError as e:
+        raise JmpcError(f"objective configuration is missing {e.args[0]!r}") from None
+
+
+def quad_transformer(Q, F, R) -> TaskTransformer:
+    """The quadratic task transformer: L_{tau,h} = eq. 4.6 with x_goal = ``task.goal``.
+
+    Args:
+      Q, F: (n,) state and terminal weights; R: (m,) control weights.
+    Returns:
+      TaskTransformer whose ``params(task, stats=None)`` is ``{"goal", "quad": {Q, F, R}}``.
+    Example::
+
+        tt = quad_transformer([10, 1, 1, 1], [10, 1, 10, 1], [0.01])
+        ps = stack_params([tt.params(t, None) for t in bm.tasks])   # vmap over tasks
+    """
+    Q, F, R = (np.asarray(a, float) for a in (Q, F, R))
+
+    def params(task, stats=None):
+        return {"goal": jnp.asarray(task.goal), "quad": {"Q": jnp.asarray(Q), "F": jnp.asarray(F), "R": jnp.asarray(R)}}
+
+    return TaskTransformer(quadratic(), params)
+
+
+@functools.lru_cache(maxsize=None)
+def _quad_gaussreg_cost() -> Cost:
+    return add(quadratic(), gaussian_reg())
+
+
+def quad_gaussreg_transformer(Q, F, R, stateregweight, controlregweight) -> TaskTransformer:
+    """Quadratic objective plus the Gaussian data regularisation (eq. 4.6 + 4.8).
+
+    ``params(task, stats)`` needs ``stats = Dataset.statistics()``.
+    """
+    quad = quad_transformer(Q, F, R)
+
+    def params(task, stats):
+        if stats is None:
+            raise JmpcError("the quad+gaussreg objective needs dataset statistics (Dataset.statistics())")
+        return {**quad.params(task), **gaussian_reg_params(stats, stateregweight, controlregweight)}
+
+    return TaskTransformer(_quad_gaussreg_cost(), params)
+
+
+def _build_quad(config, system):
+    return quad_transformer(_diag(config, "qdiagvals", system.n), _diag(config, "fdiagvals", system.n),
+                            _diag(config, "rdiagvals", system.m))
+
+
+def _build_quad_gaussreg(config, system):
+    try:
+        wx, wu = float(config["stateregweight"]), float(config["controlregweight"])
+    except KeyError as e:
+        raise JmpcError(f"objective configuration is missing {e.args[0]!r}") from None
+    return quad_gaussreg_transformer(_diag(config, "qdiagvals", system.n), _diag(config, "fdiagvals", system.n),
+                                     _diag(config, "rdiagvals", system.m), wx, wu)
+
+
+def register_objective(name: str, cost: Cost, params: Callable[[Any, Any, Any], Any],
+                       space: Callable[[Any], Any]) -> Component:
+    """Register a user-defined objective with its own ConfigSpace.
+
+    Args:
+      name: component name.
+      cost: the static :class:`Cost` (build it once; the same object serves every configuration).
+      params: ``params(config, task, stats) -> p`` the traced parameters.
+      space: ``space(system) -> ConfigSpace.ConfigurationSpace``.
+    Example::
+
+        register_objective("energy", my_cost, lambda c, task, s: {"w": jnp.asarray(c["w"])}, my_space)
+    """
+    build = lambda config, system: TaskTransformer(cost, lambda task, stats=None: params(config, task, stats))
+    return register(Component("objective", name, space, build, cost.traits))
+
+
+QUAD = register(Component("objective", "quad", quad_space, _build_quad, quadratic().traits))
+QUAD_GAUSSREG = register(Component("objective", "quad+gaussreg", quad_gaussreg_space, _build_quad_gaussreg,
+                                   _quad_gaussreg_cost().traits))

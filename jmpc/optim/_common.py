@@ -1,0 +1,62 @@
+"""Helpers shared by the horizon solvers: a flat (array-state) view of a Problem and rollouts."""
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
+
+from jmpc.optim.base import Problem, ProblemParams
+
+
+class FlatProblem(NamedTuple):
+    """A Problem with the model state flattened to a vector z (nz,) and parameters bound.
+
+    f(z, u) -> z'; stage(z, u, t) -> (); terminal(z) -> (); unravel(z) -> model-state pytree.
+    """
+
+    f: Callable
+    stage: Callable
+    terminal: Callable
+    unravel: Callable
+
+
+def flatten(problem: Problem, params: ProblemParams, z0) -> tuple[jax.Array, FlatProblem]:
+    """(z0 flat (nz,), FlatProblem) for ``problem`` at ``params``."""
+    zf, unravel = ravel_pytree(z0)
+    mp, cp, cost = params.model, params.cost, problem.cost
+
+    def f(z, u):
+        return ravel_pytree(problem.dynamics(mp, unravel(z), u))[0]
+
+    def stage(z, u, t):
+        return cost.stage(cp, problem.observe(mp, unravel(z)), u, t)
+
+    def terminal(z):
+        return cost.terminal(cp, problem.observe(mp, unravel(z)))
+
+    return zf, FlatProblem(f, stage, terminal, unravel)
+
+
+def clip_u(U, params: ProblemParams):
+    """Clip controls (..., m) to [u_min, u_max]."""
+    return jnp.clip(U, params.u_min.astype(U.dtype), params.u_max.astype(U.dtype))
+
+
+def rollout_cost(fp: FlatProblem, z0, U, unroll=1):
+    """Open-loop states Z (H+1, nz) and total cost J () under plan U (H, m); one scan."""
+    H = U.shape[0]
+
+    def body(z, tu):
+        t, u = tu
+        zn = fp.f(z, u)
+        return zn, (zn, fp.stage(z, u, t))
+
+    zH, (Z, c) = jax.lax.scan(body, z0, (jnp.arange(H), U), unroll=unroll)
+    return jnp.concatenate([z0[None], Z]), jnp.sum(c) + fp.terminal(zH)
+
+
+def finite_or_inf(J):
+    """J where finite, +inf elsewhere (NaN costs lose every comparison)."""
+    return jnp.where(jnp.isfinite(J), J, jnp.inf)

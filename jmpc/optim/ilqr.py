@@ -1,0 +1,177 @@
+"""iLQR with box control bounds, Levenberg-Marquardt regularisation and a parallel line search.
+
+Each iteration (fixed budget ``maxiter``, no while loop, so vmapped lanes never wait):
+
+1. Jacobians A_t = df/dz, B_t = df/du along the whole horizon at once (``vmap(jacfwd)``) and the
+   second-order expansion of the stage/terminal costs (``vmap(hessian)``).
+2. Backward pass (one ``lax.scan``): Q-function expansion; the control step solves the box QP
+   min_k 1/2 k^T Quu k + Qu^T k, u + k in [u_min, u_max] by one projected-Newton step (exact for
+   m = 1): clamp the Newton step, then re-solve on the free dimensions with the clamped ones
+   fixed; feedback rows of clamped dimensions are zero. Quu is shifted by mu + a Gershgorin bound
+   so it is positive definite (LM regularisation, mu adapted per lane: /2 on success, x4 on
+   failure).
+3. Forward pass for all step sizes alpha in {1, 1/2, ..., 2^-(L-1)} at once (``vmap``); the
+   cheapest finite rollout is taken if it lowers the cost, else the plan is kept.
+
+Gradients: ``solve`` is differentiable by unrolling these fixed iterations (through the Riccati
+recursion, the clamps and the selected line-search lane); no implicit differentiation.
+
+Reference: thesis Sec. 4.2.3; Tassa, Mansard & Todorov (2014) "Control-limited DDP" for the box QP.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jmpc.components import Component, register
+from jmpc.optim._common import clip_u, finite_or_inf, flatten, rollout_cost
+from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
+from jmpc.types import Array, PRNGKey
+
+REQUIREMENTS = Requirements(differentiable_model=True, twice_differentiable_cost=True)
+
+
+class ILQRState(NamedTuple):
+    U: Array    # (H, m) warm-start plan (shifted by the controller)
+    key: PRNGKey  # carried, unused by iLQR
+    mu: Array   # () Levenberg-Marquardt regularisation, adapted across iterations and MPC steps
+
+
+def _solve_box(Quu, Qu, Qux, u, lo, hi):
+    """One projected-Newton step of the box QP; returns (k (m,), K (m, nz))."""
+    m = Qu.shape[0]
+    if m == 1:
+        k_free = -Qu / Quu[0, 0]
+        k = jnp.clip(u + k_free, lo, hi) - u
+        free = (u + k_free > lo) & (u + k_free < hi)
+        K = jnp.where(free[:, None], -Qux / Quu[0, 0], 0.0)
+        return k, K
+    k_free = -jnp.linalg.solve(Quu, Qu)
+    k_c = jnp.clip(u + k_free, lo, hi) - u
+    free = (u + k_free > lo) & (u + k_free < hi)
+    ff = free[:, None] & free[None, :]
+    Hf = jnp.where(ff, Quu, 0.0) + jnp.diag(jnp.where(free, 0.0, 1.0))
+    gf = jnp.where(free, Qu + Quu @ jnp.where(free, 0.0, k_c), 0.0)
+    rhs = jnp.concatenate([gf[:, None], jnp.where(free[:, None], Qux, 0.0)], axis=1)
+    sol = -jnp.linalg.solve(Hf, rhs)
+    k = jnp.where(free, sol[:, 0], k_c)
+    K = jnp.where(free[:, None], sol[:, 1:], 0.0)
+    return k, K
+
+
+def ilqr(horizon: int = 20, maxiter: int = 3, linesearch: int = 4, tol: float = 1e-6,
+         mu_init: float = 1e-3, unroll: int | bool = True) -> Solver:
+    """iLQR solver factory (see module docstring).
+
+    Args:
+      horizon: H, planning steps (static).
+      maxiter: iterations per ``solve`` (static; 1-5 with MPC warm start).
+      linesearch: number of step sizes tried in parallel, alpha = 2^-i (static).
+      tol: relative cost decrease counted as converged (reported in info, does not stop early).
+      mu_init: initial LM regularisation.
+      unroll: ``lax.scan`` unroll of the horizon scans (True: fully unrolled; fastest on CPU for H <= ~50).
+    Returns:
+      Solver("ilqr", init, solve, requirements).
+    Example::
+
+        solver = ilqr(horizon=20, maxiter=3)
+        ctrl = jmpc.control.mpc(model, cost, solver)
+    """
+    H, L = int(horizon), int(linesearch)
+    if H < 1 or maxiter < 1 or L < 1:
+        raise ValueError("ilqr needs horizon, maxiter, linesearch >= 1")
+
+    def init(problem: Problem, params: ProblemParams, z0, key) -> ILQRState:
+        m = params.u_min.shape[0]
+        zf = jax.flatten_util.ravel_pytree(z0)[0]
+        U = clip_u(jnp.zeros((H, m), zf.dtype), params)
+        return ILQRState(U, key, jnp.asarray(mu_init, zf.dtype))
+
+    def solve(problem: Problem, params: ProblemParams, state: ILQRState, z0):
+        z0f, fp = flatten(problem, params, z0)
+        dt = z0f.dtype
+        lo, hi = params.u_min.astype(dt), params.u_max.astype(dt)
+        alphas = 0.5 ** jnp.arange(L, dtype=dt)
+        ts = jnp.arange(H)
+        U0 = clip_u(state.U.astype(dt), params)
+        Z0, J0 = rollout_cost(fp, z0f, U0, unroll)
+
+        jac = jax.vmap(jax.jacfwd(fp.f, argnums=(0, 1)))
+        grad_c = jax.vmap(jax.grad(fp.stage, argnums=(0, 1)))
+        hess_c = jax.vmap(jax.hessian(fp.stage, argnums=(0, 1)))
+
+        def iteration(carry, _):
+            U, Z, J, mu, done = carry
+            A, B = jac(Z[:-1], U)
+            lz, lu = grad_c(Z[:-1], U, ts)
+            (lzz, lzu), (_, luu) = hess_c(Z[:-1], U, ts)
+            Vz, Vzz = jax.grad(fp.terminal)(Z[-1]), jax.hessian(fp.terminal)(Z[-1])
+
+            def backward(c, inp):
+                Vz, Vzz = c
+                A, B, lz, lu, lzz, lzu, luu, u = inp
+                VA, VB = Vzz @ A, Vzz @ B
+                Qz, Qu = lz + A.T @ Vz, lu + B.T @ Vz
+                Qzz = lzz + A.T @ VA
+                Quu = luu + B.T @ VB
+                Qux = lzu.T + B.T @ VA
+                d = jnp.diag(Quu)
+                gersh = jnp.maximum(jnp.max(jnp.sum(jnp.abs(Quu), 1) - jnp.abs(d) - d), 0.0)
+                Qreg = Quu + (mu + gersh) * jnp.eye(Quu.shape[0], dtype=dt)
+                k, K = _solve_box(Qreg, Qu, Qux, u, lo, hi)
+                Vz = Qz + K.T @ (Quu @ k) + K.T @ Qu + Qux.T @ k
+                Vzz = Qzz + K.T @ Quu @ K + K.T @ Qux + Qux.T @ K
+                return (Vz, 0.5 * (Vzz + Vzz.T)), (k, K)
+
+            _, (k, K) = jax.lax.scan(backward, (Vz, Vzz), (A, B, lz, lu, lzz, lzu, luu, U),
+                                     reverse=True, unroll=unroll)
+
+            def forward(alpha):
+                def body(z, inp):
+                    t, u, zr, k, K = inp
+                    un = jnp.clip(u + alpha * k + K @ (z - zr), lo, hi)
+                    zn = fp.f(z, un)
+                    return zn, (zn, un, fp.stage(z, un, t))
+
+                zH, (Zn, Un, c) = jax.lax.scan(body, z0f, (ts, U, Z[:-1], k, K), unroll=unroll)
+                return jnp.concatenate([z0f[None], Zn]), Un, jnp.sum(c) + fp.terminal(zH)
+
+            Zs, Us, Js = jax.vmap(forward)(alphas)
+            Js = finite_or_inf(Js)
+            i = jnp.argmin(Js)
+            Jn = Js[i]
+            accept = jnp.isfinite(Jn) & ((Jn < J) | ~jnp.isfinite(J))
+            conv = jnp.abs(J - Jn) <= tol * (1.0 + jnp.abs(J))
+            U = jnp.where(accept, Us[i], U)
+            Z = jnp.where(accept, Zs[i], Z)
+            mu = jnp.clip(jnp.where(accept, mu * 0.5, mu * 4.0), 1e-8, 1e8).astype(dt)
+            J = jnp.where(accept, Jn, J)
+            return (U, Z, J, mu, done | conv | ~accept & (mu >= 1e8)), None
+
+        carry0 = (U0, Z0, J0, state.mu.astype(dt), jnp.zeros((), bool))
+        (U, Z, J, mu, done), _ = jax.lax.scan(iteration, carry0, None, length=maxiter)
+        finite = jnp.isfinite(J)
+        result = jnp.where(~finite, RESULT.NONFINITE, jnp.where(done, RESULT.SUCCESS, RESULT.MAX_ITERATIONS))
+        info = {"cost": J, "converged": done & finite, "iterations": jnp.asarray(maxiter, jnp.int32),
+                "result": result.astype(jnp.int32), "mu": mu}
+        return U, ILQRState(U, state.key, mu), info
+
+    return Solver("ilqr", init, solve, REQUIREMENTS)
+
+
+def ilqr_space(system):
+    """ConfigSpace of iLQR (Table 4.1): horizon."""
+    import ConfigSpace as CS
+
+    cs = CS.ConfigurationSpace()
+    cs.add([CS.Integer("horizon", (5, 40), default=20)])
+    return cs
+
+
+def _build(config, system):
+    return ilqr(horizon=int(config["horizon"]), maxiter=int(config.get("maxiter", 3))), {}
+
+
+COMPONENT = register(Component("optimizer", "ilqr", ilqr_space, _build, REQUIREMENTS))
