@@ -1,0 +1,190 @@
+"""Direct transcription (thesis Sec. 4.2.3): an NLP in states and controls, solved by fixed-budget SQP.
+
+Decision variables are the model states z_{1:H} and controls u_{0:H-1}; the dynamics are equality
+constraints (multiple shooting), control and observed-state bounds inequality constraints:
+
+    min  sum_{t<H} l_t(x_t, u_t) + l_H(x_H),  x_t = observe(z_t)
+    s.t. z_{t+1} = f(z_t, u_t),  u_min <= u_t <= u_max,  x_min <= x_t <= x_max.
+
+Each of ``maxiter`` SQP iterations (one ``lax.scan``, fixed budget: vmapped lanes never wait for
+each other) linearises f and observe, takes the exact cost Hessian projected on PSD blocks
+(Gauss-Newton in the dynamics), solves the QP subproblem (:func:`jmpc.optim.qp.horizon_qp`) with
+BoxOSQP (:mod:`jmpc._jaxopt`, ``qp_maxiter`` ADMM iterations warm-started from the last
+multipliers) and takes the best of a parallel line search on the l1 merit
+``L + nu * (||defects||_1 + ||state-bound violation||_1)``. The original AutoMPC used IPOPT;
+this is a JAX-native replacement.
+
+Gradients through ``solve`` are unrolled through the SQP iterations and the line search, with
+implicit differentiation of each QP subproblem (jaxopt's KKT implicit diff).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jmpc.components import Component, register
+from jmpc.errors import JmpcError
+from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
+from jmpc.optim.qp import (QPState, _init_state, flat_problem, horizon_qp, plan_cost, solve_horizon_qp,
+                           split_duals, split_step, warm_plan)
+from jmpc.types import Array
+
+DTState = QPState  # same fields: U, U_solved, Z, y_dyn, y_u, y_x, key (see jmpc.optim.qp.QPState)
+
+def admm_qp(P: Array, q: Array, G: Array, l: Array, h: Array, w0: Array, y0: Array, iters: int,
+            rho: float = 0.1, rho_eq_scale: float = 1e3, sigma: float = 1e-6, alpha: float = 1.6):
+    """Fixed-iteration OSQP-style ADMM for ``min 1/2 w'Pw + q'w s.t. l <= G w <= h`` (one ``lax.scan``).
+
+    Step sizes are fixed (``rho``, times ``rho_eq_scale`` on rows with ``l == h``, as OSQP does), so
+    the KKT matrix ``P + sigma I + G' diag(rho) G`` is Cholesky-factored once per call. Gradients
+    flow by unrolling the iterations.
+
+    Args:
+      P: (N, N), q: (N,), G: (M, N), l, h: (M,); w0 (N,), y0 (M,) warm start; iters static.
+    Returns:
+      (w (N,), y (M,), primal residual ||G w - s||_inf, dual residual ||P w + q + G'y||_inf).
+
+    Reference: Stellato et al. (2020), OSQP, Algorithm 1.
+    """
+    dt = q.dtype
+    r = jnp.where(l == h, rho * rho_eq_scale, rho).astype(dt)
+    K = P + sigma * jnp.eye(P.shape[0], dtype=dt) + (G.T * r) @ G
+    cf = jax.scipy.linalg.cho_factor(K)
+    s0 = jnp.clip(G @ w0, l, h)
+
+    def body(c, _):
+        w, s, y = c
+        wt = jax.scipy.linalg.cho_solve(cf, sigma * w - q + G.T @ (r * s - y))
+        st = G @ wt
+        w = alpha * wt + (1 - alpha) * w
+        sr = alpha * st + (1 - alpha) * s
+        s_new = jnp.clip(sr + y / r, l, h)
+        y = y + r * (sr - s_new)
+        return (w, s_new, y), None
+
+    (w, s, y), _ = jax.lax.scan(body, (w0, s0, y0), None, length=iters)
+    prim = jnp.max(jnp.abs(G @ w - s))
+    dual = jnp.max(jnp.abs(P @ w + q + G.T @ y))
+    return w, y, prim, dual
+
+
+REQUIREMENTS = Requirements(differentiable_model=True, twice_differentiable_cost=True)
+
+
+def transcription(horizon: int = 10, maxiter: int = 10, qp_maxiter: int = 100, tol: float = 1e-5,
+                  line_search: tuple = (1.0, 0.5, 0.25, 0.1, 0.025, 0.0), reg: float = 1e-6,
+                  merit_weight: float = 10.0) -> Solver:
+    """Direct transcription solved by SQP with a fixed iteration budget.
+
+    Args:
+      horizon: H (static; Table 4.1 ``horizon``).
+      maxiter: SQP iterations per solve (static, fixed budget).
+      qp_maxiter: ADMM iterations bound per QP subproblem (static).
+      tol: convergence tolerance on the step and the dynamics defects (inf-norm).
+      line_search: step lengths tried in parallel (static); 0.0 keeps the merit monotone.
+      reg: Hessian eigenvalue floor / proximal term.
+      merit_weight: lower bound on the l1 merit weight nu (raised to 2 max|multiplier|).
+    Returns:
+      :class:`~jmpc.optim.base.Solver`: ``init(problem, params, z0, key) -> DTState`` (zero
+      controls, rolled-out states) and ``solve(problem, params, state, z0) -> (U (H, m), state,
+      info)``; ``info``: ``cost``, ``converged``, ``iterations``, ``result``, ``defect`` (max
+      |z_{t+1} - f(z_t, u_t)|), ``X`` (H+1, n) planned observed states.
+
+    Example::
+
+        solver = transcription(horizon=20, maxiter=10)
+        state = solver.init(problem, params, z0, key)
+        U, state, info = solver.solve(problem, params, state, z0)
+
+    Reference: thesis Sec. 4.2.3 (direct transcription, requires a differentiable model).
+    """
+    if int(horizon) < 1 or int(maxiter) < 1 or int(qp_maxiter) < 1:
+        raise JmpcError(f"transcription needs horizon, maxiter, qp_maxiter >= 1; got {horizon}, {maxiter}, {qp_maxiter}")
+    alphas_py = tuple(float(a) for a in line_search)
+    if not alphas_py:
+        raise JmpcError("transcription line_search must list at least one step length")
+
+    def init(problem: Problem, params: ProblemParams, z0, key):
+        return _init_state(problem, params, z0, key, jnp.shape(params.u_min)[0])
+
+    def solve(problem: Problem, params: ProblemParams, state: DTState, z0):
+        f, obs, zf0, _ = flat_problem(problem, z0)
+        H, m = state.U.shape
+        nz = zf0.shape[0]
+        dt = zf0.dtype
+        mp = params.model
+        alphas = jnp.asarray(alphas_py, dt)
+        Z, (y_dyn, y_u, y_x) = warm_plan(state, state.Z, (state.y_dyn, state.y_u, state.y_x))
+        U = jnp.clip(state.U, params.u_min, params.u_max).astype(dt)
+        y = jnp.concatenate([y_dyn.reshape(-1), y_u.reshape(-1), y_x.reshape(-1)])
+
+        def violation(Z, U):
+            Zs = jnp.concatenate([zf0[None], Z[:-1]])
+            dfc = jax.vmap(f, in_axes=(None, 0, 0))(mp, Zs, U) - Z
+            X = jax.vmap(obs, in_axes=(None, 0))(mp, Z)
+            bnd = jax.nn.relu(X - params.x_max) + jax.nn.relu(params.x_min - X)
+            return jnp.sum(jnp.abs(dfc)) + jnp.sum(bnd), jnp.max(jnp.abs(dfc))
+
+        def merit(Z, U, nu):
+            v, _ = violation(Z, U)
+            return plan_cost(problem, params, zf0, Z, U, obs) + nu * v
+
+        class Carry(NamedTuple):
+            Z: Array          # (H, nz)
+            U: Array          # (H, m)
+            y: Array          # (M,) QP multipliers
+            converged: Array  # () bool
+            iterations: Array  # () int32, SQP iterations until convergence
+            nonfinite: Array  # () bool, a non-finite step was rejected
+
+        def body(c: Carry, _):
+            hqp = horizon_qp(problem, params, zf0, c.Z, c.U, f, obs, psd_floor=reg)
+            P = hqp.P + reg * jnp.eye(hqp.P.shape[0], dtype=dt)
+            w, y_new, _, _ = admm_qp(P, hqp.q, hqp.G, hqp.l, hqp.h, jnp.zeros_like(hqp.q), c.y, qp_maxiter)
+            dZ, dU = split_step(w, H, nz, m)
+            ok = jnp.all(jnp.isfinite(w)) & jnp.all(jnp.isfinite(y_new))
+            dZ = jnp.where(ok, dZ, 0.0)
+            dU = jnp.where(ok, dU, 0.0)
+            y_new = jnp.where(ok, y_new, c.y)
+            nu = jnp.maximum(merit_weight, 2.0 * jnp.max(jnp.abs(y_new)))
+            cand = jax.vmap(lambda a: merit(c.Z + a * dZ, jnp.clip(c.U + a * dU, params.u_min, params.u_max), nu))(alphas)
+            cand = jnp.where(jnp.isfinite(cand), cand, jnp.inf)
+            a = alphas[jnp.argmin(cand)]
+            Zn = c.Z + a * dZ
+            Un = jnp.clip(c.U + a * dU, params.u_min, params.u_max)
+            _, dmax = violation(Zn, Un)
+            step = a * jnp.maximum(jnp.max(jnp.abs(dZ)), jnp.max(jnp.abs(dU)))
+            full = jnp.maximum(jnp.max(jnp.abs(dZ)), jnp.max(jnp.abs(dU)))
+            conv = (full < tol) & (dmax < tol) & ok
+            iters = jnp.where(c.converged, c.iterations, c.iterations + 1)
+            return Carry(Zn, Un, y_new, c.converged | conv, iters, c.nonfinite | ~ok), None
+
+        c0 = Carry(Z, U, y, jnp.asarray(False), jnp.asarray(0, jnp.int32), jnp.asarray(False))
+        c, _ = jax.lax.scan(body, c0, None, length=maxiter)
+        result = jnp.where(c.converged, RESULT.SUCCESS,
+                           jnp.where(c.nonfinite, RESULT.NONFINITE, RESULT.MAX_ITERATIONS)).astype(jnp.int32)
+        _, dmax = violation(c.Z, c.U)
+        yd, yu, yx = split_duals(c.y, H, nz, m)
+        X = jnp.concatenate([obs(mp, zf0)[None], jax.vmap(obs, in_axes=(None, 0))(mp, c.Z)])
+        info = {"cost": plan_cost(problem, params, zf0, c.Z, c.U, obs), "converged": c.converged,
+                "iterations": c.iterations, "result": result, "defect": dmax, "X": X}
+        return c.U, DTState(c.U, c.U, c.Z, yd, yu, yx, state.key), info
+
+    return Solver("dt", init, solve, REQUIREMENTS)
+
+
+def _space(system=None):
+    import ConfigSpace as CS
+
+    cs = CS.ConfigurationSpace()
+    cs.add(CS.UniformIntegerHyperparameter("horizon", 5, 25, default_value=10))
+    return cs
+
+
+def _build(config, system=None):
+    return transcription(horizon=int(config["horizon"])), None
+
+
+register(Component("optimizer", "dt", _space, _build, REQUIREMENTS))
