@@ -1,0 +1,177 @@
+"""LQR about the goal: finite horizon (time-varying Riccati) or infinite horizon (DARE).
+
+The model is linearised about the operating point (z_g, 0), z_g = ``problem.init(mp, goal)``
+(= goal for Markov models), by forward-mode autodiff, giving dz' = A dz + B du + c; the cost is
+expanded to second order there (exact for quadratic costs): l = l0 + q^T dz + r^T du +
+1/2 dz^T Qm dz + du^T N^T dz + 1/2 du^T Rm du.
+
+- finite horizon (``ishorizonfinite=True``): the exact LQ optimum over H steps of the linearised
+  problem by a backward Riccati recursion with affine terms, then a forward rollout.
+- infinite horizon: P solves the DARE (structured doubling, fixed iterations in a ``lax.scan``),
+  the steady target (z_s, u_s) minimises l subject to z_s = A z_s + B u_s + c (one KKT solve),
+  and u = u_s + K (dz - dz_s).
+
+The plan is clipped to the control bounds (LQR does not handle constraints). Differentiable by
+unrolling (the doubling iterations included). Reads the goal from ``params.cost["goal"]``.
+Reference: thesis Sec. 4.2.3.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jmpc.components import Component, register
+from jmpc.errors import JmpcError
+from jmpc.optim._common import clip_u, flatten
+from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
+from jmpc.types import Array, PRNGKey
+
+REQUIREMENTS = Requirements(linear_model=True, quadratic_cost=True)
+
+
+class LQRState(NamedTuple):
+    U: Array      # (H, m) last plan (LQR recomputes it; kept for the common interface)
+    key: PRNGKey  # carried, unused
+
+
+def dare(A, B, Q, R, N=None, iterations: int = 40):
+    """P solving the DARE P = A^T P A - (A^T P B + N)(R + B^T P B)^{-1}(B^T P A + N^T) + Q.
+
+    Structured doubling algorithm with a fixed number of iterations (quadratic convergence; the
+    default suits well-conditioned problems in float32 and float64). Shapes: A (n, n), B (n, m),
+    Q (n, n), R (m, m), N (n, m).
+
+    Example::
+
+        P = dare(A, B, Q, R)   # == scipy.linalg.solve_discrete_are(A, B, Q, R)
+    """
+    n = A.shape[0]
+    if N is not None:
+        RiN = jnp.linalg.solve(R, N.T)
+        A = A - B @ RiN
+        Q = Q - N @ RiN
+    G = B @ jnp.linalg.solve(R, B.T)
+    I = jnp.eye(n, dtype=A.dtype)
+
+    def body(c, _):
+        Ak, Gk, Hk = c
+        W = I + Gk @ Hk
+        V1 = jnp.linalg.solve(W, Ak)
+        V2 = jnp.linalg.solve(W, Gk)
+        Gn = Gk + Ak @ V2 @ Ak.T
+        Hn = Hk + V1.T @ Hk @ Ak
+        return (Ak @ V1, 0.5 * (Gn + Gn.T), 0.5 * (Hn + Hn.T)), None
+
+    (_, _, P), _ = jax.lax.scan(body, (A, G, Q), None, length=iterations)
+    return P
+
+
+def _expand(problem, params, z0):
+    z0f, fp = flatten(problem, params, z0)
+    dt = z0f.dtype
+    if not isinstance(params.cost, dict) or "goal" not in params.cost:
+        raise JmpcError("LQR needs the goal in the cost parameters (params.cost['goal'])")
+    goal = jnp.asarray(params.cost["goal"], dt)
+    zg = problem.init(params.model, goal) if problem.init is not None else goal
+    zg = jax.flatten_util.ravel_pytree(zg)[0].astype(dt)
+    ug = jnp.zeros(params.u_min.shape, dt)
+    A, B = jax.jacfwd(fp.f, argnums=(0, 1))(zg, ug)
+    c = fp.f(zg, ug) - zg
+    t0 = jnp.zeros((), jnp.int32)
+    q, r = jax.grad(fp.stage, argnums=(0, 1))(zg, ug, t0)
+    (Qm, N), (_, Rm) = jax.hessian(fp.stage, argnums=(0, 1))(zg, ug, t0)
+    qT, QT = jax.grad(fp.terminal)(zg), jax.hessian(fp.terminal)(zg)
+    return z0f, zg, ug, A, B, c, q, r, Qm, N, Rm, qT, QT
+
+
+def lq_backward(A, B, c, q, r, Qm, N, Rm, qT, QT, H: int):
+    """Finite-horizon LQ gains for time-invariant expansions: (k (H, m), K (H, m, nz))."""
+
+    def body(carry, _):
+        P, p = carry
+        pc = p + P @ c
+        Qz, Qu = q + A.T @ pc, r + B.T @ pc
+        Qzz, Quu, Qux = Qm + A.T @ P @ A, Rm + B.T @ P @ B, N.T + B.T @ P @ A
+        sol = -jnp.linalg.solve(Quu, jnp.concatenate([Qu[:, None], Qux], axis=1))
+        k, K = sol[:, 0], sol[:, 1:]
+        Pn = Qzz + K.T @ Quu @ K + K.T @ Qux + Qux.T @ K
+        pn = Qz + K.T @ Quu @ k + K.T @ Qu + Qux.T @ k
+        return (0.5 * (Pn + Pn.T), pn), (k, K)
+
+    _, (k, K) = jax.lax.scan(body, (QT, qT), None, length=H, reverse=True)
+    return k, K
+
+
+def lqr(horizon: int = 20, ishorizonfinite: bool = True, dare_iterations: int = 40) -> Solver:
+    """LQR solver factory (see module docstring).
+
+    Args:
+      horizon: H, plan length and (finite case) the LQ horizon (static).
+      ishorizonfinite: finite-horizon Riccati (True) or infinite-horizon DARE (False) (static).
+      dare_iterations: doubling iterations of the DARE (static).
+    Example::
+
+        solver = lqr(horizon=20, ishorizonfinite=False)
+    """
+    H = int(horizon)
+    if H < 1:
+        raise ValueError("lqr needs horizon >= 1")
+
+    def init(problem: Problem, params: ProblemParams, z0, key) -> LQRState:
+        zf = jax.flatten_util.ravel_pytree(z0)[0]
+        return LQRState(clip_u(jnp.zeros((H,) + params.u_min.shape, zf.dtype), params), key)
+
+    def solve(problem: Problem, params: ProblemParams, state: LQRState, z0):
+        z0f, zg, ug, A, B, c, q, r, Qm, N, Rm, qT, QT = _expand(problem, params, z0)
+        if ishorizonfinite:
+            k, K = lq_backward(A, B, c, q, r, Qm, N, Rm, qT, QT, H)
+            dz0, dus_off = z0f - zg, None
+        else:
+            P = dare(A, B, Qm, Rm, N, dare_iterations)
+            Kinf = -jnp.linalg.solve(Rm + B.T @ P @ B, B.T @ P @ A + N.T)
+            nz, m = B.shape
+            E = jnp.concatenate([A - jnp.eye(nz, dtype=A.dtype), B], axis=1)
+            Hs = jnp.block([[Qm, N], [N.T, Rm]])
+            eps = 1e-9 * (1.0 + jnp.max(jnp.abs(Hs)))
+            KKT = jnp.block([[Hs + eps * jnp.eye(nz + m, dtype=A.dtype), E.T],
+                             [E, -eps * jnp.eye(nz, dtype=A.dtype)]])
+            w = jnp.linalg.solve(KKT, jnp.concatenate([-jnp.concatenate([q, r]), -c]))
+            dzs, dus = w[:nz], w[nz:nz + m]
+            K = jnp.broadcast_to(Kinf, (H,) + Kinf.shape)
+            k = jnp.broadcast_to(dus - Kinf @ dzs, (H, m))
+            dz0 = z0f - zg
+
+        def fwd(dz, kK):
+            k, K = kK
+            du = k + K @ dz
+            u = jnp.clip(ug + du, params.u_min.astype(dz.dtype), params.u_max.astype(dz.dtype))
+            return A @ dz + B @ (u - ug) + c, u
+
+        _, U = jax.lax.scan(fwd, dz0, (k, K))
+        finite = jnp.all(jnp.isfinite(U))
+        info = {"cost": jnp.zeros((), U.dtype), "converged": finite, "iterations": jnp.ones((), jnp.int32),
+                "result": jnp.where(finite, RESULT.SUCCESS, RESULT.NONFINITE).astype(jnp.int32)}
+        return U, LQRState(U, state.key), info
+
+    return Solver("lqr", init, solve, REQUIREMENTS)
+
+
+def lqr_space(system):
+    """ConfigSpace of LQR (Table 4.1): ishorizonfinite, horizon (active when finite)."""
+    import ConfigSpace as CS
+
+    cs = CS.ConfigurationSpace()
+    fin = CS.Categorical("ishorizonfinite", ["true", "false"], default="false")
+    hor = CS.Integer("horizon", (5, 100), default=20)
+    cs.add([fin, hor, CS.EqualsCondition(hor, fin, "true")])
+    return cs
+
+
+def _build(config, system):
+    finite = str(config.get("ishorizonfinite", "false")).lower() in ("true", "1")
+    return lqr(horizon=int(config.get("horizon", 20)), ishorizonfinite=finite), {}
+
+
+COMPONENT = register(Component("optimizer", "lqr", lqr_space, _build, REQUIREMENTS))

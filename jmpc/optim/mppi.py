@@ -1,0 +1,107 @@
+"""MPPI: model predictive path integral control with keyed sampling, clipping and warm start.
+
+Per iteration: draw numtrajs perturbed plans U_k = clip(U + eps_k), eps ~ N(0, sigma^2),
+sigma = noisemagn * (u_max - u_min) / 2 (lane 0 is the unperturbed plan), roll them out in
+parallel (``vmap``), weight w_k = softmax(-(J_k - min J) / costscale) and set U = sum_k w_k U_k.
+Non-finite rollouts get weight 0. ``noisemagn`` and ``costscale`` are traced
+(``params.solver``), ``numtrajs`` and ``horizon`` static. Differentiable by unrolling (the noise
+is reparameterised, so gradients flow through the weights and the rollouts).
+Reference: thesis Sec. 4.2.3; Williams et al. (2017) "Information theoretic MPC".
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jmpc.components import Component, register
+from jmpc.optim._common import clip_u, finite_or_inf, flatten, rollout_cost
+from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
+from jmpc.types import Array, PRNGKey
+
+REQUIREMENTS = Requirements()
+
+
+class MPPIState(NamedTuple):
+    U: Array      # (H, m) warm-start plan (shifted by the controller)
+    key: PRNGKey  # sampling key, split every solve
+
+
+def mppi(horizon: int = 20, numtrajs: int = 200, maxiter: int = 1, noisemagn: float = 0.2,
+         costscale: float = 1.0) -> Solver:
+    """MPPI solver factory.
+
+    Args:
+      horizon: H (static).
+      numtrajs: sampled plans per iteration (static).
+      maxiter: MPPI iterations per solve (static).
+      noisemagn: default noise magnitude (relative to half the control range), used when
+        ``params.solver`` has no ``"noisemagn"``; pass it traced via :func:`mppi_params`.
+      costscale: default temperature (same rule, key ``"costscale"``).
+    Example::
+
+        solver = mppi(horizon=20, numtrajs=400)
+        params = mpc_params(mp, cp, task, mppi_params(noisemagn=0.3, costscale=0.5))
+    """
+    H, K = int(horizon), int(numtrajs)
+    if H < 1 or K < 2 or maxiter < 1:
+        raise ValueError("mppi needs horizon >= 1, numtrajs >= 2, maxiter >= 1")
+
+    def init(problem: Problem, params: ProblemParams, z0, key) -> MPPIState:
+        zf = jax.flatten_util.ravel_pytree(z0)[0]
+        return MPPIState(clip_u(jnp.zeros((H,) + params.u_min.shape, zf.dtype), params), key)
+
+    def solve(problem: Problem, params: ProblemParams, state: MPPIState, z0):
+        z0f, fp = flatten(problem, params, z0)
+        dt = z0f.dtype
+        sp = params.solver if isinstance(params.solver, dict) else {}
+        sigma = jnp.asarray(sp.get("noisemagn", noisemagn), dt) * (params.u_max - params.u_min).astype(dt) / 2
+        lam = jnp.asarray(sp.get("costscale", costscale), dt)
+        key, sub = jax.random.split(state.key)
+        cost_of = jax.vmap(lambda U: rollout_cost(fp, z0f, U)[1])
+
+        def iteration(U, k):
+            eps = jax.random.normal(k, (K,) + U.shape, dt) * sigma
+            eps = eps.at[0].set(0.0)
+            Us = clip_u(U[None] + eps, params)
+            J = finite_or_inf(cost_of(Us))
+            Jmin = jnp.min(J)
+            w = jax.nn.softmax(jnp.where(jnp.isfinite(J), -(J - Jmin) / lam, -jnp.inf))
+            w = jnp.where(jnp.isfinite(Jmin), w, 0.0)
+            Un = jnp.where(jnp.isfinite(Jmin), jnp.einsum("k,khm->hm", w, Us), U)
+            return Un, Jmin
+
+        U, Jmins = jax.lax.scan(iteration, clip_u(state.U.astype(dt), params), jax.random.split(sub, maxiter))
+        J = rollout_cost(fp, z0f, U)[1]
+        finite = jnp.isfinite(J)
+        info = {"cost": J, "converged": finite, "iterations": jnp.asarray(maxiter, jnp.int32),
+                "result": jnp.where(finite, RESULT.MAX_ITERATIONS, RESULT.NONFINITE).astype(jnp.int32),
+                "best_sample_cost": Jmins[-1]}
+        return U, MPPIState(U, key), info
+
+    return Solver("mppi", init, solve, REQUIREMENTS)
+
+
+def mppi_params(noisemagn: float, costscale: float) -> dict:
+    """Traced MPPI numbers for ``ProblemParams.solver``."""
+    return {"noisemagn": jnp.asarray(noisemagn), "costscale": jnp.asarray(costscale)}
+
+
+def mppi_space(system):
+    """ConfigSpace of MPPI (Table 4.1): horizon, numtrajs, noisemagn, costscale."""
+    import ConfigSpace as CS
+
+    cs = CS.ConfigurationSpace()
+    cs.add([CS.Integer("horizon", (5, 40), default=20), CS.Integer("numtrajs", (50, 1000), default=200, log=True),
+            CS.Float("noisemagn", (1e-3, 1.0), default=0.2, log=True),
+            CS.Float("costscale", (1e-3, 1e3), default=1.0, log=True)])
+    return cs
+
+
+def _build(config, system):
+    solver = mppi(horizon=int(config["horizon"]), numtrajs=int(config["numtrajs"]))
+    return solver, mppi_params(float(config["noisemagn"]), float(config["costscale"]))
+
+
+COMPONENT = register(Component("optimizer", "mppi", mppi_space, _build, REQUIREMENTS))
