@@ -251,7 +251,7 @@ def rollout_states(f, mp, zf0: Array, U: Array) -> Array:
 
 def warm_plan(state, Z_shift: Array, Y_shift: Array):
     """Use the shifted Z, y when ``state.U`` is the shifted solved plan (controller shifted it)."""
-    shifted = jnp.all(state.U == shift_rows(state.U_solved)) & ~jnp.all(state.U == state.U_solved)
+    shifted = state.solved & jnp.all(state.U == shift_rows(state.U_solved))
     Z = jnp.where(shifted, shift_rows(state.Z), state.Z)
     y = jax.tree_util.tree_map(lambda a: jnp.where(shifted, shift_rows(a), a), Y_shift)
     return Z, y
@@ -269,6 +269,7 @@ class QPState(NamedTuple):
       Z: (H, nz) predicted model states z_1..z_H of the last solve.
       y_dyn: (H, nz), y_u: (H, m), y_x: (H, n) QP multipliers of the last solve.
       key: PRNG key (unused, carried for the interface).
+      solved: () bool, False until the first solve.
     """
 
     U: Array
@@ -278,17 +279,17 @@ class QPState(NamedTuple):
     y_u: Array
     y_x: Array
     key: Array
+    solved: Array
 
 
-def _init_state(problem: Problem, params: ProblemParams, z0, key, m: int):
+def _init_state(problem: Problem, params: ProblemParams, z0, key, m: int, H: int):
     f, obs, zf0, _ = flat_problem(problem, z0)
-    H = problem.horizon
     dt = zf0.dtype
     U = jnp.clip(jnp.zeros((H, m), dt), params.u_min, params.u_max).astype(dt)
     Z = rollout_states(f, params.model, zf0, U)
     n = obs(params.model, zf0).shape[0]
     nz = zf0.shape[0]
-    return QPState(U, U, Z, jnp.zeros((H, nz), dt), jnp.zeros((H, m), dt), jnp.zeros((H, n), dt), key)
+    return QPState(U, U, Z, jnp.zeros((H, nz), dt), jnp.zeros((H, m), dt), jnp.zeros((H, n), dt), key, jnp.asarray(False))
 
 
 def qp(horizon: int = 10, backend: str = "jax", maxiter: int = 4000, tol: float = 1e-6) -> Solver:
@@ -321,7 +322,7 @@ def qp(horizon: int = 10, backend: str = "jax", maxiter: int = 4000, tol: float 
         raise JmpcError(f"qp horizon must be >= 1, got {horizon}")
 
     def init(problem: Problem, params: ProblemParams, z0, key):
-        return _init_state(problem, params, z0, key, jnp.shape(params.u_min)[0])
+        return _init_state(problem, params, z0, key, jnp.shape(params.u_min)[0], int(horizon))
 
     def solve(problem: Problem, params: ProblemParams, state: QPState, z0):
         f, obs, zf0, _ = flat_problem(problem, z0)
@@ -343,7 +344,7 @@ def qp(horizon: int = 10, backend: str = "jax", maxiter: int = 4000, tol: float 
         X = jnp.concatenate([obs(params.model, zf0)[None], jax.vmap(obs, in_axes=(None, 0))(params.model, Z_new)])
         info = {"cost": plan_cost(problem, params, zf0, Z_new, U_new, obs),
                 "converged": result == RESULT.SUCCESS, "iterations": iters, "result": result, "X": X}
-        return U_new, QPState(U_new, U_new, Z_new, yd, yu, yx, state.key), info
+        return U_new, QPState(U_new, U_new, Z_new, yd, yu, yx, state.key, jnp.asarray(True)), info
 
     return Solver("qp", init, solve, Requirements(linear_model=True, quadratic_cost=True))
 

@@ -31,7 +31,7 @@ from jmpc.optim.qp import (QPState, _init_state, flat_problem, horizon_qp, plan_
                            split_duals, split_step, warm_plan)
 from jmpc.types import Array
 
-DTState = QPState  # same fields: U, U_solved, Z, y_dyn, y_u, y_x, key (see jmpc.optim.qp.QPState)
+DTState = QPState  # same fields: U, U_solved, Z, y_dyn, y_u, y_x, key, solved (see jmpc.optim.qp.QPState)
 
 def admm_qp(P: Array, q: Array, G: Array, l: Array, h: Array, w0: Array, y0: Array, iters: int,
             rho: float = 0.1, rho_eq_scale: float = 1e3, sigma: float = 1e-6, alpha: float = 1.6):
@@ -107,7 +107,7 @@ def transcription(horizon: int = 10, maxiter: int = 10, qp_maxiter: int = 100, t
         raise JmpcError("transcription line_search must list at least one step length")
 
     def init(problem: Problem, params: ProblemParams, z0, key):
-        return _init_state(problem, params, z0, key, jnp.shape(params.u_min)[0])
+        return _init_state(problem, params, z0, key, jnp.shape(params.u_min)[0], int(horizon))
 
     def solve(problem: Problem, params: ProblemParams, state: DTState, z0):
         f, obs, zf0, _ = flat_problem(problem, z0)
@@ -159,7 +159,11 @@ def transcription(horizon: int = 10, maxiter: int = 10, qp_maxiter: int = 100, t
             full = jnp.maximum(jnp.max(jnp.abs(dZ)), jnp.max(jnp.abs(dU)))
             conv = (full < tol) & (dmax < tol) & ok
             iters = jnp.where(c.converged, c.iterations, c.iterations + 1)
-            return Carry(Zn, Un, y_new, c.converged | conv, iters, c.nonfinite | ~ok), None
+            keep = c.converged                     # converged lanes stop moving
+            Zn = jnp.where(keep, c.Z, Zn)
+            Un = jnp.where(keep, c.U, Un)
+            y_new = jnp.where(keep, c.y, y_new)
+            return Carry(Zn, Un, y_new, c.converged | conv, iters, c.nonfinite | (~ok & ~keep)), None
 
         c0 = Carry(Z, U, y, jnp.asarray(False), jnp.asarray(0, jnp.int32), jnp.asarray(False))
         c, _ = jax.lax.scan(body, c0, None, length=maxiter)
@@ -170,7 +174,7 @@ def transcription(horizon: int = 10, maxiter: int = 10, qp_maxiter: int = 100, t
         X = jnp.concatenate([obs(mp, zf0)[None], jax.vmap(obs, in_axes=(None, 0))(mp, c.Z)])
         info = {"cost": plan_cost(problem, params, zf0, c.Z, c.U, obs), "converged": c.converged,
                 "iterations": c.iterations, "result": result, "defect": dmax, "X": X}
-        return c.U, DTState(c.U, c.U, c.Z, yd, yu, yx, state.key), info
+        return c.U, DTState(c.U, c.U, c.Z, yd, yu, yx, state.key, jnp.asarray(True)), info
 
     return Solver("dt", init, solve, REQUIREMENTS)
 
