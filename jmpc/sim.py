@@ -56,7 +56,8 @@ def batched_closed_loop(plant_step: StepFn, member_params: Params, controller: C
       task_params: controller params stacked on axis 0 (K tasks or configurations).
       x0s: (S, n) initial states.
     Returns:
-      Rollout with leading axes (M, K, S).
+      Rollout with leading axes (M, K, S). Member i uses key ``split(key, M)[i]``; its initial
+      state j uses ``split(that, S)[j]`` (the same for every task k).
     """
     M = jax.tree_util.tree_leaves(member_params)[0].shape[0]
     keys = jax.random.split(key, M)
@@ -64,11 +65,14 @@ def batched_closed_loop(plant_step: StepFn, member_params: Params, controller: C
     def per_state(pp, cp, x0, k):
         return closed_loop(plant_step, pp, controller, cp, x0, steps, k)
 
-    f = jax.vmap(per_state, in_axes=(None, None, 0, 0))          # over initial states
-    f_task = lambda pp, cp, k: f(pp, cp, x0s, jax.random.split(k, x0s.shape[0]))
-    f = jax.vmap(f_task, in_axes=(None, 0, None))                  # over tasks / configurations
-    f = jax.vmap(f, in_axes=(0, None, 0))                          # over ensemble members
-    return f(member_params, task_params, keys)
+    over_states = jax.vmap(per_state, in_axes=(None, None, 0, 0))   # over initial states
+
+    def per_task(pp, cp, k):
+        return over_states(pp, cp, x0s, jax.random.split(k, x0s.shape[0]))
+
+    over_tasks = jax.vmap(per_task, in_axes=(None, 0, None))          # over tasks / configurations
+    over_members = jax.vmap(over_tasks, in_axes=(0, None, 0))         # over ensemble members
+    return over_members(member_params, task_params, keys)
 
 
 def zero_policy(m: int) -> Controller:
