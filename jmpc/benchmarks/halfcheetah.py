@@ -16,11 +16,14 @@ The result has the dtype of ``x``.
 Task metric (200-step task, Gym reward r_t = (x0_{t+1} - x0_t)/dt - 0.1 ||u_t||^2):
 J = 200 - sum_t r_t (kind ``"halfcheetah"``, :func:`jmpc.tasks.halfcheetah_metric`).
 
-Measured on the 2-core CPU box (jax 0.10.2, mujoco-mjx 3.17, float32): ``jit`` of one plant step
-≈ 10 s, then ≈ 2 ms per step (≈ 500 steps/s, single); the vmapped data generator for 8 x 20 compiles
-in ≈ XXGEN s. C MuJoCo ``mj_step`` ≈ 1e5 frames/s (≈ 2e4 plant steps/s), so :func:`generate_c`
-(the same random inputs, NumPy loop over C MuJoCo) is offered for large data sets; closed loops
-must use the MJX plant (:data:`PLANT`).
+Measured on the 2-core shared CPU box (jax 0.10.2, mujoco-mjx 3.17, float32,
+a one-off timing script): ``jit`` of one plant step 6.7 s, then 0.9 ms per step (≈ 1.1k steps/s, single);
+:func:`generate` compiles in 17 s (8 x 20) to 64 s (64 x 200) and runs only ≈ 250 steps/s vmapped
+x 64 (the constraint solver's loops run every lane), so 500 x 200 takes ≈ 7 min. C MuJoCo
+``mj_step`` ≈ 1e5 frames/s; :func:`generate_c` (the same random inputs from the same key, a NumPy
+loop over C MuJoCo) does ≈ 1e4 plant steps/s (500 x 200 in ≈ 10 s) and is offered for data
+generation only; closed loops must use the MJX plant (``benchmark().plant``). In float64
+one MJX step matches one C step to 1e-5 (tests/benchmarks/test_halfcheetah.py).
 
 Example::
 
