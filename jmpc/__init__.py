@@ -21,7 +21,7 @@ __version__ = "0.1.0"
 _SUBMODULES = {"benchmarks", "sysid", "costs", "optim", "control", "tune", "sim", "data", "tasks"}
 _LAZY = {
     "AutoMPC": ("jmpc.tune", "AutoMPC"),
-    "load_controller": ("jmpc.control", "load_controller"),
+    "load_controller": ("jmpc.tune", "load_controller"),
     "mpc": ("jmpc.control", "mpc"),
 }
 

@@ -12,10 +12,10 @@ Example::
     ctrl = jmpc.load_controller("runs/cp")
 """
 from jmpc.tune._evaluate import (Evaluator, ProblemSpec, TrialResult, aggregate, fit_surrogates, kstep_rmse,
-                                 shaped_distance)
+                                 shaped_distance, structure_key)
 from jmpc.tune._space import compatible, config_space, split_config
 from jmpc.tune._store import LoadedController, load_controller, load_pytree, save_pytree
-from jmpc.tune._tuner import AutoMPC, TuneResult, structure_key
+from jmpc.tune._tuner import AutoMPC, TuneResult
 
 __all__ = [
     "AutoMPC", "TuneResult", "config_space", "compatible", "split_config", "load_controller",

@@ -17,9 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jmpc import components
-from jmpc.data import Dataset, bootstrap_indices
+from jmpc.data import Dataset
 from jmpc.errors import JmpcError
-from jmpc.optim.base import Problem, ProblemParams, shift_plan
 from jmpc.sysid.base import Model, rollout
 from jmpc.tasks import task_from_dict, task_to_dict
 from jmpc.tune._space import split_config
@@ -31,51 +30,26 @@ STATUS_OK = "success"
 # ----------------------------------------------------------------------------------------------
 # controller assembly (uses jmpc.control when present)
 
-def _fallback_mpc(model: Model, cost, solver) -> Controller:
-    """Receding horizon without jmpc.control: measure, update z, solve, apply U[0], shift the plan.
+def structure_key(config: dict) -> tuple:
+    """What fixes a configuration's compiled structure: its classes and every non-float value.
 
-    State: (z model state, u_prev (m,) last applied control, solver state, started () bool).
+    Float hyperparameters are traced (cost weights, learning rates, MPPI noise: STYLE.md rule 3,
+    the component contract in :mod:`jmpc.components`); ints, bools and strings fix shapes and
+    branches. Configurations with equal keys share one compiled evaluator, whatever objects
+    their builders return.
     """
-    problem = Problem(model.step, model.observe, cost, getattr(solver, "horizon", 0))
-
-    def init(x0, params, key):
-        z0 = model.init(params.model, x0)
-        m = params.u_min.shape[0]
-        return (z0, jnp.zeros((m,), z0.dtype), solver.init(problem, params, z0, key), jnp.zeros((), bool))
-
-    def step(state, x, params):
-        z, u_prev, s, started = state
-        z_upd = model.update(params.model, z, u_prev, x)
-        z = jax.tree_util.tree_map(lambda a, b: jnp.where(started, a, b), z_upd, model.init(params.model, x))
-        U, s, info = solver.solve(problem, params, s, z)
-        u = jnp.clip(U[0], params.u_min, params.u_max)
-        s = s._replace(U=shift_plan(U))
-        return u, (z, u, s, jnp.ones((), bool)), info
-
-    return Controller(init, step)
+    return tuple((k, v) for k, v in sorted(dict(config).items()) if not isinstance(v, float))
 
 
-def _fallback_mpc_params(model_params, cost_params, task: Task, solver_params) -> ProblemParams:
-    return ProblemParams(model_params, cost_params, jnp.asarray(task.u_min), jnp.asarray(task.u_max),
-                         jnp.asarray(task.x_min), jnp.asarray(task.x_max), solver_params)
-
-
-@functools.lru_cache(maxsize=None)
 def make_controller(model: Model, cost, solver) -> Controller:
-    """``mpc(model, cost, solver)``, memoized so one static structure gives one Controller object."""
-    try:
-        from jmpc.control import mpc
-    except ImportError:
-        return _fallback_mpc(model, cost, solver)
+    """``jmpc.control.mpc(model, cost, solver)``."""
+    from jmpc.control import mpc
     return mpc(model, cost, solver)
 
 
 def controller_params(model_params, cost_params, task: Task, solver_params):
-    """``mpc_params(...)``: the traced controller parameters for one task."""
-    try:
-        from jmpc.control import mpc_params
-    except ImportError:
-        return _fallback_mpc_params(model_params, cost_params, task, solver_params)
+    """``jmpc.control.mpc_params(...)``: the traced controller parameters for one task."""
+    from jmpc.control import mpc_params
     return mpc_params(model_params, cost_params, task, solver_params)
 
 
@@ -287,8 +261,7 @@ class Evaluator:
         self._cache: dict = {}
 
     # --- compiled evaluator per static structure
-    def _rollout_fn(self, ctrl: Controller):
-        key = (ctrl, self.surrogate)
+    def _rollout_fn(self, ctrl: Controller, key):
         if key in self._cache:
             return self._cache[key]
         sur, plant, steps, metric_fn, shaped = self.surrogate, self.spec.plant, self.steps, self.metric.fn, self.shaped
@@ -350,25 +323,26 @@ class Evaluator:
                 cps = [controller_params(pipe.model_params, pipe.transformer.params(t, self.stats), t,
                                          pipe.solver_params) for t in self.tasks]
                 cps = jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *cps)
-                built.append((i, pipe.controller, cps, time.perf_counter() - ts))
+                built.append((i, structure_key(cfg), pipe.controller, cps, time.perf_counter() - ts))
             except Exception as e:  # Python-level failure of this configuration
                 results[i] = failed(self.spec.crash_cost, "crashed", time.perf_counter() - ts,
                                     f"{type(e).__name__}: {e}")
         groups: dict = {}
         for item in built:
             groups.setdefault(item[1], []).append(item)
-        for ctrl, items in groups.items():
+        for skey, items in groups.items():
+            ctrl = items[0][2]
             try:
-                stacked = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *[it[2] for it in items])
+                stacked = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *[it[3] for it in items])
                 ok = [items]
             except Exception:
                 ok = [[it] for it in items]   # shapes differ: one call each
                 stacked = None
             for batch in ok:
-                cps = stacked if stacked is not None else batch[0][2]
+                cps = stacked if stacked is not None else batch[0][3]
                 ts = time.perf_counter()
                 try:
-                    out = self._run(ctrl, cps, len(batch))
+                    out = self._run(ctrl, skey, cps, len(batch))
                 except Exception as e:
                     for it in batch:
                         results[it[0]] = failed(self.spec.crash_cost, "crashed", time.perf_counter() - ts,
@@ -376,12 +350,12 @@ class Evaluator:
                     continue
                 dt = (time.perf_counter() - ts) / len(batch)
                 for c, it in enumerate(batch):
-                    results[it[0]] = self._score({k: v[..., c, :, :] for k, v in out.items()}, it[3] + dt)
+                    results[it[0]] = self._score({k: v[..., c, :, :] for k, v in out.items()}, it[4] + dt)
         return results
 
-    def _run(self, ctrl, cps, C):
+    def _run(self, ctrl, skey, cps, C):
         N = len(self.tasks)
-        fn = self._rollout_fn(ctrl)
+        fn = self._rollout_fn(ctrl, skey)
         S = self.x0s.shape[1]
         x0s = jnp.asarray(np.tile(self.x0s, (C, 1, 1)))
         goals = jnp.asarray(np.tile(self.goals, (C, 1)))
@@ -429,29 +403,11 @@ class Evaluator:
 
 def fit_surrogates(name: str, cfg: dict, system: System, holdout: Dataset, members: int, key) -> Any:
     """Surrogate dynamics (Alg. 6.1 lines 4-7): M = 1 fits D_H itself; M > 1 fits bootstrap
-    resamples of D_H, vmapped when the model's fit is jittable. Returns params stacked on axis 0."""
+    resamples of D_H (``jmpc.sysid.fit_ensemble``: one vmap when the fit is jittable).
+    Returns params stacked on axis 0 (NumPy)."""
     model = build_model(name, cfg, system)
     if members == 1:
         p = model.fit(holdout, key)
         return jax.tree_util.tree_map(lambda a: np.asarray(a)[None], p)
-    keys = jax.random.split(key, members)
-    try:
-        from jmpc.sysid import fit_ensemble  # the shared vmapped ensemble fit, when present
-    except ImportError:
-        fit_ensemble = None
-    if fit_ensemble is not None:
-        try:
-            return jax.tree_util.tree_map(np.asarray, fit_ensemble(model, holdout, key, members))
-        except TypeError:
-            pass
-    N = holdout.num_trajectories
-    if model.traits.jittable_fit:
-        xs, us, ls = (jnp.asarray(a) for a in (holdout.x, holdout.u, holdout.lengths))
-
-        def one(k):
-            idx = bootstrap_indices(k, N)
-            return model.fit(Dataset(xs[idx], us[idx], ls[idx]), k)
-
-        return jax.tree_util.tree_map(np.asarray, jax.vmap(one)(keys))
-    ps = [model.fit(holdout.take(np.asarray(bootstrap_indices(k, N))), k) for k in keys]
-    return jax.tree_util.tree_map(lambda *a: np.stack([np.asarray(v) for v in a]), *ps)
+    from jmpc.sysid import fit_ensemble
+    return jax.tree_util.tree_map(np.asarray, fit_ensemble(model, holdout, key, members))

@@ -66,7 +66,7 @@ def _override(space: ConfigurationSpace, prefix: str, fixed: Mapping, bounds: Ma
                 raise JmpcError(f"cannot fix {prefix}{DELIM}{cond.parents[0].name}: it parents a compound condition")
             continue
         if cond.parent.name in fix:
-            if cond.satisfied_by_value(fix[cond.parent.name]):
+            if cond.satisfied_by_value({cond.parent.name: fix[cond.parent.name]}):
                 unconditional.add(cond.child.name)
             else:
                 removed.add(cond.child.name)

@@ -25,7 +25,7 @@ from jmpc.errors import JmpcError
 from jmpc.tasks import task_to_dict
 from jmpc.tune._backends import make_backend
 from jmpc.tune._evaluate import (ProblemSpec, STATUS_OK, TrialResult, check_aggregate, fit_surrogates,
-                                 integer_valued)
+                                 integer_valued, structure_key)
 from jmpc.tune._space import CLASS_KEYS, DELIM, config_space, split_config
 from jmpc.types import Plant, System, Task
 
@@ -52,23 +52,6 @@ class TuneResult(NamedTuple):
     seconds: float
     history: list
     out: str | None
-
-
-def structure_key(config: dict, space) -> tuple:
-    """What fixes a configuration's compiled shape: its classes and every non-float value.
-
-    Floats are traced (cost weights, learning rates); ints and categoricals fix structure
-    (STYLE.md rule 3), so configurations with equal keys share one compiled evaluator.
-    """
-    from ConfigSpace.hyperparameters import FloatHyperparameter
-
-    items = []
-    for k in sorted(config):
-        hp = space[k] if k in space else None
-        if isinstance(hp, FloatHyperparameter):
-            continue
-        items.append((k, config[k]))
-    return tuple(items)
 
 
 def _jsonable(v):
@@ -226,8 +209,6 @@ class AutoMPC:
                 raise JmpcError(f"{self.out} already holds a tuning run; pass --resume to continue it or pick another --out")
         d_i, d_h = self._split()
         history: list = []
-        if self.mode in ("end-to-end", "decoupled") or True:
-            pass
         if self.mode == "sysid":
             spec = self._spec("sysid", d_i, d_h, None, None)
             history = self._loop(self.space(("model",)), spec, iters, "sysid", offset=0)
@@ -317,7 +298,7 @@ class AutoMPC:
                         backend = make_backend(spec, self.backend, self.workers, self.scheduler, self.trial_timeout)
                     groups: dict = {}
                     for b in todo:
-                        groups.setdefault(structure_key(configs[b], cs), []).append(b)
+                        groups.setdefault(structure_key(configs[b]), []).append(b)
                     jobs = list(groups.values())
                     if backend.name == "inprocess":
                         jobs = [sum(jobs, [])]

@@ -1,0 +1,38 @@
+"""``jmpc demo``: cart-pole swing-up, end-to-end MLP-iLQR-quadratic tuning (thesis ch. 5) in a few minutes."""
+from __future__ import annotations
+
+import os
+
+
+def add_parser(sub):
+    p = sub.add_parser("demo", help="cart-pole end-to-end tuning demo (MLP + iLQR + quadratic cost)")
+    p.add_argument("--iters", type=int, default=12)
+    p.add_argument("--trajectories", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="jmpc_demo")
+    p.set_defaults(func=run)
+
+
+def run(args):
+    import jax
+
+    from jmpc import benchmarks
+    from jmpc.errors import JmpcError
+    from jmpc.tune import AutoMPC
+
+    if os.path.exists(os.path.join(args.out, "history.jsonl")):
+        raise JmpcError(f"{args.out} already holds a run; remove it or pass --out")
+    bm = benchmarks.get("cartpole")
+    data = bm.generate(jax.random.key(args.seed + 1000), args.trajectories, 200)
+    print(f"cart-pole swing-up: {args.trajectories} random-control trajectories, {args.iters} tuning trials "
+          "(MLP model, iLQR optimizer, quadratic objective; surrogate: MLP on the holdout half)")
+    tuner = AutoMPC(bm.system, bm.task, data, models=["mlp"], objectives=["quad"], optimizers=["ilqr"],
+                    fixed={"mlp:numhiddenlayers": 2, "mlp:hiddensize1": 64, "mlp:hiddensize2": 64},
+                    plant=bm.plant, seed=args.seed, backend="process", workers=1, out=args.out, progress=True)
+    res = tuner.tune(args.iters)
+    print(f"incumbent: surrogate score {res.surrogate_score}, true score {res.true_score} "
+          f"(lower is better; 201 = never upright), {res.seconds:.0f} s")
+    print(f"plots: {os.path.join(args.out, 'tuning_curve.png')}, {os.path.join(args.out, 'trajectory.png')}")
+    print(f"saved controller: {os.path.join(args.out, 'controller')}  "
+          f"(jmpc.load_controller({args.out!r}); jmpc evaluate {args.out} --benchmark cartpole)")
+    return 0

@@ -1,0 +1,134 @@
+"""``jmpc tune``: tune a data-driven MPC with SMAC (thesis Alg. 4.1 / 6.1) and save it in ``--out``."""
+from __future__ import annotations
+
+import json
+import os
+
+
+def add_parser(sub):
+    p = sub.add_parser("tune", help="tune model + objective + optimizer with SMAC3")
+    src = p.add_mutually_exclusive_group(required=False)
+    src.add_argument("--benchmark", help="benchmark name (its data, task and true plant)")
+    src.add_argument("--data", help="dataset file (.npz or .csv); needs --task")
+    p.add_argument("--task", action="append", default=[], help="task JSON file (repeat for multi-task)")
+    p.add_argument("--trajectories", type=int, default=500, help="benchmark trajectories to generate")
+    p.add_argument("--length", type=int, default=200, help="benchmark trajectory length")
+    p.add_argument("--model", default="auto", help="model class, comma list, or auto")
+    p.add_argument("--objective", default="auto", help="objective class, comma list, or auto")
+    p.add_argument("--optimizer", default="auto", help="optimizer class, comma list, or auto")
+    p.add_argument("--surrogate", default="mlp", help="surrogate model class (its default config)")
+    p.add_argument("--mode", default="end-to-end", choices=["end-to-end", "sysid", "decoupled"])
+    p.add_argument("--iters", type=int, required=False, help="total number of trials")
+    p.add_argument("--ensemble", type=int, default=1, help="surrogate ensemble size M (bootstrap)")
+    p.add_argument("--aggregate", default="median", help="median | mean | worst | pXX")
+    p.add_argument("--holdout", type=float, default=0.5, help="fraction of trajectories for the surrogate")
+    p.add_argument("--batch", type=int, default=1, help="configurations per SMAC round")
+    p.add_argument("--workers", type=int, default=None, help="local worker processes")
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address to join")
+    p.add_argument("--dask", action="store_true", help="run workers on a Dask LocalCluster")
+    p.add_argument("--inprocess", action="store_true", help="no worker processes (no isolation)")
+    p.add_argument("--trial-timeout", type=float, default=None, help="seconds per configuration")
+    p.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE", help="fix a hyperparameter")
+    p.add_argument("--kstep", type=int, default=1, help="SysID validation horizon")
+    p.add_argument("--plausible", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"))
+    p.add_argument("--no-tie-break", action="store_true", help="report J alone (no shaped secondary score)")
+    p.add_argument("--import", dest="imports", action="append", default=[], help="module registering components")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True)
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--json", action="store_true", help="print one JSON line at the end")
+    p.set_defaults(func=run)
+
+
+def _names(v):
+    return None if v in (None, "auto") else [s for s in v.split(",") if s]
+
+
+def _value(s):
+    for cast in (int, float):
+        try:
+            return cast(s)
+        except ValueError:
+            pass
+    return {"true": True, "false": False}.get(s.lower(), s)
+
+
+def _meta_path(out):
+    return os.path.join(out, "run.json")
+
+
+def run(args):
+    import importlib
+
+    from jmpc.errors import JmpcError
+
+    if args.resume:
+        path = _meta_path(args.out)
+        if not os.path.exists(path):
+            raise JmpcError(f"nothing to resume in {args.out} (run.json not found)")
+        with open(path) as fh:
+            saved = json.load(fh)
+        for k, v in saved.items():           # the original run's settings win
+            if k not in ("resume", "json", "out", "workers", "scheduler", "dask", "inprocess"):
+                setattr(args, k, v)
+    if args.iters is None:
+        raise JmpcError("--iters is required")
+    if not args.benchmark and not args.data:
+        raise JmpcError("give --benchmark NAME or --data FILE --task TASK.json")
+    for mod in args.imports:
+        try:
+            importlib.import_module(mod)
+        except ImportError as e:
+            raise JmpcError(f"cannot import {mod!r}: {e}") from None
+
+    import jax
+
+    from jmpc import benchmarks
+    from jmpc.data import load_dataset
+    from jmpc.tasks import load_task
+    from jmpc.tune import AutoMPC
+
+    plant = None
+    if args.benchmark:
+        bm = benchmarks.get(args.benchmark)
+        system = bm.system
+        tasks = [load_task(t) for t in args.task] if args.task else list(bm.tasks)
+        data = bm.generate(jax.random.key(args.seed + 1000), args.trajectories, args.length)
+        plant = bm.plant
+    else:
+        if not args.task:
+            raise JmpcError("--data needs at least one --task TASK.json")
+        tasks = [load_task(t) for t in args.task]
+        system = tasks[0].system
+        data = load_dataset(args.data, system)
+    fixed = {}
+    for f in args.fix:
+        if "=" not in f:
+            raise JmpcError(f"--fix expects NAME=VALUE, got {f!r}")
+        k, v = f.split("=", 1)
+        fixed[k] = _value(v)
+    backend = "inprocess" if args.inprocess else ("dask" if (args.dask or args.scheduler) else "process")
+    workers = args.workers if args.workers is not None else (2 if backend == "dask" else 1)
+    os.makedirs(args.out, exist_ok=True)
+    if not args.resume:
+        keep = {k: v for k, v in vars(args).items() if k != "func"}
+        with open(_meta_path(args.out), "w") as fh:
+            json.dump(keep, fh, indent=1)
+    tuner = AutoMPC(system, tasks, data, models=_names(args.model), objectives=_names(args.objective),
+                    optimizers=_names(args.optimizer), mode=args.mode, surrogate=(args.surrogate, None),
+                    ensemble=args.ensemble, aggregate=args.aggregate, holdout=args.holdout, plant=plant,
+                    fixed=fixed, plausible=tuple(args.plausible) if args.plausible else None,
+                    tie_break=not args.no_tie_break, kstep=args.kstep, seed=args.seed, batch=args.batch,
+                    backend=backend, workers=workers, scheduler=args.scheduler,
+                    trial_timeout=args.trial_timeout, imports=args.imports, out=args.out,
+                    progress=not args.json)
+    res = tuner.tune(args.iters, resume=args.resume)
+    out = {"best_config": res.best_config, "surrogate_score": res.surrogate_score, "true_score": res.true_score,
+           "iterations": res.iterations, "seconds": round(res.seconds, 3)}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"best surrogate score {res.surrogate_score}  true score {res.true_score}  "
+              f"({res.iterations} trials, {res.seconds:.1f} s)")
+        print(f"saved in {args.out}: history.csv, incumbent.json, controller/, tuning_curve.png, trajectory.png")
+    return 0

@@ -1,0 +1,76 @@
+"""The joint configuration space: prefixes, conditions, forbidden pairs from declared traits, overrides."""
+import pytest
+from ConfigSpace import Configuration
+from ConfigSpace.exceptions import ForbiddenValueError
+
+import tune_toys as T
+from jmpc import components
+from jmpc.errors import JmpcError
+from jmpc.optim.base import Requirements
+from jmpc.sysid.base import ModelTraits
+from jmpc.tune import compatible, config_space, split_config
+
+
+def test_forbids_pairs_the_traits_exclude():
+    cs = config_space(T.SYSTEM, models=["toylin", "toystep"], objectives=["toyquad"],
+                      optimizers=["toygreedy", "toylinonly"], seed=0)
+    # toystep is neither linear nor differentiable: no optimizer may take it
+    for opt in ("toygreedy", "toylinonly"):
+        vals = {"model": "toystep", "objective": "toyquad", "optimizer": opt, "toystep:ridge": 1e-3,
+                "toyquad:q1": 1.0, "toyquad:q2": 1.0, "toyquad:r": 0.1,
+                f"{opt}:candidates": 7, f"{opt}:scale": 1.0}
+        with pytest.raises(ForbiddenValueError):
+            Configuration(cs, values=vals)
+    seen = set()
+    for c in cs.sample_configuration(300):
+        seen.add((c["model"], c["optimizer"]))
+        assert c["model"] != "toystep"
+        # only the chosen components' hyperparameters are active
+        assert all(k.split(":")[0] in (c["model"], c["objective"], c["optimizer"]) for k in dict(c) if ":" in k)
+    assert seen == {("toylin", "toygreedy"), ("toylin", "toylinonly")}
+
+
+def test_compatibility_rules():
+    lin, nonlin, nondiff = ModelTraits(linear=True), ModelTraits(linear=False), ModelTraits(differentiable=False)
+    lqr_like, ilqr_like = Requirements(linear_model=True, quadratic_cost=True), Requirements(differentiable_model=True)
+    assert compatible("model", lin, "optimizer", lqr_like)
+    assert not compatible("model", nonlin, "optimizer", lqr_like)
+    assert compatible("model", nonlin, "optimizer", ilqr_like)
+    assert not compatible("model", nondiff, "optimizer", ilqr_like)
+
+
+def test_registered_components_lqr_needs_linear_model():
+    names = components.names("optimizer")
+    if "lqr" not in names or "mlp" not in components.names("model") or "arx" not in components.names("model"):
+        pytest.skip("lqr/mlp/arx not registered yet")
+    cs = config_space(T.SYSTEM, models=["arx", "mlp"], objectives=["quad"], optimizers=["lqr", "ilqr"])
+    pairs = {(c["model"], c["optimizer"]) for c in cs.sample_configuration(300)}
+    assert ("mlp", "lqr") not in pairs
+    assert {("arx", "lqr"), ("mlp", "ilqr")} <= pairs
+
+
+def test_fix_bound_freeze():
+    cs = config_space(T.SYSTEM, models=["toylin"], objectives=["toyquad"], optimizers=["toygreedy"],
+                      fixed={"toygreedy:candidates": 9}, bounds={"toyquad:r": (0.01, 0.02)},
+                      freeze=["toyquad:q1"])
+    for c in cs.sample_configuration(50):
+        assert c["toygreedy:candidates"] == 9 and c["toyquad:q1"] == 1.0
+        assert 0.01 <= c["toyquad:r"] <= 0.02
+    parts = split_config(cs.sample_configuration())
+    assert parts["optimizer"] == ("toygreedy", {"candidates": 9, "scale": parts["optimizer"][1]["scale"]})
+    with pytest.raises(JmpcError, match="unknown hyperparameter"):
+        config_space(T.SYSTEM, models=["toylin"], objectives=["toyquad"], optimizers=["toygreedy"],
+                     fixed={"toygreedy:nosuch": 1})
+    with pytest.raises(JmpcError, match="not legal"):
+        config_space(T.SYSTEM, models=["toylin"], objectives=["toyquad"], optimizers=["toygreedy"],
+                     fixed={"toygreedy:candidates": 100})
+
+
+def test_fixing_a_parent_resolves_its_conditions():
+    if "mlp" not in components.names("model"):
+        pytest.skip("mlp not registered yet")
+    cs = config_space(T.SYSTEM, models=["mlp"], objectives=["toyquad"], optimizers=["toygreedy"],
+                      fixed={"mlp:numhiddenlayers": 2})
+    for c in cs.sample_configuration(30):
+        d = dict(c)
+        assert "mlp:hiddensize2" in d and "mlp:hiddensize3" not in d
