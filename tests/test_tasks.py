@@ -16,7 +16,7 @@ from jmpc.types import System
 
 SYS = System(("a", "b", "c"), ("u", "v"), 0.1)
 SETTINGS = settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-finite = st.floats(-5, 5, allow_nan=False, allow_infinity=False)
+finite = st.floats(-5, 5, allow_nan=False, allow_infinity=False, allow_subnormal=False)  # XLA CPU flushes denormals
 
 
 def traj(draw_shape=(11, 3)):
@@ -46,7 +46,7 @@ def test_quadratic_metric_vs_numpy(xs, us, q, Rh):
 
 
 @SETTINGS
-@given(traj(), st.floats(-3, 0), st.floats(0, 3))
+@given(traj(), st.floats(-3, 0, allow_subnormal=False), st.floats(0, 3, allow_subnormal=False))
 def test_goal_region_metric_vs_numpy(xs, lo, hi):
     ref = np.sum((xs[:, [0, 2]] < [lo, lo]).any(1) | (xs[:, [0, 2]] > [hi, hi]).any(1))
     J = goal_region_metric([0, 2], [lo, lo], [hi, hi]).fn(jnp.asarray(xs), jnp.zeros((10, 2)), jnp.zeros(3))
