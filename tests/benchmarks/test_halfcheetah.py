@@ -71,6 +71,18 @@ def test_params_are_traced_no_recompile(bm, jstep):
     assert not np.allclose(a, b)  # the traced mass changed the physics
 
 
+@pytest.mark.slow  # MJX compile on CPU: 25-35 s
+def test_float32_and_vmap(bm):
+    xs = jnp.tile(jnp.asarray(bm.task.init_states[0], jnp.float32), (3, 1))
+    us = jnp.asarray(np.random.default_rng(0).uniform(-1, 1, (3, 6)), jnp.float32)
+    out = jax.jit(jax.vmap(bm.plant.step, in_axes=(None, 0, 0)))(bm.plant.params, xs, us)
+    assert out.shape == (3, 18) and out.dtype == jnp.float32
+    m, d = hc.mj_model(), mujoco.MjData(hc.mj_model())
+    for i in range(3):
+        np.testing.assert_allclose(out[i], hc.c_step(m, d, np.asarray(xs[i], float), np.asarray(us[i], float)),
+                                   atol=1e-3)
+
+
 def test_metric_matches_numpy(bm):
     rng = np.random.default_rng(1)
     xs, us = rng.normal(size=(201, 18)), rng.uniform(-1, 1, (200, 6))
