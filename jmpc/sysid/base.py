@@ -67,8 +67,18 @@ def known(plant_step, plant_params, name: str = "true") -> Model:
 
 
 def linearize(model: Model, params: Params, z, u) -> tuple[Array, Array]:
-    """Jacobians (A = d step / dz, B = d step / du) at (z, u), by forward-mode autodiff."""
-    return jax.jacfwd(model.step, argnums=(1, 2))(params, z, u)
+    """Jacobians (A = d step / dz, B = d step / du) at (z, u), by forward-mode autodiff.
+
+    For an array state z (n,): A (n, n), B (n, m). For a pytree state (ARX's window) the
+    Jacobians are taken w.r.t. the flattened state (``jax.flatten_util.ravel_pytree`` order):
+    A (s, s), B (s, m).
+    """
+    if isinstance(z, jax.Array) or hasattr(z, "shape"):
+        return jax.jacfwd(model.step, argnums=(1, 2))(params, z, u)
+    from jax.flatten_util import ravel_pytree
+    flat, unravel = ravel_pytree(z)
+    f = lambda zf, u: ravel_pytree(model.step(params, unravel(zf), u))[0]
+    return jax.jacfwd(f, argnums=(0, 1))(flat, u)
 
 
 def rollout(model: Model, params: Params, x0: Array, us: Array) -> Array:
@@ -81,3 +91,21 @@ def rollout(model: Model, params: Params, x0: Array, us: Array) -> Array:
 
     _, xs = jax.lax.scan(body, z0, us)
     return jnp.concatenate([x0[None], xs])
+
+
+def known_component(system_name: str | None = None):
+    """A ``"model"`` component ``"true"`` whose build returns :func:`known` for a benchmark's plant.
+
+    ``build(config, system)`` looks the plant up by ``config["benchmark"]`` (empty space otherwise).
+    """
+    from ConfigSpace import ConfigurationSpace
+
+    from jmpc.components import Component
+
+    def build(config, system=None):
+        from jmpc import benchmarks
+        bm = benchmarks.get(dict(config).get("benchmark", system_name))
+        return known(bm.plant.step, bm.plant.params)
+
+    return Component("model", "true", lambda system=None: ConfigurationSpace(name="true"), build,
+                     ModelTraits(jittable_fit=True))

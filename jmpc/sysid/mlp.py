@@ -1,0 +1,152 @@
+"""MLP: a feed-forward network predicting the normalised state change (thesis 4.2.1).
+
+x_{t+1} = x_t + s_d * net(([x_t, u_t] - mu_v) / s_v) + mu_d, trained by Adam on the mean squared
+error of the normalised change for a fixed budget of ``epochs`` (shuffled minibatches of
+``batch_size``), as one ``lax.scan`` over epochs and minibatches, so ``jax.vmap(fit)`` over keys
+trains an ensemble in one call. The network is a plain tuple of (W, b) arrays; ``step`` is a
+few matmuls.
+"""
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from jmpc.components import Component, register
+from jmpc.sysid._common import transitions
+from jmpc.sysid.base import Model, ModelTraits, markov_model
+
+TRAITS = ModelTraits(markov=True, linear=False, differentiable=True, jittable_fit=True)
+
+ACTIVATIONS = {"relu": jax.nn.relu, "selu": jax.nn.selu, "tanh": jnp.tanh, "sigmoid": jax.nn.sigmoid}
+
+
+class MLPParams(NamedTuple):
+    layers: tuple   # ((W (d_in, h1), b (h1,)), ..., (W (h_L, n), b (n,)))
+    v_mean: jax.Array  # (n+m,) input mean
+    v_std: jax.Array   # (n+m,) input std
+    d_mean: jax.Array  # (n,) state-change mean
+    d_std: jax.Array   # (n,) state-change std
+
+
+def _net(layers, v, act):
+    for W, b in layers[:-1]:
+        v = act(v @ W + b)
+    W, b = layers[-1]
+    return v @ W + b
+
+
+def _init_layers(key, sizes, dtype):
+    keys = jax.random.split(key, len(sizes) - 1)
+    return tuple((jax.random.normal(k, (a, b), dtype) * jnp.sqrt(1.0 / a).astype(dtype), jnp.zeros((b,), dtype))
+                 for k, a, b in zip(keys, sizes[:-1], sizes[1:]))
+
+
+@functools.lru_cache(maxsize=None)
+def _step(activation: str):
+    """The step for one activation (layer sizes come from the params pytree)."""
+    act = ACTIVATIONS[activation]
+
+    def step(params, x, u):
+        v = (jnp.concatenate([x, u.astype(x.dtype)]) - params.v_mean) / params.v_std
+        return x + _net(params.layers, v, act) * params.d_std + params.d_mean
+
+    return step
+
+
+@functools.lru_cache(maxsize=None)
+def _build(hidden: tuple, activation: str, epochs: int, batch_size: int):
+    act = ACTIVATIONS[activation]
+    step = _step(activation)
+
+    @jax.jit
+    def train(dataset, key, learnrate):
+        X, U, Xn, w = transitions(dataset)
+        dtype = X.dtype
+        V = jnp.concatenate([X, U], axis=1)
+        Dl = Xn - X
+        wsum = jnp.maximum(w.sum(), 1.0)
+        mean = lambda A: (A * w[:, None]).sum(0) / wsum
+        std = lambda A, mu: jnp.sqrt((((A - mu) ** 2) * w[:, None]).sum(0) / wsum) + 1e-6
+        vm, dm = mean(V), mean(Dl)
+        vs, ds = std(V, vm), std(Dl, dm)
+        Vn, Dn = (V - vm) / vs, (Dl - dm) / ds
+        k_init, k_shuffle = jax.random.split(key)
+        layers = _init_layers(k_init, (V.shape[1], *hidden, X.shape[1]), dtype)
+        opt = optax.adam(learnrate)
+        M = V.shape[0]
+        bs = min(batch_size, M)
+        nb = M // bs
+
+        def loss(layers, v, d, wb):
+            err = _net(layers, v, act) - d
+            return (wb * (err ** 2).sum(-1)).sum() / jnp.maximum(wb.sum(), 1.0)
+
+        def minibatch(carry, idx):
+            layers, st = carry
+            g = jax.grad(loss)(layers, Vn[idx], Dn[idx], w[idx])
+            upd, st = opt.update(g, st, layers)
+            return (optax.apply_updates(layers, upd), st), None
+
+        def epoch(carry, k):
+            perm = jax.random.permutation(k, M)[: nb * bs].reshape(nb, bs)
+            return jax.lax.scan(minibatch, carry, perm)[0], None
+
+        (layers, _), _ = jax.lax.scan(epoch, (layers, opt.init(layers)), jax.random.split(k_shuffle, epochs))
+        return MLPParams(layers, vm, vs, dm, ds)
+
+    return step, train
+
+
+def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128, hiddensize3: int = 128,
+        hiddensize4: int = 128, activation: str = "tanh", learnrate: float = 1e-3,
+        epochs: int = 30, batch_size: int = 256) -> Model:
+    """MLP model of the state change (thesis 4.2.1, Table 4.1).
+
+    Args:
+      numhiddenlayers: 1..4; hiddensize1..4: widths of the active layers.
+      activation: relu | selu | tanh | sigmoid.  learnrate: Adam step size (traced).
+      epochs, batch_size: fixed training budget (static).
+    Returns:
+      Markov Model; params :class:`MLPParams`; jittable and vmappable ``fit``.
+    Example:
+      >>> m = mlp(numhiddenlayers=1, hiddensize1=64); p = m.fit(ds, key)
+    """
+    if activation not in ACTIVATIONS:
+        raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}")
+    sizes = (hiddensize1, hiddensize2, hiddensize3, hiddensize4)[: int(numhiddenlayers)]
+    step, train = _build(tuple(int(s) for s in sizes), activation, int(epochs), int(batch_size))
+
+    def fit(dataset, key):
+        return train(dataset, key, learnrate)
+
+    return markov_model(f"mlp{sizes}{activation}", fit, step, TRAITS)
+
+
+def config_space(system=None):
+    """Table 4.1: numhiddenlayers 1..4, hiddensize1..4 (16..256, active by layer count),
+    activation, learnrate (log 1e-5..1e-1)."""
+    from ConfigSpace import Categorical, ConfigurationSpace, Float, GreaterThanCondition, Integer
+    cs = ConfigurationSpace(name="mlp")
+    nl = Integer("numhiddenlayers", (1, 4), default=2)
+    hs = [Integer(f"hiddensize{i}", (16, 256), default=128, log=True) for i in range(1, 5)]
+    cs.add([nl, *hs, Categorical("activation", ["relu", "selu", "tanh", "sigmoid"], default="tanh"),
+            Float("learnrate", (1e-5, 1e-1), default=1e-3, log=True)])
+    cs.add([GreaterThanCondition(hs[i], nl, i) for i in range(1, 4)])
+    return cs
+
+
+def builder(epochs: int = 30, batch_size: int = 256):
+    """``build(config, system)`` with a fixed training budget."""
+    def build(config, system=None) -> Model:
+        c = dict(config)
+        return mlp(int(c["numhiddenlayers"]), *(int(c.get(f"hiddensize{i}", 128)) for i in range(1, 5)),
+                   activation=c["activation"], learnrate=float(c["learnrate"]), epochs=epochs,
+                   batch_size=batch_size)
+    return build
+
+
+COMPONENT = register(Component("model", "mlp", config_space, builder(), TRAITS))
