@@ -45,8 +45,9 @@ def log_barrier(key: str = "barrier") -> Cost:
 
     def side(v, lo, hi, s):
         def one(d, b):
-            d = jnp.where(jnp.isfinite(b), d, 1.0)
-            val = -jnp.log(jnp.logaddexp(0.0, s * d) / s)
+            y = s * jnp.where(jnp.isfinite(b), d, 1.0)
+            ys = jnp.maximum(y, -20.0)   # log(softplus(y)) = y + O(e^y) below -20: stay finite
+            val = -(jnp.where(y < -20.0, y, jnp.log(jnp.logaddexp(0.0, ys))) - jnp.log(s))
             return jnp.where(jnp.isfinite(b), val, 0.0)
         return jnp.sum(one(hi - v, hi) + one(v - lo, lo))
 

@@ -1,0 +1,104 @@
+"""Objective values against NumPy formulas; task transformers over many tasks; ConfigSpaces."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jmpc import benchmarks, costs
+from jmpc.components import get, names
+from jmpc.errors import JmpcError
+
+
+def _plan(n=4, m=1, H=5, seed=0):
+    rng = np.random.default_rng(seed)
+    return rng.normal(size=(H + 1, n)), rng.normal(size=(H, m))
+
+
+def test_quadratic_matches_eq_4_6():
+    xs, us = _plan()
+    Q, F, R, g = np.array([1.0, 2, 3, 4]), np.array([5.0, 6, 7, 8]), np.array([0.3]), np.array([0.1, -0.2, 0.3, 0.0])
+    L = costs.horizon_cost(costs.quadratic(), costs.quadratic_params(Q, F, R, g), jnp.asarray(xs), jnp.asarray(us))
+    e = xs - g
+    ref = sum(e[t] @ np.diag(Q) @ e[t] + us[t] @ np.diag(R) @ us[t] for t in range(5)) + e[5] @ np.diag(F) @ e[5]
+    np.testing.assert_allclose(L, ref, rtol=1e-12)
+
+
+def test_gaussian_reg_matches_eq_4_8_with_dataset_statistics():
+    ds = benchmarks.get("cartpole").generate(jax.random.key(0), 20, 30)
+    stats = ds.statistics()
+    X, U, _ = ds.transitions()
+    mx, Sx, mu, Su = X.mean(0), np.cov(X.T), U.mean(0), np.atleast_2d(np.cov(U.T))
+    xs, us = _plan(seed=1)
+    p = costs.gaussian_reg_params(stats, 0.7, 0.2)
+    L = costs.horizon_cost(costs.gaussian_reg(), p, jnp.asarray(xs), jnp.asarray(us))
+    Px, Pu = np.linalg.inv(Sx), np.linalg.inv(Su)
+    ref = sum(0.7 * (xs[t] - mx) @ Px @ (xs[t] - mx) for t in range(6)) + \
+        sum(0.2 * (us[t] - mu) @ Pu @ (us[t] - mu) for t in range(5))
+    np.testing.assert_allclose(L, ref, rtol=1e-9)
+
+
+def test_bound_penalty_zero_inside_and_quadratic_outside():
+    task = benchmarks.get("cartpole").task._replace(x_min=np.array([-1.0, -np.inf, -2, -np.inf]),
+                                                    x_max=np.array([1.0, np.inf, 2, np.inf]))
+    c, p = costs.bound_penalty(), costs.bound_params(task, 3.0)
+    assert c.stage(p, jnp.array([0.5, 100.0, -1.0, -50.0]), jnp.array([19.0]), 0) == 0.0
+    v = c.stage(p, jnp.array([1.5, 0.0, -2.5, 0.0]), jnp.array([21.0]), 0)
+    np.testing.assert_allclose(v, 3.0 * (0.25 + 0.25 + 1.0))
+
+
+def test_log_barrier_grows_towards_bound():
+    task = benchmarks.get("cartpole").task
+    c, p = costs.log_barrier(), costs.bound_params(task, 1.0, key="barrier", sharpness=5.0)
+    x = jnp.zeros(4)
+    vals = [float(c.stage(p, x, jnp.array([u]), 0)) for u in (0.0, 10.0, 19.0, 19.9, 25.0)]
+    assert all(a < b for a, b in zip(vals, vals[1:])) and np.isfinite(vals[-1])
+
+
+def test_sum_and_scale():
+    xs, us = _plan()
+    p = {**costs.quadratic_params(np.ones(4), np.ones(4), np.ones(1), np.zeros(4)), "s": jnp.asarray(2.5)}
+    q = costs.horizon_cost(costs.quadratic(), p, xs, us)
+    np.testing.assert_allclose(costs.horizon_cost(costs.scale(costs.quadratic(), "s"), p, xs, us), 2.5 * q)
+    np.testing.assert_allclose(costs.horizon_cost(costs.add(costs.quadratic(), costs.quadratic()), p, xs, us), 2 * q)
+    assert costs.add(costs.quadratic(), costs.bound_penalty()).traits.quadratic is False
+
+
+def test_transformer_serves_many_tasks_with_one_structure():
+    bm = benchmarks.get("cartpole-multitask")
+    tt = costs.quad_transformer([1, 1, 1, 1], [1, 1, 1, 1], [0.1])
+    ps = costs.stack_params([tt.params(t) for t in bm.tasks])
+    np.testing.assert_allclose(ps["goal"][:, 2], [-6, -3, 0, 3, 6])
+    x = jnp.array([0.0, 0.0, 3.0, 0.0])
+    vals = jax.vmap(lambda p: tt.cost.terminal(p, x))(ps)
+    np.testing.assert_allclose(vals, [81, 36, 9, 0, 9])
+
+
+def test_components_and_table_4_1_names():
+    assert {"quad", "quad+gaussreg"} <= set(names("objective"))
+    system = benchmarks.get("cartpole").system
+    cs = get("objective", "quad+gaussreg").space(system)
+    expect = {f"qdiagvals{i}" for i in range(1, 5)} | {f"fdiagvals{i}" for i in range(1, 5)} | {"rdiagvals1"} \
+        | {"stateregweight", "controlregweight"}
+    assert set(cs.keys()) == expect
+    cfg = dict(cs.sample_configuration())
+    tt = get("objective", "quad+gaussreg").build(cfg, system)
+    p = tt.params(benchmarks.get("cartpole").task, (np.zeros(4), np.eye(4), np.zeros(1), np.eye(1)))
+    np.testing.assert_allclose(p["quad"]["Q"][2], cfg["qdiagvals3"])
+    assert float(p["gaussreg"]["wx"]) == pytest.approx(cfg["stateregweight"])
+    # same static structure for any configuration -> the same Cost object (jit caches hit)
+    tt2 = get("objective", "quad+gaussreg").build(dict(cs.sample_configuration()), system)
+    assert tt2.cost is tt.cost
+    with pytest.raises(JmpcError):
+        tt.params(benchmarks.get("cartpole").task, None)
+
+
+def test_user_defined_objective_registers():
+    import ConfigSpace as CS
+
+    energy = costs.Cost(lambda p, x, u, t: p["w"] * jnp.sum(u * u), lambda p, x: 0.0 * jnp.sum(x),
+                        costs.CostTraits(True, True))
+    space = lambda system: CS.ConfigurationSpace({"w": (0.1, 10.0)})
+    costs.register_objective("test-energy", energy, lambda c, task, s: {"w": jnp.asarray(c["w"])}, space)
+    comp = get("objective", "test-energy")
+    tt = comp.build({"w": 2.0}, None)
+    assert tt.cost.stage(tt.params(None), jnp.zeros(2), jnp.array([3.0]), 0) == 18.0
