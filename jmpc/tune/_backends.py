@@ -145,6 +145,7 @@ class ProcessBackend:
                     for p, r in zip(pos, res):
                         on_result(j, p, TrialResult(*r))
                     continue
+                w.proc.join(1)
                 code = w.proc.exitcode
                 w.kill()
                 self.workers[idx] = self._start()

@@ -42,6 +42,8 @@ class TuneResult(NamedTuple):
       iterations: number of trials in the history.
       seconds: wall time of this call.
       history: list of trial records (dicts).
+      initial: configurations (flat dicts) evaluated first, e.g. hand-tuned ones; when given they
+        replace SMAC's Sobol initial design.
       out: output directory (or None).
     """
 
@@ -102,6 +104,8 @@ class AutoMPC:
       workers: worker processes (process/dask); scheduler: Dask scheduler address to join.
       trial_timeout: seconds per configuration (process/dask backends).
       imports: modules workers import first (to register user components).
+      initial: configurations (flat dicts) evaluated first, e.g. hand-tuned ones; when given they
+        replace SMAC's Sobol initial design.
       out: output directory (history, incumbent, controller, plots); None keeps nothing.
       progress: show a tqdm bar.
     Example::
@@ -119,7 +123,7 @@ class AutoMPC:
                  kstep: int = 1, sysid_iters: int | None = None, seed: int = 0, batch: int = 1,
                  backend: str = "process", workers: int = 1, scheduler: str | None = None,
                  trial_timeout: float | None = None, imports: Sequence[str] = (), sys_path: Sequence[str] = (),
-                 out: str | None = None, progress: bool = False):
+                 initial: Sequence[dict] = (), out: str | None = None, progress: bool = False):
         if mode not in ("end-to-end", "sysid", "decoupled"):
             raise JmpcError(f"unknown mode {mode!r} (end-to-end, sysid, decoupled)")
         tasks = [tasks] if isinstance(tasks, Task) else list(tasks)
@@ -154,7 +158,7 @@ class AutoMPC:
         self.sysid_iters = sysid_iters
         self.batch, self.backend, self.workers, self.scheduler = int(batch), backend, int(workers), scheduler
         self.trial_timeout, self.imports, self.sys_path = trial_timeout, tuple(imports), tuple(sys_path)
-        self.out, self.progress = out, progress
+        self.out, self.progress, self.initial = out, progress, [dict(c) for c in initial]
         self._log = logging.getLogger("jmpc.tune")
 
     # ------------------------------------------------------------------------------------------
@@ -265,8 +269,14 @@ class AutoMPC:
         smac_dir = os.path.join(self.out or os.path.join(os.getcwd(), ".jmpc_smac"), "smac", phase)
         scenario = Scenario(cs, deterministic=True, n_trials=n_trials + 1, seed=self.seed,
                             crash_cost=self.crash_cost, output_directory=smac_dir)
+        try:
+            extra = [Configuration(cs, values={k: v for k, v in c.items() if k in cs}) for c in self.initial]
+        except Exception as e:  # noqa: BLE001 - ConfigSpace's own error names the value
+            raise JmpcError(f"initial configuration is not in the space: {e}") from None
         smac = HPO(scenario, target_function=lambda config, seed=0: 0.0, overwrite=True, logging_level=40,
-                   intensifier=HPO.get_intensifier(scenario, max_config_calls=1))
+                   intensifier=HPO.get_intensifier(scenario, max_config_calls=1),
+                   initial_design=(HPO.get_initial_design(scenario, n_configs=0, additional_configs=extra)
+                                   if extra else HPO.get_initial_design(scenario)))
         hist_path = os.path.join(self.out, HISTORY) if self.out else None
         recorded = {r["index"]: r for r in (_read_history(hist_path) if hist_path else []) if r.get("phase") == phase}
         history: list = []

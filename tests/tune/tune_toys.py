@@ -120,7 +120,7 @@ def _build_obj(config, system):
     if fault == "segv":
         ctypes.string_at(0)
     if fault == "sleep":
-        time.sleep(60)
+        time.sleep(600)
     if fault == "nan":
         q = q * np.nan
 
@@ -169,7 +169,7 @@ def greedy(candidates: int) -> Solver:
         xn = jax.vmap(hold)(us)
         c = jax.vmap(lambda x, u: problem.cost.stage(params.cost, x, u, 0))(xn, us)
         i = jnp.argmin(c)
-        U = us[i][None]
+        U = (us[i] + 0.0 * c[i])[None]   # a NaN cost propagates into the plan
         return U, state._replace(U=U), {"cost": c[i], "converged": jnp.array(True), "iterations": jnp.array(1),
                                         "result": jnp.array(0)}
 
