@@ -88,13 +88,14 @@ def test_batched_closed_loop_shapes_and_equality():
     assert ro.xs.shape == (M, K, S, T + 1, 4) and ro.us.shape == (M, K, S, T, 1)
     assert ro.info["k"].shape == (M, K, S, T)
     mkeys = jax.random.split(key, M)
+    single = jax.jit(closed_loop, static_argnums=(0, 2, 5))
     for i in range(M):
         skeys = jax.random.split(mkeys[i], S)
         for k in range(K):
             for s in range(S):
                 pp = jax.tree_util.tree_map(lambda a: a[i], members)
                 cparams = jax.tree_util.tree_map(lambda a: a[k], tasks)
-                one = closed_loop(cp.step, pp, ctrl, cparams, x0s[s], T, skeys[s])
+                one = single(cp.step, pp, ctrl, cparams, x0s[s], T, skeys[s])
                 np.testing.assert_allclose(ro.xs[i, k, s], one.xs, rtol=1e-10, atol=1e-12)
                 np.testing.assert_allclose(ro.us[i, k, s], one.us, rtol=1e-10, atol=1e-12)
     assert not np.allclose(ro.xs[0, 0], ro.xs[2, 0])  # members differ
