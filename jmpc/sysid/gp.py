@@ -4,7 +4,8 @@ One independent GP per state dimension d predicts x_{t+1,d} - x_{t,d} from the n
 v = [x_t, u_t]; each has its own ARD RBF kernel k(a, b) = s^2 exp(-|(a - b)/l|^2 / 2), noise
 and whitened variational posterior q(v_d) = N(mu_d, L_d L_d^T); the M inducing inputs Z are
 shared by all outputs and learned. The ELBO (Hensman et al. 2013, whitened) is maximised with
-Adam for a fixed number of minibatch ``steps``. ``step`` uses the posterior mean
+Adam for a fixed number of minibatch ``steps``; the posterior mean is then set to the ELBO
+optimum for the learned kernel and Z (closed form, all data). ``step`` uses the posterior mean
 k(v, Z) alpha_d, alpha_d = Kzz^{-T/2} mu_d (differentiable, a kernel row and a dot product).
 """
 from __future__ import annotations
@@ -105,17 +106,36 @@ def _build(inducingcount: int, steps: int, batch_size: int, learnrate: float):
 
         (th, _), _ = jax.lax.scan(body, (theta, opt.init(theta)), jax.random.split(kb, steps))
 
-        def alpha(ll, sf, mu):
+        # final q(v) mean: the ELBO optimum for the learned hyperparameters and Z (Gaussian
+        # likelihood), mu* = (I + A A^T / s2)^{-1} A y / s2 with A = Lz^{-1} Kzn over all data,
+        # accumulated in chunks by a scan
+        chunk = min(4096, Ntot)
+        nchunks = -(-Ntot // chunk)
+        pad = nchunks * chunk - Ntot
+        Vp = jnp.concatenate([Vn, jnp.zeros((pad, dv), dtype)]).reshape(nchunks, chunk, dv)
+        Dp = jnp.concatenate([Dn, jnp.zeros((pad, n), dtype)]).reshape(nchunks, chunk, n)
+        wp = jnp.concatenate([w, jnp.zeros((pad,), dtype)]).reshape(nchunks, chunk)
+
+        def alpha(ll, sf, sn, d):
             Lz = jnp.linalg.cholesky(_kernel(th["Z"], th["Z"], ll, sf) + 1e-5 * eye)
+
+            def acc(carry, c):
+                G, r = carry
+                A = jax.scipy.linalg.solve_triangular(Lz, _kernel(th["Z"], c[0], ll, sf), lower=True) * c[2]
+                return (G + A @ A.T, r + A @ c[1][:, d]), None
+
+            (G, r), _ = jax.lax.scan(acc, (jnp.zeros((M, M), dtype), jnp.zeros((M,), dtype)), (Vp, Dp, wp))
+            s2 = jnp.exp(2 * sn)
+            mu = jnp.linalg.solve(eye + G / s2, r / s2)
             return jax.scipy.linalg.solve_triangular(Lz.T, mu, lower=False)
 
-        al = jax.vmap(alpha)(th["log_ls"], th["log_sf"], th["mu"])
+        al = jax.vmap(alpha)(th["log_ls"], th["log_sf"], th["log_sn"], jnp.arange(n))
         return GPParams(th["Z"], th["log_ls"], th["log_sf"], al, vm, vs, dm, ds)
 
     return step, train
 
 
-def gp(inducingcount: int = 64, steps: int = 1000, batch_size: int = 256, learnrate: float = 1e-2) -> Model:
+def gp(inducingcount: int = 64, steps: int = 1000, batch_size: int = 256, learnrate: float = 3e-2) -> Model:
     """SVGP model with ``inducingcount`` learned inducing points (thesis 4.2.1, Table 4.1).
 
     Args:

@@ -1,0 +1,65 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jmpc.sysid import linearize, mlp, one_step_rmse, rollout_rmse
+from jmpc.sysid.mlp import config_space
+
+
+def _baseline_rmse(ds):
+    """Trivial predictor x_{t+1} = x_t (1-step RMSE)."""
+    X, _, Xn = ds.transitions()
+    return float(np.sqrt(np.mean((Xn - X) ** 2)))
+
+
+def test_beats_trivial_predictor(pendulum_data):
+    _, ds = pendulum_data
+    train, test = ds.take(np.arange(30)), ds.take(np.arange(30, 40))
+    m = mlp(numhiddenlayers=2, hiddensize1=64, hiddensize2=64, learnrate=1e-2, epochs=10, batch_size=64)
+    p = m.fit(train, jax.random.key(0))
+    r = float(one_step_rmse(m, p, test))
+    assert r < 0.3 * _baseline_rmse(test), r  # ~0.06 vs 0.30 measured
+
+
+def test_vmapped_fit_is_an_ensemble_and_dtype(pendulum_data):
+    _, ds = pendulum_data
+    small = ds.take(np.arange(6))
+    m = mlp(numhiddenlayers=1, hiddensize1=16, epochs=2, batch_size=64)
+    ps = jax.vmap(m.fit, (None, 0))(small, jax.random.split(jax.random.key(0), 3))
+    assert ps.layers[0][0].shape == (3, 3, 16)
+    # members differ (different keys) and each equals the single fit with its key
+    p1 = m.fit(small, jax.random.split(jax.random.key(0), 3)[1])
+    np.testing.assert_allclose(np.asarray(ps.layers[1][0][1]), np.asarray(p1.layers[1][0]), rtol=1e-6, atol=1e-8)
+    assert not np.allclose(ps.layers[0][0][0], ps.layers[0][0][1])
+    p32 = jax.tree.map(lambda a: a.astype(jnp.float32), p1)
+    out = jax.vmap(m.step, (None, 0, 0))(p32, jnp.ones((4, 2), jnp.float32), jnp.ones((4, 1), jnp.float32))
+    assert out.dtype == jnp.float32 and out.shape == (4, 2)
+    A, B = linearize(m, p1, jnp.zeros(2), jnp.zeros(1))
+    assert A.shape == (2, 2) and B.shape == (2, 1) and np.all(np.isfinite(A))
+
+
+def test_no_recompile_when_learnrate_changes(pendulum_data):
+    _, ds = pendulum_data
+    small = ds.take(np.arange(4))
+    a = mlp(numhiddenlayers=1, hiddensize1=16, learnrate=1e-3, epochs=1)
+    b = mlp(numhiddenlayers=1, hiddensize1=16, learnrate=1e-2, epochs=1)
+    assert a.step is b.step
+    from jmpc.sysid.mlp import _build
+    train = _build((16,), "tanh", 1, 256)[1]
+    a.fit(small, jax.random.key(0))
+    n0 = train._cache_size()
+    b.fit(small, jax.random.key(1))
+    assert train._cache_size() == n0
+
+
+def test_config_space_conditionals():
+    cs = config_space()
+    assert set(cs) == {"numhiddenlayers", "hiddensize1", "hiddensize2", "hiddensize3", "hiddensize4",
+                       "learnrate", "activation"}
+    assert set(cs["activation"].choices) == {"relu", "selu", "tanh", "sigmoid"}
+    assert cs["learnrate"].log
+    conds = {c.child.name: (c.parent.name, c.value) for c in cs.conditions}
+    assert conds == {"hiddensize2": ("numhiddenlayers", 1), "hiddensize3": ("numhiddenlayers", 2),
+                     "hiddensize4": ("numhiddenlayers", 3)}
+    cfg = cs.sample_configuration()
+    assert ("hiddensize4" in dict(cfg)) == (cfg["numhiddenlayers"] == 4)
