@@ -39,6 +39,16 @@ class ILQRState(NamedTuple):
     mu: Array   # () Levenberg-Marquardt regularisation, adapted across iterations and MPC steps
 
 
+def _mm_elementwise(a, b):
+    """a (p, q) @ b (q, r) as one fusible broadcast-multiply-sum."""
+    return jnp.sum(a[:, :, None] * b[None, :, :], axis=1)
+
+
+def _mv_elementwise(a, v):
+    """a (p, q) @ v (q,) as one fusible broadcast-multiply-sum."""
+    return jnp.sum(a * v[None, :], axis=1)
+
+
 def _solve_box(Quu, Qu, Qux, u, lo, hi):
     """One projected-Newton step of the box QP; returns (k (m,), K (m, nz))."""
     m = Qu.shape[0]
@@ -62,7 +72,8 @@ def _solve_box(Quu, Qu, Qux, u, lo, hi):
 
 
 def ilqr(horizon: int = 20, maxiter: int = 3, linesearch: int = 4, tol: float = 1e-6,
-         mu_init: float = 1e-3, unroll: int | bool = True) -> Solver:
+         mu_init: float = 1e-3, unroll: int | bool = 1, elementwise_max: int = 16,
+         unroll_iterations: bool = False) -> Solver:
     """iLQR solver factory (see module docstring).
 
     Args:
@@ -71,7 +82,10 @@ def ilqr(horizon: int = 20, maxiter: int = 3, linesearch: int = 4, tol: float = 
       linesearch: number of step sizes tried in parallel, alpha = 2^-i (static).
       tol: relative cost decrease counted as converged (reported in info, does not stop early).
       mu_init: initial LM regularisation.
-      unroll: ``lax.scan`` unroll of the horizon scans (True: fully unrolled; fastest on CPU for H <= ~50).
+      elementwise_max: state sizes up to this use broadcast-multiply-sum products in the
+        backward/forward passes (XLA fuses them; tiny dots in a loop cost a kernel each); 0 = off.
+      unroll_iterations: unroll the (short) iteration loop too.
+      unroll: ``lax.scan`` unroll of the horizon scans (1 measured fastest on this CPU and compiles quickest).
     Returns:
       Solver("ilqr", init, solve, requirements).
     Example::
@@ -98,6 +112,9 @@ def ilqr(horizon: int = 20, maxiter: int = 3, linesearch: int = 4, tol: float = 
         U0 = clip_u(state.U.astype(dt), params)
         Z0, J0 = rollout_cost(fp, z0f, U0, unroll)
 
+        small = z0f.shape[0] <= elementwise_max if elementwise_max else False
+        mm = _mm_elementwise if small else jnp.matmul
+        mv = _mv_elementwise if small else jnp.matmul
         jac = jax.vmap(jax.jacfwd(fp.f, argnums=(0, 1)))
         grad_c = jax.vmap(jax.grad(fp.stage, argnums=(0, 1)))
         hess_c = jax.vmap(jax.hessian(fp.stage, argnums=(0, 1)))
@@ -112,17 +129,20 @@ def ilqr(horizon: int = 20, maxiter: int = 3, linesearch: int = 4, tol: float = 
             def backward(c, inp):
                 Vz, Vzz = c
                 A, B, lz, lu, lzz, lzu, luu, u = inp
-                VA, VB = Vzz @ A, Vzz @ B
-                Qz, Qu = lz + A.T @ Vz, lu + B.T @ Vz
-                Qzz = lzz + A.T @ VA
-                Quu = luu + B.T @ VB
-                Qux = lzu.T + B.T @ VA
-                d = jnp.diag(Quu)
+                At, Bt = A.T, B.T
+                VA, VB = mm(Vzz, A), mm(Vzz, B)
+                Qz, Qu = lz + mv(At, Vz), lu + mv(Bt, Vz)
+                Qzz = lzz + mm(At, VA)
+                Quu = luu + mm(Bt, VB)
+                Qux = lzu.T + mm(Bt, VA)
+                d = jnp.diagonal(Quu)
                 gersh = jnp.maximum(jnp.max(jnp.sum(jnp.abs(Quu), 1) - jnp.abs(d) - d), 0.0)
                 Qreg = Quu + (mu + gersh) * jnp.eye(Quu.shape[0], dtype=dt)
                 k, K = _solve_box(Qreg, Qu, Qux, u, lo, hi)
-                Vz = Qz + K.T @ (Quu @ k) + K.T @ Qu + Qux.T @ k
-                Vzz = Qzz + K.T @ Quu @ K + K.T @ Qux + Qux.T @ K
+                Kt = K.T
+                Vz = Qz + mv(Kt, mv(Quu, k) + Qu) + mv(Qux.T, k)
+                KQ = mm(Kt, Qux)
+                Vzz = Qzz + mm(Kt, mm(Quu, K)) + KQ + KQ.T
                 return (Vz, 0.5 * (Vzz + Vzz.T)), (k, K)
 
             _, (k, K) = jax.lax.scan(backward, (Vz, Vzz), (A, B, lz, lu, lzz, lzu, luu, U),
@@ -131,7 +151,7 @@ def ilqr(horizon: int = 20, maxiter: int = 3, linesearch: int = 4, tol: float = 
             def forward(alpha):
                 def body(z, inp):
                     t, u, zr, k, K = inp
-                    un = jnp.clip(u + alpha * k + K @ (z - zr), lo, hi)
+                    un = jnp.clip(u + alpha * k + mv(K, z - zr), lo, hi)
                     zn = fp.f(z, un)
                     return zn, (zn, un, fp.stage(z, un, t))
 
@@ -151,7 +171,8 @@ def ilqr(horizon: int = 20, maxiter: int = 3, linesearch: int = 4, tol: float = 
             return (U, Z, J, mu, done | conv | ~accept & (mu >= 1e8)), None
 
         carry0 = (U0, Z0, J0, state.mu.astype(dt), jnp.zeros((), bool))
-        (U, Z, J, mu, done), _ = jax.lax.scan(iteration, carry0, None, length=maxiter)
+        (U, Z, J, mu, done), _ = jax.lax.scan(iteration, carry0, None, length=maxiter,
+                                                  unroll=maxiter if unroll_iterations else 1)
         finite = jnp.isfinite(J)
         result = jnp.where(~finite, RESULT.NONFINITE, jnp.where(done, RESULT.SUCCESS, RESULT.MAX_ITERATIONS))
         info = {"cost": J, "converged": done & finite, "iterations": jnp.asarray(maxiter, jnp.int32),
