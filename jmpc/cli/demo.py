@@ -18,7 +18,10 @@ def run(args):
 
     from jmpc import benchmarks
     from jmpc.errors import JmpcError
+    from jmpc.cli.tune import fixed_hash_seed
     from jmpc.tune import AutoMPC
+
+    fixed_hash_seed()
 
     if os.path.exists(os.path.join(args.out, "history.jsonl")):
         raise JmpcError(f"{args.out} already holds a run; remove it or pass --out")

@@ -57,10 +57,26 @@ def _meta_path(out):
     return os.path.join(out, "run.json")
 
 
+def fixed_hash_seed(argv=None) -> None:
+    """Re-run this command with ``PYTHONHASHSEED=0`` unless it is set.
+
+    SMAC 2.4's model-based asks depend on Python's string-hash seed (measured: the first
+    model-based ask differs between PYTHONHASHSEED=0 and 1), so the same ``--seed`` gives the
+    same run, and ``--resume`` replays the same asks, only with a fixed hash seed.
+    """
+    import sys
+
+    if os.environ.get("PYTHONHASHSEED") is None:
+        env = dict(os.environ, PYTHONHASHSEED="0")
+        os.execve(sys.executable, [sys.executable, "-m", "jmpc", *(sys.argv[1:] if argv is None else argv)], env)
+
+
 def run(args):
     import importlib
 
     from jmpc.errors import JmpcError
+
+    fixed_hash_seed()
 
     if args.resume:
         path = _meta_path(args.out)

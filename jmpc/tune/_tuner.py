@@ -204,6 +204,9 @@ class AutoMPC:
           :class:`TuneResult`.
         """
         t_start = time.perf_counter()
+        if os.environ.get("PYTHONHASHSEED") is None:
+            self._log.warning("PYTHONHASHSEED is not set: SMAC's model-based asks then differ between processes "
+                              "(the same seed reproduces only within one process; `jmpc tune` sets it)")
         if iters < 1:
             raise JmpcError(f"--iters must be positive, got {iters}")
         if self.out:

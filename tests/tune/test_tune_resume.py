@@ -1,0 +1,68 @@
+"""Kill-and-resume: a CLI tuning run killed with SIGKILL mid-run and restarted with --resume ends
+with exactly N unique trials, none repeated, and the same trials an uninterrupted run makes."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+
+import tune_toys as T
+from jmpc.data import save_npz
+from jmpc.tasks import task_to_dict
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+N = 6
+
+
+def _cli(args, env):
+    return [sys.executable, "-m", "jmpc", "tune", *args], env
+
+
+def test_sigkill_then_resume(tmp_path):
+    ds = T.dataset(jax.random.key(0))
+    data, task = str(tmp_path / "d.npz"), str(tmp_path / "task.json")
+    save_npz(data, ds)
+    json.dump(task_to_dict(T.TASK), open(task, "w"))
+    out = str(tmp_path / "run")
+    env = dict(os.environ, PYTHONPATH=HERE + os.pathsep + os.environ.get("PYTHONPATH", ""), JAX_ENABLE_X64="1")
+    args = ["--data", data, "--task", task, "--import", "tune_toys", "--model", "toylin", "--objective", "toyquad",
+            "--optimizer", "toygreedy", "--surrogate", "toylin", "--inprocess", "--iters", str(N), "--seed", "3",
+            "--out", out, "--json"]
+    p = subprocess.Popen([sys.executable, "-m", "jmpc", "tune", *args], env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE)
+    hist = os.path.join(out, "history.jsonl")
+    t0 = time.time()
+    while time.time() - t0 < 120:
+        if os.path.exists(hist) and sum(1 for _ in open(hist)) >= 3:
+            break
+        if p.poll() is not None:
+            break
+        time.sleep(0.05)
+    assert p.poll() is None, "the run ended before it could be killed"
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    n_before = sum(1 for _ in open(hist))
+    assert 3 <= n_before < N
+    r = subprocess.run([sys.executable, "-m", "jmpc", "tune", "--out", out, "--resume", "--json"], env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    final = json.loads(r.stdout.strip().splitlines()[-1])
+    assert final["iterations"] == N and final["true_score"] is None
+    recs = [json.loads(l) for l in open(hist)]
+    assert sorted(x["index"] for x in recs) == list(range(N))          # N unique trials, none repeated
+    keys = {json.dumps(x["config"], sort_keys=True) for x in recs}
+    assert len(keys) == N
+    # the same trials as an uninterrupted run with the same seed
+    ref_out = str(tmp_path / "ref")
+    r2 = subprocess.run([sys.executable, "-m", "jmpc", "tune", *[ref_out if a == out else a for a in args]], env=env,
+                        capture_output=True, text=True, timeout=300)
+    assert r2.returncode == 0, r2.stderr[-2000:]
+    ref = sorted((json.loads(l) for l in open(os.path.join(ref_out, "history.jsonl"))), key=lambda x: x["index"])
+    got = sorted(recs, key=lambda x: x["index"])
+    assert [x["config"] for x in got] == [x["config"] for x in ref]
+    np.testing.assert_allclose([x["cost"] for x in got], [x["cost"] for x in ref], rtol=1e-9)
+    assert final["best_config"] == json.loads(r2.stdout.strip().splitlines()[-1])["best_config"]
