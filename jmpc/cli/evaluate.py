@@ -55,6 +55,11 @@ def run(args):
 
     if not os.path.isdir(args.dir):
         raise JmpcError(f"directory not found: {args.dir}")
+    if not os.path.exists(_controller_json(args.dir)):
+        raise JmpcError(f"no saved controller in {args.dir}")
+    import importlib
+    for mod in json.load(open(_controller_json(args.dir))).get("imports", []):
+        importlib.import_module(mod)   # user components (and benchmarks) the run registered
     bm = benchmarks.get(args.benchmark)
     how = args.aggregate
     if how is None:

@@ -209,6 +209,7 @@ class ProblemSpec(NamedTuple):
     fixed_model: tuple | None       # (name, config, params) for mode "control"
     imports: tuple = ()
     sys_path: tuple = ()
+    x64: bool = False               # the tuner's jax_enable_x64: workers compute in the same precision
 
 
 class TrialResult(NamedTuple):
@@ -236,6 +237,8 @@ class Evaluator:
         for p in spec.sys_path:
             if p not in sys.path:
                 sys.path.append(p)
+        if bool(jax.config.jax_enable_x64) != spec.x64:
+            jax.config.update("jax_enable_x64", spec.x64)
         for mod in spec.imports:
             importlib.import_module(mod)
         self.spec = spec

@@ -194,7 +194,7 @@ class AutoMPC:
         return ProblemSpec(self.system, tuple(task_to_dict(t) for t in self.tasks), d_i, d_h, sur, sur_params,
                            self.plant, mode, self.aggregate, self.crash_cost, self.plausible, self.tie_break,
                            self.seed, self.kstep, fixed_model, self.imports,
-                           tuple(self.sys_path) + tuple(p for p in sys.path if p))
+                           tuple(self.sys_path) + tuple(p for p in sys.path if p), bool(jax.config.jax_enable_x64))
 
     # ------------------------------------------------------------------------------------------
     def tune(self, iters: int, resume: bool = False) -> TuneResult:

@@ -201,3 +201,13 @@ def _build_linonly(config, system):
 
 
 register(Component("optimizer", "toylinonly", _greedy_space, _build_linonly, Requirements(linear_model=True)))
+
+
+def _benchmark():
+    from jmpc.benchmarks import Benchmark
+    return Benchmark("toy-di", SYSTEM, PLANT, TASK, (TASK,), lambda key, n, T: dataset(key, n, T))
+
+
+from jmpc import benchmarks as _benchmarks  # noqa: E402
+
+_benchmarks.register("toy-di", _benchmark)
