@@ -63,10 +63,11 @@ def fixed_hash_seed(argv=None) -> None:
     SMAC 2.4's model-based asks depend on Python's string-hash seed (measured: the first
     model-based ask differs between PYTHONHASHSEED=0 and 1), so the same ``--seed`` gives the
     same run, and ``--resume`` replays the same asks, only with a fixed hash seed.
+    ``JMPC_NO_REEXEC=1`` turns this off (for calling :func:`jmpc.cli.main` in-process).
     """
     import sys
 
-    if os.environ.get("PYTHONHASHSEED") is None:
+    if os.environ.get("PYTHONHASHSEED") is None and not os.environ.get("JMPC_NO_REEXEC"):
         env = dict(os.environ, PYTHONHASHSEED="0")
         os.execve(sys.executable, [sys.executable, "-m", "jmpc", *(sys.argv[1:] if argv is None else argv)], env)
 

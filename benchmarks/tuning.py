@@ -1,0 +1,74 @@
+"""End-to-end MLP-iLQR-quadratic tuning on cart-pole / pendulum swing-up (thesis ch. 5, BENCHMARKS.md).
+
+For each seed: generate the benchmark's random-control data, tune ``--iters`` trials with SMAC
+(surrogate: MLP at its defaults on the holdout half), and record the incumbent's surrogate and true
+score per iteration, wall time, and the compile time of the first trial. Writes
+``OUT/<benchmark>/seed<k>/`` (the tuner's outputs) and ``OUT/<benchmark>/summary.json``.
+
+    PYTHONHASHSEED=0 .venv/bin/python benchmarks/tuning.py --benchmark cartpole --seeds 0 1 2 3 4 --iters 100
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import jax
+import numpy as np
+
+from jmpc import benchmarks
+from jmpc.tune import AutoMPC
+from jmpc.tune._results import incumbent_curve
+
+TARGET = {"cartpole": 21.0, "pendulum": 31.0}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--benchmark", default="cartpole")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--iters", type=int, default=100)
+    ap.add_argument("--trajectories", type=int, default=500)
+    ap.add_argument("--hidden", type=int, default=64, help="MLP width (structure fixed: one compile)")
+    ap.add_argument("--horizon", type=int, default=20, help="iLQR horizon (fixed: one compile)")
+    ap.add_argument("--backend", default="inprocess")
+    ap.add_argument("--out", default="benchmarks/results/tuning")
+    args = ap.parse_args()
+
+    bm = benchmarks.get(args.benchmark)
+    fixed = {"mlp:numhiddenlayers": 2, "mlp:hiddensize1": args.hidden, "mlp:hiddensize2": args.hidden,
+             "mlp:activation": "tanh", "ilqr:horizon": args.horizon}
+    rows = []
+    for seed in args.seeds:
+        out = os.path.join(args.out, args.benchmark, f"seed{seed}")
+        resume = os.path.exists(os.path.join(out, "history.jsonl"))
+        data = bm.generate(jax.random.key(1000 + seed), args.trajectories, 200)
+        t0 = time.perf_counter()
+        res = AutoMPC(bm.system, bm.task, data, models=["mlp"], objectives=["quad"], optimizers=["ilqr"],
+                      fixed=fixed, plant=bm.plant, seed=seed, backend=args.backend, out=out,
+                      progress=True).tune(args.iters, resume=resume)
+        wall = time.perf_counter() - t0
+        curve = incumbent_curve(res.history)
+        first = res.history[0]["seconds"] if res.history else None
+        rest = [r["seconds"] for r in res.history[1:]]
+        row = {"seed": seed, "surrogate_score": res.surrogate_score, "true_score": res.true_score,
+               "iterations": res.iterations, "wall_s": wall, "first_trial_s": first,
+               "median_trial_s": float(np.median(rest)) if rest else None,
+               "failed": sum(r["status"] != "success" for r in res.history),
+               "curve_true": [None if np.isnan(v) else float(v) for v in curve["true_score"]],
+               "curve_surrogate": [None if np.isnan(v) else float(v) for v in curve["score"]]}
+        rows.append(row)
+        print(json.dumps({k: v for k, v in row.items() if not k.startswith("curve")}), flush=True)
+    trues = [r["true_score"] for r in rows if r["true_score"] is not None]
+    summary = {"benchmark": args.benchmark, "iters": args.iters, "trajectories": args.trajectories,
+               "fixed": fixed, "median_true_score": float(np.median(trues)) if trues else None,
+               "target": TARGET.get(args.benchmark), "runs": rows}
+    os.makedirs(os.path.join(args.out, args.benchmark), exist_ok=True)
+    with open(os.path.join(args.out, args.benchmark, "summary.json"), "w") as fh:
+        json.dump(summary, fh, indent=1)
+    print(json.dumps({k: summary[k] for k in ("benchmark", "iters", "median_true_score", "target")}))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,41 @@
+"""CLI input errors: one clear line, exit code 2, no traceback."""
+import json
+
+import pytest
+
+from jmpc.cli import main
+
+
+@pytest.fixture(autouse=True)
+def _no_reexec(monkeypatch):
+    monkeypatch.setenv("JMPC_NO_REEXEC", "1")
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["tune", "--benchmark", "nosuch", "--iters", "2"], "unknown benchmark"),
+    (["tune", "--data", "missing.npz", "--task", "missing.json", "--iters", "2"], "task file not found"),
+    (["tune", "--benchmark", "cartpole", "--model", "nosuch", "--iters", "2", "--trajectories", "4",
+      "--length", "5"], "unknown model"),
+    (["tune", "--benchmark", "cartpole", "--aggregate", "p200", "--iters", "2", "--trajectories", "4",
+      "--length", "5"], "unknown aggregate"),
+    (["tune", "--iters", "2"], "--benchmark"),
+    (["evaluate", "nosuchdir", "--benchmark", "cartpole"], "directory not found"),
+])
+def test_bad_input_is_one_line_exit_2(argv, needle, tmp_path, capsys):
+    rc = main(argv + ["--out", str(tmp_path / "o")] if argv[0] == "tune" else argv)
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert needle in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_bad_task_file(tmp_path, capsys):
+    bad = tmp_path / "t.json"
+    bad.write_text(json.dumps({"dt": 0.05}))
+    rc = main(["tune", "--data", str(tmp_path / "d.npz"), "--task", str(bad), "--iters", "2", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "missing keys" in err
+
+
+def test_resume_without_run(tmp_path, capsys):
+    assert main(["tune", "--out", str(tmp_path), "--resume"]) == 2
+    assert "nothing to resume" in capsys.readouterr().err
