@@ -77,6 +77,9 @@ def test_ensemble_evaluation_notebook(tmp_path, monkeypatch):
     np.testing.assert_array_equal(arr["J"], ref)
     ref_true = np.stack([_threshold_J(arr["xs_true"][:, k], goals[k]) for k in range(K)], axis=1)
     np.testing.assert_array_equal(arr["J_true"], ref_true)
+    # swing-up J of the single cart-pole task: max(|theta|, |omega|) > 0.2, cart position ignored
+    np.testing.assert_array_equal(arr["J_up"], _threshold_J(xs, np.zeros(4), dims=(0, 1)))
+    np.testing.assert_array_equal(arr["J_up_true"], _threshold_J(arr["xs_true"], np.zeros(4), dims=(0, 1)))
     # every closed loop starts at its own initial state, the first one the task's
     np.testing.assert_allclose(xs[:, :, :, 0], np.broadcast_to(arr["x0s"], (M, K, S, 4)), rtol=1e-6)
     np.testing.assert_allclose(arr["x0s"][0], [3.1, 0.0, 0.0, 0.0], rtol=1e-6)
