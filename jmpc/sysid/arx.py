@@ -89,7 +89,7 @@ def _build(history: int):
         us = jnp.concatenate([u[None].astype(z.us.dtype), z.us[:-1]], axis=0)
         return ARXState(xs, us, jax.lax.stop_gradient(jnp.minimum(z.count + 1, k)).astype(z.xs.dtype))
 
-    return fit, init, step, observe, update
+    return jax.jit(fit), init, step, observe, update
 
 
 def arx(history: int = 4) -> Model:

@@ -48,15 +48,31 @@ class Model(NamedTuple):
     traits: ModelTraits
 
 
+def _markov_init(params, x0):
+    return x0
+
+
+def _markov_observe(params, z):
+    return z
+
+
+def _markov_update(params, z, u, x_next):
+    return x_next
+
+
 def markov_model(name: str, fit, step, traits: ModelTraits = ModelTraits()) -> Model:
-    """Build a Markov :class:`Model` (z = x) from ``fit`` and ``step(params, x, u) -> x_next``."""
+    """Build a Markov :class:`Model` (z = x) from ``fit`` and ``step(params, x, u) -> x_next``.
+
+    ``init``/``observe``/``update`` are shared module-level functions, so two Markov models with
+    the same ``step`` object hit the same jit caches.
+    """
     return Model(
         name=name,
         fit=fit,
-        init=lambda params, x0: x0,
+        init=_markov_init,
         step=step,
-        observe=lambda params, z: z,
-        update=lambda params, z, u, x_next: x_next,
+        observe=_markov_observe,
+        update=_markov_update,
         traits=traits._replace(markov=True),
     )
 

@@ -54,7 +54,7 @@ def _build(polydegree: int, trigfreq: int):
     def update(params, z, u, x_next):
         return lift(x_next)
 
-    return fit, init, step, observe, update
+    return jax.jit(fit), init, step, observe, update
 
 
 def koopman(usepolybasis: bool = False, polydegree: int = 2, usetrigbasis: bool = False,

@@ -1,0 +1,109 @@
+"""Reproduce thesis Table 5.1: SysID 1 s open-loop RMSE on held-out trajectories, SMAC-tuned.
+
+For each benchmark (pendulum, cart-pole) and model (ARX, Koopman, SINDy, GP, MLP): generate
+random-control data, split 70/15/15 by trajectory, tune the model's hyperparameters with SMAC
+(``--iters`` trials) on validation 1 s RMSE, refit the best on train + validation and report the
+test 1 s RMSE (``jmpc.sysid.metrics``: all state dims, all 20 steps, disjoint 20-step windows of
+every test trajectory, model state filtered from the true data before each window).
+Writes ``docs/results/sysid.md``.
+
+Usage::
+
+    python benchmarks/sysid_table.py --quick          # minutes: 200 trajectories, 6 trials
+    python benchmarks/sysid_table.py --iters 100      # thesis protocol (hours on 2 CPU cores)
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+THESIS = {"pendulum": {"arx": 2.08, "koopman": 2.48, "sindy": 0.02, "gp": 1.52, "mlp": 0.21},
+          "cartpole": {"arx": 1.87, "koopman": 2.04, "sindy": 0.00, "gp": 3.76, "mlp": 0.17}}
+TARGETS = {"pendulum": {"sindy": 0.02, "mlp": 0.21}, "cartpole": {"sindy": 0.02, "mlp": 0.17}}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--iters", type=int, default=20, help="SMAC trials per model")
+    ap.add_argument("--quick", action="store_true", help="minutes-long run (fewer data, trials, epochs)")
+    ap.add_argument("--trajectories", type=int, default=None)
+    ap.add_argument("--benchmarks", default="pendulum,cartpole")
+    ap.add_argument("--models", default="arx,koopman,sindy,gp,mlp")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "docs", "results", "sysid.md"))
+    args = ap.parse_args(argv)
+
+    import jax
+
+    from jmpc import benchmarks, components
+    import importlib
+    gp_mod, mlp_mod = (importlib.import_module(f"jmpc.sysid.{m}") for m in ("gp", "mlp"))
+    from jmpc.sysid.tuning import tune_model
+
+    iters = 6 if args.quick and args.iters == 20 else args.iters
+    ntraj = args.trajectories or (200 if args.quick else 500)
+    epochs, gp_steps = (20, 600) if args.quick else (50, 1500)
+    override = {"mlp": components.get("model", "mlp")._replace(build=mlp_mod.builder(epochs=epochs, batch_size=256)),
+                "gp": components.get("model", "gp")._replace(build=gp_mod.builder(steps=gp_steps, batch_size=256))}
+    rows = []
+    t_all = time.perf_counter()
+    for bname in args.benchmarks.split(","):
+        bm = benchmarks.get(bname)
+        ds = bm.generate(jax.random.key(args.seed + 100), ntraj, 200)
+        for mname in args.models.split(","):
+            t0 = time.perf_counter()
+            res = tune_model(mname, ds, bm.system, iters=iters, seed=args.seed, component=override.get(mname))
+            dt = time.perf_counter() - t0
+            row = dict(benchmark=bname, model=mname, rmse_1s=res.test_rmse, rmse_1step=res.test_rmse_1step,
+                       val_rmse=res.val_rmse, trials=len(res.history), seconds=dt, config=res.config,
+                       thesis=THESIS[bname][mname])
+            rows.append(row)
+            print(json.dumps(row, default=str), flush=True)
+    total = time.perf_counter() - t_all
+    write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total)
+
+
+def write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total):
+    import jax
+    cmd = "python benchmarks/sysid_table.py " + " ".join(sys.argv[1:])
+    lines = ["# SysID: thesis Table 5.1 reproduced", "",
+             "RMSE of a 1 s (k = 20 steps at dt = 0.05 s) open-loop rollout on held-out test trajectories, in",
+             "state units: the square root of the mean squared error over all state dimensions, all 20",
+             "predicted steps and all windows, where the windows are the disjoint 20-step segments",
+             "(starts 0, 20, 40, ...) of every test trajectory and the model state at a window start is",
+             "filtered from the true data before it (Markov models: the true state; ARX: the true history",
+             "window; Koopman: the lifted true state). Each model was tuned by SMAC3 (HPO facade) on",
+             "validation 1 s RMSE with a 70/15/15 trajectory split; the best configuration was refitted on",
+             "train + validation and scored on test. Lower is better.", "",
+             f"Command: `{cmd}`  ", f"Machine: {platform.machine()}, {os.cpu_count()} CPU cores (shared), "
+             f"{platform.system()}, Python {platform.python_version()}, jax {jax.__version__} "
+             f"({jax.default_backend()}, float{'64' if jax.config.jax_enable_x64 else '32'}).  ",
+             f"Data: {ntraj} random-control trajectories x 200 steps per benchmark (BENCHMARKS.md generators), "
+             f"SMAC trials per model: {iters}; MLP {epochs} epochs (batch 256), GP {gp_steps} Adam steps "
+             f"(batch 256). Total wall time {total / 60:.1f} min.", "",
+             "| benchmark | model | jmpc 1 s RMSE | thesis | target | met | 1-step RMSE | trials | tune time (s) | best config |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        target = TARGETS.get(r["benchmark"], {}).get(r["model"], r["thesis"])
+        met = "yes" if r["rmse_1s"] <= target else "no"
+        cfg = ", ".join(f"{k}={_fmt(v)}" for k, v in sorted(r["config"].items()))
+        lines.append(f"| {r['benchmark']} | {r['model']} | {r['rmse_1s']:.4g} | {r['thesis']:.2f} | {target:.2f} | {met} "
+                     f"| {r['rmse_1step']:.3g} | {r['trials']} | {r['seconds']:.0f} | {cfg} |")
+    lines += ["", "Thesis figures: Table 5.1 (100 SMAC iterations each, AutoMPC with gPyTorch GP, PyTorch MLP,",
+              "pysindy SINDy). Targets: SINDy <= 0.02, MLP <= 0.21 (pendulum) / 0.17 (cart-pole), the others",
+              "at or below the thesis figure.", ""]
+    with open(args.out, "w") as fh:
+        fh.write("\n".join(lines))
+    print("wrote", args.out)
+
+
+def _fmt(v):
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+
+if __name__ == "__main__":
+    main()
