@@ -1,0 +1,68 @@
+"""SysID-only and decoupled tuning, the k-step RMSE against a NumPy loop, plausibility rejection,
+and multi-task scoring."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import tune_toys as T
+from jmpc.tasks import make_task
+from jmpc.tune import AutoMPC, Evaluator, kstep_rmse
+
+
+@pytest.fixture(scope="module")
+def data():
+    return T.dataset(jax.random.key(0), num=20, length=30)
+
+
+def test_kstep_rmse_matches_numpy_loop(data):
+    model = T._build_lin({"ridge": 1e-3}, T.SYSTEM)
+    W = np.asarray(T._fit_linear(1e-3)(data, None)["W"]) * 1.05       # a deliberately wrong model
+    p = {"W": jnp.asarray(W)}
+    k = 5
+    se, cnt = 0.0, 0
+    for i in range(data.num_trajectories):
+        for s in range(0, data.horizon - k + 1, k):
+            x = data.x[i, s]
+            for t in range(k):
+                x = np.concatenate([x, data.u[i, s + t], [1.0]]) @ W
+                se += np.sum((x - data.x[i, s + t + 1]) ** 2)
+                cnt += data.n
+    assert kstep_rmse(model, p, data, k) == pytest.approx(np.sqrt(se / cnt), rel=1e-10)
+
+
+def test_sysid_and_decoupled_modes(data):
+    kw = dict(models=["toylin"], objectives=["toyquad"], optimizers=["toygreedy"], surrogate=("toylin", None),
+              plant=T.PLANT, backend="inprocess", seed=0)
+    s = AutoMPC(T.SYSTEM, T.TASK, data, mode="sysid", kstep=3, **kw).tune(3)
+    assert {r["phase"] for r in s.history} == {"sysid"} and s.true_score is None
+    assert s.surrogate_score == min(r["score"] for r in s.history) and s.surrogate_score < 1e-3
+    d = AutoMPC(T.SYSTEM, T.TASK, data, mode="decoupled", sysid_iters=2, **kw).tune(4)
+    assert [r["phase"] for r in d.history] == ["sysid", "sysid", "control", "control"]
+    best_sysid = min(d.history[:2], key=lambda r: r["cost"])
+    for r in d.history[2:]:      # the SysID incumbent is fixed in phase 2
+        assert r["config"]["toylin:ridge"] == best_sysid["config"]["toylin:ridge"]
+    assert d.best_config["model"] == "toylin" and d.true_score is not None
+
+
+def test_plausibility_and_multitask(data):
+    goals = ([0.0, 0.0], [0.3, 0.0])
+    tasks = [make_task(T.SYSTEM, T.TASK.metric, [-1.0], [1.0], T.TASK.init_states, T.TASK.steps, g, name=f"g{i}")
+             for i, g in enumerate(goals)]
+    base = dict(models=["toylin"], objectives=["toyquad"], optimizers=["toygreedy"], plant=T.PLANT,
+                backend="inprocess", seed=0, aggregate="worst")
+    tu = AutoMPC(T.SYSTEM, tasks, data, **base)
+    sur = ("toylin", {"ridge": 1e-3})
+    params = jax.tree_util.tree_map(lambda a: np.asarray(a)[None], T._fit_linear(1e-3)(data, None))
+    cfg = {"model": "toylin", "objective": "toyquad", "optimizer": "toygreedy", "toylin:ridge": 1e-3,
+           "toyquad:q1": 10.0, "toyquad:q2": 1.0, "toyquad:r": 0.1, "toygreedy:candidates": 7,
+           "toygreedy:scale": 1.0}
+    (r,) = Evaluator(tu._spec("end-to-end", data, data, sur, params)).evaluate([cfg])
+    # per-task scores by hand: one task at a time, worst over tasks x initial states
+    singles = [Evaluator(AutoMPC(T.SYSTEM, [t], data, **base)._spec("end-to-end", data, data, sur, params))
+               .evaluate([cfg])[0].score for t in tasks]
+    assert r.status == "success" and r.score == max(singles)
+    lo = r.score + 1
+    spec = tu._spec("end-to-end", data, data, sur, params)._replace(plausible=(lo, lo + 10))
+    (bad,) = Evaluator(spec).evaluate([cfg])
+    assert bad.status == "implausible" and bad.cost == tu.crash_cost
