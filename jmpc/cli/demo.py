@@ -6,7 +6,7 @@ import os
 
 def add_parser(sub):
     p = sub.add_parser("demo", help="cart-pole end-to-end tuning demo (MLP + iLQR + quadratic cost)")
-    p.add_argument("--iters", type=int, default=12)
+    p.add_argument("--iters", type=int, default=30)
     p.add_argument("--trajectories", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="jmpc_demo")
@@ -30,7 +30,8 @@ def run(args):
     print(f"cart-pole swing-up: {args.trajectories} random-control trajectories, {args.iters} tuning trials "
           "(MLP model, iLQR optimizer, quadratic objective; surrogate: MLP on the holdout half)")
     tuner = AutoMPC(bm.system, bm.task, data, models=["mlp"], objectives=["quad"], optimizers=["ilqr"],
-                    fixed={"mlp:numhiddenlayers": 2, "mlp:hiddensize1": 64, "mlp:hiddensize2": 64},
+                    fixed={"mlp:numhiddenlayers": 2, "mlp:hiddensize1": 64, "mlp:hiddensize2": 64,
+                           "mlp:activation": "tanh", "ilqr:horizon": 20},   # one static structure: one compile
                     plant=bm.plant, seed=args.seed, backend="process", workers=1, out=args.out, progress=True)
     res = tuner.tune(args.iters)
     print(f"incumbent: surrogate score {res.surrogate_score}, true score {res.true_score} "
