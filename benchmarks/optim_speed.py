@@ -181,7 +181,9 @@ def markdown(rows, cmd, machine):
     out = ["## Optimizer speed", "",
            f"Command: `{cmd}`  ", f"Machine: {machine}  ",
            "Problem: cart-pole swing-up, true model, H = 20, float32, 200 steps; median of repeats, compile "
-           "time apart. Targets (issue 3): closed loop J <= 25 in <= 0.05 s; 40 closed loops <= 0.5 s.", "",
+           "time apart. Targets (issue 3): closed loop J <= 25 in <= 0.05 s; 40 closed loops <= 0.5 s. "
+           "trajax rows need a google/trajax checkout on PYTHONPATH at run time (not part of this repository). "
+           "Times on a shared machine are upper bounds (see the load average).", "",
            "| what | compile (s) | run (s) | J | note |", "|---|---|---|---|---|"]
     for r in rows:
         J = "" if r["J"] is None else f"{r['J']:g}"
@@ -215,8 +217,9 @@ def main(argv=None):
     rows = jmpc_rows(args.repeats, args.quick)
     if not args.no_trajax:
         rows += trajax_rows(args.repeats)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     machine = args.machine or f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__} " \
-                              f"({jax.default_backend()})"
+                              f"({jax.default_backend()}), load average {load:.1f} at the end"
     text = markdown(rows, "python benchmarks/optim_speed.py " + " ".join(argv if argv is not None else sys.argv[1:]),
                     machine)
     print(text)
