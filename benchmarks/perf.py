@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from jmpc import benchmarks  # noqa: E402
 from jmpc.control import mpc, mpc_params  # noqa: E402
@@ -252,8 +253,11 @@ def main(argv=None):
         if args.plot:
             plot_w2(res["w2"], args.plot, res["machine"])
     if "w1" in only:
-        from benchmarks.perf_w1 import run_w1
-        res.update(run_w1(quick=args.quick, matmul_flops=res["matmul_flops"]))
+        from perf_w1 import run_w1
+        res.update(run_w1(quick=args.quick, matmul_flops=res["matmul_flops"], compile_counter=COMPILES))
+        ph = res["w1_phases"]
+        print(f"W1: {res['w1_seconds']:.1f} s total, {res['w1_eval_seconds']:.1f} s without surrogate training; "
+              + ", ".join(f"{k} {v:.1f} s" for k, v in ph.items()), flush=True)
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     if args.out:
         with open(args.out, "w") as fh:

@@ -1,0 +1,127 @@
+"""W1, the Table 6.1 workload, with its wall time split into phases (used by benchmarks/perf.py).
+
+Cart-pole, MLP-iLQR-quadratic, a 200-trajectory dataset split 50/50 into D_I (SysID) and D_H
+(surrogate), a 40-member bootstrapped MLP surrogate ensemble (3x128 tanh, 50 epochs), and 2
+end-to-end SMAC iterations through the tuner's own evaluator (one vmapped, jitted closed-loop call
+per configuration over all 40 members). Phases: surrogate training, SMAC (ask/tell), SysID model
+training, XLA compilation, closed-loop evaluation.
+
+FLOPs of the MLP trainings are counted analytically: a dense layer of a x b costs 2ab per sample
+forward and 4ab backward (weight and input gradients), so 6 * sum(a*b) per sample per epoch.
+"""
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def mlp_train_flops(sizes, samples: int, epochs: int, members: int = 1) -> float:
+    macs = sum(a * b for a, b in zip(sizes[:-1], sizes[1:]))
+    return 6.0 * macs * samples * epochs * members
+
+
+def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_counter=None) -> dict:
+    from smac import HyperparameterOptimizationFacade as HPO, Scenario
+    from smac.runhistory import TrialValue
+
+    import jmpc.tune._evaluate as ev_mod
+    from jmpc import benchmarks
+    from jmpc.sysid import fit_ensemble, mlp
+    from jmpc.tasks import task_to_dict
+    from jmpc.tune import Evaluator, ProblemSpec, config_space
+
+    bm = benchmarks.get("cartpole")
+    members = 8 if quick else 40
+    sur_epochs = 10 if quick else 50
+    iters = 2
+    t_all = time.perf_counter()
+    data = bm.generate(jax.random.key(0), 200, 200)
+    data = data._replace(x=data.x.astype(np.float32), u=data.u.astype(np.float32))
+    d_i, d_h = data.split((0.5, 0.5), jax.random.key(1))
+    n_h = int(d_h.lengths.sum())
+    phases = {}
+
+    # 1. surrogate ensemble: one vmapped fit of all members
+    sur_cfg = {"numhiddenlayers": 3, "hiddensize1": 128, "hiddensize2": 128, "hiddensize3": 128,
+               "activation": "tanh", "learnrate": 1e-3}
+    sur = mlp(3, 128, 128, 128, activation="tanh", learnrate=1e-3, epochs=sur_epochs, batch_size=256)
+    t0 = time.perf_counter()
+    sur_params = fit_ensemble(sur, d_h, jax.random.key(2), members)
+    jax.block_until_ready(sur_params)
+    phases["surrogate_training"] = time.perf_counter() - t0
+    sur_flops = mlp_train_flops((5, 128, 128, 128, 4), n_h, sur_epochs, members)
+
+    # 2. the tuner's evaluator over the whole ensemble; SMAC outside jit
+    cs = config_space(bm.system, ["mlp"], ["quad"], ["ilqr"], seed=0)
+    spec = ProblemSpec(bm.system, (task_to_dict(bm.task),), d_i, d_h, ("mlp", sur_cfg),
+                       jax.tree_util.tree_map(np.asarray, sur_params), bm.plant, "end-to-end", "median",
+                       202.0, None, True, 0, 1, None)
+    evaluator = Evaluator(spec)
+    fit_times, fit_compile, fit_flops = [], [], []
+    orig_build = ev_mod.build_pipeline
+    csec = (lambda: compile_counter.seconds) if compile_counter else (lambda: 0.0)
+
+    def timed_build(config, system, train, key, fixed_model=None):
+        ts, cs0 = time.perf_counter(), csec()
+        pipe = orig_build(config, system, train, key, fixed_model)
+        jax.block_until_ready(pipe.model_params)
+        fit_compile.append(csec() - cs0)
+        fit_times.append(time.perf_counter() - ts - fit_compile[-1])
+        layers = pipe.model_params.layers
+        sizes = [layers[0][0].shape[0]] + [W.shape[1] for W, _ in layers]
+        fit_flops.append(mlp_train_flops(sizes, int(d_i.lengths.sum()), 30))
+        return pipe
+
+    ev_mod.build_pipeline = timed_build
+    smac_s, eval_s, compile_s, scores, trues = 0.0, [], [], [], []
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            scenario = Scenario(cs, deterministic=True, n_trials=iters + 1, seed=0, crash_cost=202.0,
+                                output_directory=tmp)
+            smac = HPO(scenario, target_function=lambda config, seed=0: 0.0, overwrite=True, logging_level=40)
+            smac_s += time.perf_counter() - t0
+            for _ in range(iters):
+                t0 = time.perf_counter()
+                info = smac.ask()
+                smac_s += time.perf_counter() - t0
+                c_before = csec()
+                t0 = time.perf_counter()
+                (res,) = evaluator.evaluate([dict(info.config)])
+                total = time.perf_counter() - t0
+                c = csec() - c_before          # fit + closed-loop compilations of this trial
+                compile_s.append(c)
+                eval_s.append(total - fit_times[-1] - c)
+                scores.append(res.score)
+                trues.append(res.true_score)
+                t0 = time.perf_counter()
+                smac.tell(info, TrialValue(cost=float(res.cost), time=float(res.seconds)))
+                smac_s += time.perf_counter() - t0
+    finally:
+        ev_mod.build_pipeline = orig_build
+    phases["smac"] = smac_s
+    phases["model_training"] = float(sum(fit_times))
+    phases["compile"] = float(sum(compile_s))        # includes the SysID fit's own compile
+    phases["compile_of_fit"] = float(sum(fit_compile))
+    phases["closed_loop_evaluation"] = float(sum(eval_s))
+    w1 = time.perf_counter() - t_all
+    out = {
+        "w1_seconds": w1,
+        "w1_eval_seconds": w1 - phases["surrogate_training"],
+        "w1_phases": phases,
+        "w1_members": members, "w1_surrogate_epochs": sur_epochs, "w1_iterations": iters,
+        "w1_holdout_transitions": n_h,
+        "w1_surrogate_training_flops": sur_flops,
+        "w1_model_training_flops": float(sum(fit_flops)),
+        "w1_scores": scores, "w1_true_scores": trues,
+    }
+    if matmul_flops:
+        floor = sur_flops / matmul_flops
+        out["w1_surrogate_floor_seconds"] = floor
+        out["w1_surrogate_ratio_to_floor"] = phases["surrogate_training"] / floor
+    return out
