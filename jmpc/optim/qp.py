@@ -6,10 +6,11 @@ quadratic cost, the horizon problem
     min_{z_{1:H}, u_{0:H-1}}  sum_{t<H} l_t(x_t, u_t) + l_H(x_H),   x_t = observe(z_t)
     s.t.  z_{t+1} = A z_t + B u_t + c,   u_min <= u_t <= u_max,   x_min <= x_t <= x_max
 
-is a convex QP. It is built in sparse (multiple-shooting) form, states and controls both
-decision variables, with every matrix from JAX autodiff of ``problem.dynamics``, ``observe`` and
-the cost at the warm-start plan (exact for affine/quadratic problems, at any point). The same
-builder (:func:`horizon_qp`) gives direct transcription its SQP subproblem.
+is a convex QP. QP-MPC solves it in condensed form (:func:`condensed_qp`: states eliminated,
+controls the only decision variables), with every matrix from JAX autodiff of the rollout and the
+cost at the warm-start plan (exact for affine/quadratic problems, at any point). The sparse form
+(:func:`horizon_qp`: states and controls both variables, dynamics as equality rows) gives direct
+transcription its SQP subproblem.
 
 Two backends (``backend=``): ``"jax"`` — jaxopt's BoxOSQP through :mod:`jmpc._jaxopt`
 (jittable, vmappable, implicitly differentiable; the default inside the controller), and
@@ -162,11 +163,61 @@ def horizon_qp(problem: Problem, params: ProblemParams, zf0: Array, Z: Array, U:
     return HorizonQP(P, q, G, l, h, defects)
 
 
+def condensed_qp(problem: Problem, params: ProblemParams, zf0: Array, U: Array, f, obs) -> HorizonQP:
+    """The QP in the control step dU alone (states eliminated through the rollout), at plan U (H, m).
+
+    ``P = d^2 L(rollout(U)) / dU^2``, ``q = dL/dU``, rows: control bounds (H*m) and observed-state
+    bounds (H*n) through ``dX/dU``; exact for affine models and quadratic costs.
+    """
+    H, m = U.shape
+    mp = params.model
+
+    def states(u_flat):
+        return rollout_states(f, mp, zf0, u_flat.reshape(H, m))
+
+    def total(u_flat):
+        return plan_cost(problem, params, zf0, states(u_flat), u_flat.reshape(H, m), obs)
+
+    def observed(u_flat):
+        return jax.vmap(obs, in_axes=(None, 0))(mp, states(u_flat)).reshape(-1)
+
+    u = U.reshape(-1)
+    P = jax.hessian(total)(u)
+    q = jax.grad(total)(u)
+    X = observed(u)
+    Jx = jax.jacfwd(observed)(u)
+    n = X.shape[0] // H
+    dt = U.dtype
+    G = jnp.concatenate([jnp.eye(H * m, dtype=dt), Jx])
+    u_lo = (jnp.broadcast_to(params.u_min, U.shape) - U).reshape(-1)
+    u_hi = (jnp.broadcast_to(params.u_max, U.shape) - U).reshape(-1)
+    x_lo = jnp.broadcast_to(params.x_min, (H, n)).reshape(-1) - X
+    x_hi = jnp.broadcast_to(params.x_max, (H, n)).reshape(-1) - X
+    l = jnp.concatenate([u_lo, x_lo]).astype(dt)
+    h = jnp.concatenate([u_hi, x_hi]).astype(dt)
+    return HorizonQP(0.5 * (P + P.T), q, G, l, h, jnp.zeros((H, zf0.shape[0]), dt))
+
+
 # ----------------------------------------------------------------------------------------------
 # Backends: (P, q, G, l, h, w0, y0) -> (w, y, iterations, status as RESULT)
 
+def _finite_rows(G, l, h):
+    """Rows unbounded on both sides become 0 in [-1, 1]; remaining ±inf bounds become ±1e6.
+
+    Infinite (or 1e20-sized) bounds make the KKT system of the implicit gradients singular or
+    ill-conditioned; step bounds beyond 1e6 are treated as inactive.
+    """
+    free = jnp.isinf(l) & jnp.isinf(h)
+    big = jnp.asarray(1e6, l.dtype)
+    G = jnp.where(free[:, None], 0.0, G)
+    l = jnp.where(free, -1.0, jnp.clip(l, -big, big))
+    h = jnp.where(free, 1.0, jnp.clip(h, -big, big))
+    return G, l, h
+
+
 def _solve_jax(qp: HorizonQP, w0, y0, maxiter, tol):
-    sol = _jaxopt.box_qp(qp.P, qp.q, qp.G, qp.l, qp.h, init=(w0, y0), maxiter=maxiter, tol=tol)
+    G, l, h = _finite_rows(qp.G, qp.l, qp.h)
+    sol = _jaxopt.box_qp(qp.P, qp.q, G, l, h, init=(w0, y0), maxiter=maxiter, tol=tol)
     result = jnp.where(sol.status == _jaxopt.SOLVED, RESULT.SUCCESS,
                        jnp.where(sol.status == _jaxopt.UNSOLVED, RESULT.MAX_ITERATIONS, RESULT.INFEASIBLE))
     dt = qp.q.dtype
@@ -194,7 +245,7 @@ def osqp_solve_numpy(P, q, G, l, h, w0=None, y0=None, maxiter=4000, tol=1e-3):
                  max_iter=int(maxiter), polishing=True)
     if w0 is not None:
         solver.warm_start(x=np.asarray(w0, np.float64), y=np.asarray(y0, np.float64))
-    res = solver.solve()
+    res = solver.solve(raise_error=False)
     st = res.info.status_val
     if st == osqp.SolverStatus.OSQP_SOLVED:
         code = RESULT.SUCCESS
@@ -330,17 +381,18 @@ def qp(horizon: int = 10, backend: str = "jax", maxiter: int = 4000, tol: float 
         nz = zf0.shape[0]
         Z, (y_dyn, y_u, y_x) = warm_plan(state, state.Z, (state.y_dyn, state.y_u, state.y_x))
         U = jnp.clip(state.U, params.u_min, params.u_max)
-        hqp = horizon_qp(problem, params, zf0, Z, U, f, obs)
-        y0 = jnp.concatenate([y_dyn.reshape(-1), y_u.reshape(-1), y_x.reshape(-1)])
+        hqp = condensed_qp(problem, params, zf0, U, f, obs)
+        y0 = jnp.concatenate([y_u.reshape(-1), y_x.reshape(-1)])
         w, y, iters, result = solve_horizon_qp(hqp, jnp.zeros_like(hqp.q), y0, backend, maxiter, tol)
-        dZ, dU = split_step(w, H, nz, m)
+        dU = w.reshape(H, m)
         U_new = jnp.clip(U + dU, params.u_min, params.u_max)
-        Z_new = Z + dZ
-        finite = jnp.all(jnp.isfinite(U_new)) & jnp.all(jnp.isfinite(Z_new))
+        finite = jnp.all(jnp.isfinite(U_new)) & jnp.all(jnp.isfinite(y))
         U_new = jnp.where(finite, U_new, U)
-        Z_new = jnp.where(finite, Z_new, Z)
+        Z_new = rollout_states(f, params.model, zf0, U_new)
         result = jnp.where(finite, result, RESULT.NONFINITE).astype(jnp.int32)
-        yd, yu, yx = split_duals(jnp.where(finite, y, y0), H, nz, m)
+        y = jnp.where(finite, y, y0)
+        yu, yx = y[: H * m].reshape(H, m), y[H * m:].reshape(H, -1)
+        yd = y_dyn
         X = jnp.concatenate([obs(params.model, zf0)[None], jax.vmap(obs, in_axes=(None, 0))(params.model, Z_new)])
         info = {"cost": plan_cost(problem, params, zf0, Z_new, U_new, obs),
                 "converged": result == RESULT.SUCCESS, "iterations": iters, "result": result, "X": X}

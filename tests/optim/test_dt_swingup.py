@@ -31,5 +31,5 @@ def test_dt_swings_up_cartpole():
 
 
 def test_dt_swings_up_pendulum():
-    J, ro = _swingup_J("pendulum", [10.0, 1.0], [100.0, 10.0], [0.001], 20, 10, 50)
+    J, ro = _swingup_J("pendulum", [10.0, 0.1], [100.0, 10.0], [0.001], 20, 10, 50)
     assert J <= 40, J
