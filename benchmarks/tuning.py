@@ -33,12 +33,18 @@ def main():
     ap.add_argument("--hidden", type=int, default=64, help="MLP width (structure fixed: one compile)")
     ap.add_argument("--horizon", type=int, default=20, help="iLQR horizon (fixed: one compile)")
     ap.add_argument("--backend", default="inprocess")
+    ap.add_argument("--surrogate-lr", type=float, default=None,
+                    help="surrogate MLP learning rate (default: the MLP component's default config)")
     ap.add_argument("--out", default="benchmarks/results/tuning")
     args = ap.parse_args()
 
     bm = benchmarks.get(args.benchmark)
     fixed = {"mlp:numhiddenlayers": 2, "mlp:hiddensize1": args.hidden, "mlp:hiddensize2": args.hidden,
              "mlp:activation": "tanh", "ilqr:horizon": args.horizon}
+    surrogate = ("mlp", None)
+    if args.surrogate_lr is not None:
+        surrogate = ("mlp", {"numhiddenlayers": 2, "hiddensize1": 128, "hiddensize2": 128, "activation": "tanh",
+                             "learnrate": args.surrogate_lr})
     rows = []
     for seed in args.seeds:
         out = os.path.join(args.out, args.benchmark, f"seed{seed}")
@@ -46,7 +52,7 @@ def main():
         data = bm.generate(jax.random.key(1000 + seed), args.trajectories, 200)
         t0 = time.perf_counter()
         res = AutoMPC(bm.system, bm.task, data, models=["mlp"], objectives=["quad"], optimizers=["ilqr"],
-                      fixed=fixed, plant=bm.plant, seed=seed, backend=args.backend, out=out,
+                      fixed=fixed, surrogate=surrogate, plant=bm.plant, seed=seed, backend=args.backend, out=out,
                       progress=True).tune(args.iters, resume=resume)
         wall = time.perf_counter() - t0
         curve = incumbent_curve(res.history)
@@ -62,7 +68,7 @@ def main():
         print(json.dumps({k: v for k, v in row.items() if not k.startswith("curve")}), flush=True)
     trues = [r["true_score"] for r in rows if r["true_score"] is not None]
     summary = {"benchmark": args.benchmark, "iters": args.iters, "trajectories": args.trajectories,
-               "fixed": fixed, "median_true_score": float(np.median(trues)) if trues else None,
+               "fixed": fixed, "surrogate": surrogate, "median_true_score": float(np.median(trues)) if trues else None,
                "target": TARGET.get(args.benchmark), "runs": rows}
     os.makedirs(os.path.join(args.out, args.benchmark), exist_ok=True)
     with open(os.path.join(args.out, args.benchmark, "summary.json"), "w") as fh:
