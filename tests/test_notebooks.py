@@ -85,4 +85,4 @@ def test_ensemble_evaluation_notebook(tmp_path, monkeypatch):
     np.testing.assert_allclose(arr["x0s"][0], [3.1, 0.0, 0.0, 0.0], rtol=1e-6)
     # members differ (bootstrap resamples + keys), so the spread is not degenerate
     assert not np.allclose(xs[0], xs[1])
-    print(f"notebook ran in {seconds:.1f} s")
+    print(f"notebook ran in {seconds:.1f} s wall, kernel CPU {summary['kernel_cpu_s']} s")
