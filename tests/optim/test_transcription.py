@@ -1,0 +1,168 @@
+"""Direct transcription: closed-form LQ (NumPy Riccati), bounds, jit/vmap/grad, and swing-ups of the true plants."""
+import jax
+import jax.numpy as jnp
+import pytest
+
+import jmpc.benchmarks
+from jmpc.control import mpc, mpc_params
+from jmpc.costs import quad_transformer
+from jmpc.optim import transcription
+from jmpc.sim import closed_loop
+from jmpc.sysid.base import known
+
+
+def _swingup_J(name, Q, F, R, horizon, maxiter, qp_maxiter):
+    bm = jmpc.benchmarks.get(name)
+    tt = quad_transformer(Q, F, R)
+    ctrl = mpc(known(bm.plant.step, bm.plant.params), tt.cost, transcription(horizon, maxiter=maxiter, qp_maxiter=qp_maxiter))
+    params = mpc_params(bm.plant.params, tt.params(bm.task, None), bm.task)
+    x0 = jnp.asarray(bm.task.init_states[0])
+    run = jax.jit(lambda p: closed_loop(bm.plant.step, bm.plant.params, ctrl, p, x0, bm.task.steps, jax.random.key(0)))
+    ro = run(params)
+    assert jnp.all(jnp.isfinite(ro.xs))
+    assert jnp.all(ro.us >= bm.task.u_min - 1e-9) and jnp.all(ro.us <= bm.task.u_max + 1e-9)
+    return float(bm.task.score(ro.xs, ro.us)), ro
+
+
+def test_dt_swings_up_cartpole():
+    J, ro = _swingup_J("cartpole", [10.0, 1.0, 0.1, 0.1], [100.0, 10.0, 1.0, 1.0], [0.001], 20, 10, 50)
+    assert J <= 40, J
+    assert float(jnp.mean(ro.info["converged"])) > 0.8
+
+
+def test_dt_swings_up_pendulum():
+    J, ro = _swingup_J("pendulum", [10.0, 0.1], [100.0, 10.0], [0.001], 20, 10, 50)
+    assert J <= 40, J
+
+
+# ---------------------------------------------------------------------------------------------
+# Linear-quadratic: DT must reach the closed-form finite-horizon LQ solution (NumPy Riccati).
+
+import numpy as np
+
+from jmpc.costs import quadratic, quadratic_params
+from jmpc.optim.base import RESULT, Problem, ProblemParams
+
+A_LQ = np.array([[1.0, 0.1, 0.0], [0.0, 1.0, 0.1], [0.02, 0.0, 1.01]])
+B_LQ = np.array([[0.0, 0.0], [0.1, 0.0], [0.0, 0.1]])
+QD, RD, FD_ = np.array([1.0, 0.5, 0.2]), np.array([0.1, 0.3]), np.array([5.0, 2.0, 1.0])
+H_LQ = 10
+
+
+def riccati_plan(x0, Q, R, F, H):
+    """u_t = -K_t x_t for sum_t x'Qx + u'Ru + x_H'F x_H (backward Riccati recursion)."""
+    P, Ks = F, []
+    for _ in range(H):
+        K = np.linalg.solve(R + B_LQ.T @ P @ B_LQ, B_LQ.T @ P @ A_LQ)
+        P = Q + A_LQ.T @ P @ (A_LQ - B_LQ @ K)
+        Ks.append(K)
+    x, U = x0, []
+    for K in reversed(Ks):
+        u = -K @ x
+        U.append(u)
+        x = A_LQ @ x + B_LQ @ u
+    return np.array(U)
+
+
+def lq_setup(u_bound=1e3, dtype=jnp.float64):
+    cost = quadratic()
+    problem = Problem(lambda mp, z, u: mp["A"] @ z + mp["B"] @ u, lambda mp, z: z, cost, H_LQ)
+    a = lambda v: jnp.asarray(v, dtype)
+    mp = {"A": a(A_LQ), "B": a(B_LQ)}
+    pp = ProblemParams(mp, jax.tree_util.tree_map(a, quadratic_params(QD, FD_, RD, np.zeros(3))),
+                       a(-u_bound * np.ones(2)), a(u_bound * np.ones(2)), a(np.full(3, -np.inf)), a(np.full(3, np.inf)))
+    return problem, pp
+
+
+def dt_plan(solver, problem, pp, x0):
+    U, st, info = solver.solve(problem, pp, solver.init(problem, pp, x0, jax.random.key(0)), x0)
+    return U, info
+
+
+def test_dt_equals_finite_horizon_lq_riccati():
+    problem, pp = lq_setup()
+    x0 = jnp.array([1.0, -0.5, 0.3])
+    solver = transcription(H_LQ, maxiter=8, qp_maxiter=200, tol=1e-9)
+    U, info = jax.jit(lambda pp, x0: dt_plan(solver, problem, pp, x0))(pp, x0)
+    U_ref = riccati_plan(np.asarray(x0), np.diag(QD), np.diag(RD), np.diag(FD_), H_LQ)
+    np.testing.assert_allclose(U, U_ref, atol=1e-6)
+    assert int(info["result"]) == RESULT.SUCCESS and bool(info["converged"])
+    assert float(info["defect"]) < 1e-8
+
+
+def test_dt_bounds_hold_and_no_recompile_for_new_weights():
+    problem, pp = lq_setup(u_bound=0.3)
+    traces = []
+    solver = transcription(H_LQ, maxiter=6, qp_maxiter=100)
+
+    @jax.jit
+    def f(pp, x0):
+        traces.append(1)
+        return dt_plan(solver, problem, pp, x0)
+
+    x0 = jnp.array([2.0, -1.0, 0.5])
+    U1, i1 = f(pp, x0)
+    pp2 = pp._replace(cost={**pp.cost, "quad": {**pp.cost["quad"], "R": 30.0 * pp.cost["quad"]["R"]}})
+    U2, _ = f(pp2, x0)
+    assert len(traces) == 1 and not np.allclose(U1, U2)
+    assert np.all(np.abs(np.asarray(U1)) <= 0.3 + 1e-12) and np.any(np.isclose(np.abs(U1), 0.3))
+    U_free = riccati_plan(np.asarray(x0), np.diag(QD), np.diag(RD), np.diag(FD_), H_LQ)
+    assert np.max(np.abs(U_free)) > 0.3                        # bounds are active
+
+
+def test_dt_vmap_over_x0_and_model_params():
+    problem, pp = lq_setup()
+    solver = transcription(H_LQ, maxiter=4, qp_maxiter=100)
+    plan = lambda mp, x0: dt_plan(solver, problem, pp._replace(model=mp), x0)[0]
+    f = jax.jit(plan)
+    x0s = jnp.array([[1.0, 0.0, 0.0], [0.0, 1.0, -1.0], [0.5, 0.5, 0.5]])
+    np.testing.assert_allclose(jax.jit(jax.vmap(plan, in_axes=(None, 0)))(pp.model, x0s),
+                               np.stack([f(pp.model, x) for x in x0s]), atol=1e-10)
+    mps = jax.tree_util.tree_map(lambda a: jnp.stack([a, 0.97 * a]), pp.model)
+    out = jax.jit(jax.vmap(plan, in_axes=(0, None)))(mps, x0s[0])
+    for i in range(2):
+        np.testing.assert_allclose(out[i], f(jax.tree_util.tree_map(lambda a: a[i], mps), x0s[0]), atol=1e-10)
+
+
+@pytest.mark.slow
+def test_dt_gradient_wrt_cost_weight_matches_finite_differences_and_riccati():
+    """Gradients are unrolled through the fixed SQP and ADMM iterations."""
+    problem, pp = lq_setup()
+    x0 = jnp.array([1.0, -0.5, 0.3])
+    solver = transcription(H_LQ, maxiter=3, qp_maxiter=150, tol=1e-12)
+
+    @jax.jit
+    def u0(r):
+        c = {**pp.cost, "quad": {**pp.cost["quad"], "R": pp.cost["quad"]["R"].at[0].set(r)}}
+        return dt_plan(solver, problem, pp._replace(cost=c), x0)[0][0, 0]
+
+    r, e = 0.1, 1e-5
+    g = jax.grad(u0)(r)
+    fd = (u0(r + e) - u0(r - e)) / (2 * e)
+    ric = lambda rr: riccati_plan(np.asarray(x0), np.diag(QD), np.diag([rr, RD[1]]), np.diag(FD_), H_LQ)[0, 0]
+    fd_ric = (ric(r + e) - ric(r - e)) / (2 * e)
+    np.testing.assert_allclose(g, fd, rtol=1e-4)
+    np.testing.assert_allclose(g, fd_ric, rtol=1e-3)
+
+
+def test_dt_float32_no_nan_and_result_codes():
+    problem, pp = lq_setup(u_bound=1.0, dtype=jnp.float32)
+    solver = transcription(H_LQ, maxiter=1, qp_maxiter=20)
+    x0s = jax.random.uniform(jax.random.key(0), (8, 3), jnp.float32, -5.0, 5.0)
+    U, info = jax.jit(jax.vmap(lambda x: dt_plan(solver, problem, pp, x)))(x0s)
+    assert U.dtype == jnp.float32 and np.all(np.isfinite(U)) and np.all(np.isfinite(info["cost"]))
+    assert np.all(np.abs(U) <= 1.0 + 1e-6)
+    assert np.all(np.asarray(info["result"]) == RESULT.MAX_ITERATIONS)   # one iteration cannot certify
+
+
+def test_dt_registry_and_bad_arguments():
+    from jmpc import components
+    from jmpc.errors import JmpcError
+
+    comp = components.get("optimizer", "dt")
+    assert comp.meta.differentiable_model and comp.meta.twice_differentiable_cost
+    cs = comp.space(None)
+    solver, sp_ = comp.build(cs.get_default_configuration(), None)
+    assert solver.name == "dt" and "horizon" in list(cs.keys())
+    with pytest.raises(JmpcError):
+        transcription(0)
