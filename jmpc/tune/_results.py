@@ -80,7 +80,7 @@ def plot_trajectory(out: str, plant, task) -> str | None:
         meta = json.load(open(os.path.join(out, "controller", "controller.json")))
         sp = load_pytree(os.path.join(out, "surrogate.npz"))
         from jmpc.tune._evaluate import build_model
-        sur = build_model(*meta["surrogate"]) if "surrogate" in meta else None
+        sur = build_model(*meta["surrogate"], task.system) if meta.get("surrogate") else None
         if sur is None:
             return None
         step, pp, where = sur.step, jax.tree_util.tree_map(lambda a: jnp.asarray(a[0]), sp), "surrogate"

@@ -222,6 +222,7 @@ class AutoMPC:
             best = self._best(history)
         else:
             sur, sur_params = self._surrogate_params(d_h)
+            self._sur = sur
             if self.mode == "end-to-end":
                 spec = self._spec("end-to-end", d_i, d_h, sur, sur_params)
                 history = self._loop(self.space(), spec, iters, "end-to-end", offset=0)
@@ -371,7 +372,8 @@ class AutoMPC:
         model = build_model(mname, mcfg, self.system)
         mparams = model.fit(d_i, jax.random.fold_in(jax.random.key(self.seed), 1))
         d = save_controller(self.out, res.best_config, self.system, [task_to_dict(t) for t in self.tasks],
-                            mparams, self.seed, self.imports)
+                            mparams, self.seed, self.imports,
+                            {"surrogate": list(getattr(self, "_sur", None) or []) or None, "mode": self.mode})
         save_pytree(os.path.join(d, "stats.npz"), list(d_i.statistics()))
         _results.plot_curve(self.out, res.history, "surrogate score")
         try:
