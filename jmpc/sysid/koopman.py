@@ -80,12 +80,12 @@ def config_space(system=None):
     return _basis_space("koopman")
 
 
-def _basis_space(name, extra=()):
+def _basis_space(name, extra=(), trig_default="false"):
     from ConfigSpace import Categorical, ConfigurationSpace, EqualsCondition, Integer
     cs = ConfigurationSpace(name=name)
     up = Categorical("usepolybasis", ["false", "true"], default="false")
     pd = Integer("polydegree", (2, 8), default=3)
-    ut = Categorical("usetrigbasis", ["false", "true"], default="false")
+    ut = Categorical("usetrigbasis", ["false", "true"], default=trig_default)
     tf = Integer("trigfreq", (1, 8), default=1)
     cs.add([up, pd, ut, tf, *extra])
     cs.add([EqualsCondition(pd, up, "true"), EqualsCondition(tf, ut, "true")])

@@ -144,7 +144,9 @@ def config_space(system=None):
     from jmpc.sysid.koopman import _basis_space
     ti = Categorical("triginteraction", ["false", "true"], default="true")
     th = Float("threshold", (1e-6, 1e-1), default=1e-3, log=True)
-    cs = _basis_space("sindy", extra=(ti, th))
+    # default: Fourier(x) with interactions (the structure of swing-up mechanics); SMAC's
+    # initial design starts from the default configuration
+    cs = _basis_space("sindy", extra=(ti, th), trig_default="true")
     cs.add(EqualsCondition(cs["triginteraction"], cs["usetrigbasis"], "true"))
     return cs
 
