@@ -67,9 +67,9 @@ def main(argv=None):
     write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total)
 
 
-def write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total):
+def write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total, cmd=None, notes=()):
     import jax
-    cmd = "python benchmarks/sysid_table.py " + " ".join(sys.argv[1:])
+    cmd = cmd or "python benchmarks/sysid_table.py " + " ".join(sys.argv[1:])
     lines = ["# SysID: thesis Table 5.1 reproduced", "",
              "RMSE of a 1 s (k = 20 steps at dt = 0.05 s) open-loop rollout on held-out test trajectories, in",
              "state units: the square root of the mean squared error over all state dimensions, all 20",
@@ -95,7 +95,7 @@ def write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total):
                      f"| {r['rmse_1step']:.3g} | {r['trials']} | {r['seconds']:.0f} | {cfg} |")
     lines += ["", "Thesis figures: Table 5.1 (100 SMAC iterations each, AutoMPC with gPyTorch GP, PyTorch MLP,",
               "pysindy SINDy). Targets: SINDy <= 0.02, MLP <= 0.21 (pendulum) / 0.17 (cart-pole), the others",
-              "at or below the thesis figure.", ""]
+              "at or below the thesis figure.", "", *notes]
     with open(args.out, "w") as fh:
         fh.write("\n".join(lines))
     print("wrote", args.out)
