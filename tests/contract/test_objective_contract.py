@@ -20,14 +20,17 @@ def _plan(dt, scale=1.0, seed=0):
 @pytest.mark.parametrize("case", OBJECTIVES, ids=IDS)
 def test_scalar_finite_and_differentiable(case):
     p = case.params(N, M, jnp.float64)
+    value = jax.jit(lambda p, a, b: horizon_cost(case.cost, p, a, b))
+    grads = jax.jit(jax.grad(lambda p, a, b: horizon_cost(case.cost, p, a, b), argnums=(1, 2)))
+    hess = jax.jit(jax.hessian(lambda p, a, b: case.cost.stage(p, a, b, 0), argnums=1))
     for scale in (0.1, 1.0, 50.0):   # inside and far outside bounds / data region
         xs, us = _plan(jnp.float64, scale)
-        L = horizon_cost(case.cost, p, xs, us)
+        L = value(p, xs, us)
         assert L.shape == () and np.isfinite(L)
-        gx, gu = jax.grad(lambda a, b: horizon_cost(case.cost, p, a, b), argnums=(0, 1))(xs, us)
+        gx, gu = grads(p, xs, us)
         assert np.all(np.isfinite(gx)) and np.all(np.isfinite(gu))
         if case.cost.traits.twice_differentiable:
-            hx = jax.hessian(lambda a: case.cost.stage(p, a, us[0], 0))(xs[0])
+            hx = hess(p, xs[0], us[0])
             assert np.all(np.isfinite(hx)) and np.allclose(hx, hx.T)
 
 

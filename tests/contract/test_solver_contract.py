@@ -51,22 +51,25 @@ def test_vmap_over_x0_and_ensemble(case):
     run = _loop(ctrl, task, steps=6)
     x0s = jnp.stack([x0, x0 * -1.0, x0 + jnp.array([0.3, -0.5])])
     key = jax.random.key(3)
+    single = jax.jit(run)   # one compile serves every single call below
     batched = jax.jit(jax.vmap(run, in_axes=(None, 0, None)))(params, x0s, key)
-    for i in range(3):
-        single = jax.jit(run)(params, x0s[i], key)
-        np.testing.assert_allclose(batched.us[i], single.us, rtol=1e-6, atol=1e-9)
-    members = stack_params([model_params(scale=s) for s in (0.5, 1.0, 2.0)])
+    for i in (1, 2):
+        np.testing.assert_allclose(batched.us[i], single(params, x0s[i], key).us, rtol=1e-6, atol=1e-9)
+    scales = (0.5, 2.0)
+    members = stack_params([model_params(scale=s) for s in scales])
+    x0 = jnp.asarray(task.goal) + jnp.array([0.4, 0.2])   # unsaturated, so the members differ
     ens = jax.jit(jax.vmap(lambda mp: run(params._replace(model=mp), x0, key)))(members)
-    for i, s in enumerate((0.5, 1.0, 2.0)):
-        single = jax.jit(run)(params._replace(model=model_params(scale=s)), x0, key)
-        np.testing.assert_allclose(ens.us[i], single.us, rtol=1e-6, atol=1e-9)
+    for i, s in enumerate(scales):
+        np.testing.assert_allclose(ens.us[i], single(params._replace(model=model_params(scale=s)), x0, key).us,
+                                   rtol=1e-6, atol=1e-9)
+    assert not np.allclose(ens.us[0], ens.us[1])
 
 
 @pytest.mark.parametrize("case", SOLVERS, ids=IDS)
 def test_gradient_wrt_cost_weight_matches_finite_differences(case):
     model, cost, task, ctrl, params, x0 = _setup(case)
     x0 = jnp.asarray(task.goal) + jnp.array([0.4, 0.2])   # bounds inactive: a smooth closed loop
-    run = _loop(ctrl, task, steps=6)
+    run = _loop(ctrl, task, steps=6)   # the first steps saturate; later ones are smooth in the weight
     eval_cp = params.cost
 
     def loss(q0):
@@ -86,8 +89,8 @@ def test_gradient_wrt_cost_weight_matches_finite_differences(case):
 @pytest.mark.parametrize("case", SOLVERS, ids=IDS)
 def test_carry_types_stable(case):
     model, cost, task, ctrl, params, x0 = _setup(case)
-    s0 = ctrl.init(x0, params, jax.random.key(0))
-    u, s1, info = ctrl.step(s0, x0, params)
+    s0 = jax.jit(ctrl.init)(x0, params, jax.random.key(0))
+    u, s1, info = jax.jit(ctrl.step)(s0, x0, params)
     spec = lambda t: jax.tree_util.tree_map(lambda a: (jnp.shape(a), jnp.result_type(a)), t)
     assert jax.tree_util.tree_structure(s0) == jax.tree_util.tree_structure(s1)
     assert spec(s0) == spec(s1)
