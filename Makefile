@@ -14,7 +14,7 @@ demo: $(STAMP)
 	$(VENV)/bin/jmpc demo
 
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest -n 2 --dist loadfile
 
 bench: $(STAMP)
 	$(PY) benchmarks/perf.py --quick
