@@ -1,9 +1,13 @@
 """End-to-end MLP-iLQR-quadratic tuning on cart-pole / pendulum swing-up (thesis ch. 5, BENCHMARKS.md).
 
-For each seed: generate the benchmark's random-control data, tune ``--iters`` trials with SMAC
-(surrogate: MLP at its defaults on the holdout half), and record the incumbent's surrogate and true
+For each seed: generate the benchmark's random-control data (500 trajectories x 200 steps by
+default, BENCHMARKS.md), split 50/50 by trajectory into D_I (SysID) and D_H (surrogate), tune
+``--iters`` trials with SMAC (surrogate: the MLP component's default configuration trained on D_H,
+i.e. 2x128 tanh, learnrate 1e-2 with cosine decay, 30 epochs; ``--ensemble M`` bootstrap members
+aggregated by ``--aggregate``), and record the incumbent's surrogate and true
 score per iteration, wall time, and the compile time of the first trial. Writes
-``OUT/<benchmark>/seed<k>/`` (the tuner's outputs) and ``OUT/<benchmark>/summary.json``.
+``OUT/<benchmark>/seed<k>/`` (the tuner's outputs) and ``OUT/<benchmark>/summary.json`` (rows of
+earlier invocations for other seeds are kept, so seeds can be run one process at a time).
 
     PYTHONHASHSEED=0 .venv/bin/python benchmarks/tuning.py --benchmark cartpole --seeds 0 1 2 3 4 --iters 100
 """
@@ -35,6 +39,8 @@ def main():
     ap.add_argument("--backend", default="inprocess")
     ap.add_argument("--surrogate-lr", type=float, default=None,
                     help="surrogate MLP learning rate (default: the MLP component's default config)")
+    ap.add_argument("--ensemble", type=int, default=1, help="surrogate members (bootstrap of D_H)")
+    ap.add_argument("--aggregate", default="median", help="aggregate over members x tasks x x0")
     ap.add_argument("--out", default="benchmarks/results/tuning")
     args = ap.parse_args()
 
@@ -53,6 +59,7 @@ def main():
         t0 = time.perf_counter()
         res = AutoMPC(bm.system, bm.task, data, models=["mlp"], objectives=["quad"], optimizers=["ilqr"],
                       fixed=fixed, surrogate=surrogate, plant=bm.plant, seed=seed, backend=args.backend, out=out,
+                      ensemble=args.ensemble, aggregate=args.aggregate,
                       progress=True).tune(args.iters, resume=resume)
         wall = time.perf_counter() - t0
         curve = incumbent_curve(res.history)
@@ -66,12 +73,18 @@ def main():
                "curve_surrogate": [None if np.isnan(v) else float(v) for v in curve["score"]]}
         rows.append(row)
         print(json.dumps({k: v for k, v in row.items() if not k.startswith("curve")}), flush=True)
+    path = os.path.join(args.out, args.benchmark, "summary.json")
+    if os.path.exists(path):
+        with open(path) as fh:
+            old = json.load(fh).get("runs", [])
+        mine = {r["seed"] for r in rows}
+        rows = sorted([r for r in old if r["seed"] not in mine] + rows, key=lambda r: r["seed"])
     trues = [r["true_score"] for r in rows if r["true_score"] is not None]
     summary = {"benchmark": args.benchmark, "iters": args.iters, "trajectories": args.trajectories,
-               "fixed": fixed, "surrogate": surrogate, "median_true_score": float(np.median(trues)) if trues else None,
+               "fixed": fixed, "surrogate": surrogate, "ensemble": args.ensemble, "aggregate": args.aggregate, "median_true_score": float(np.median(trues)) if trues else None,
                "target": TARGET.get(args.benchmark), "runs": rows}
     os.makedirs(os.path.join(args.out, args.benchmark), exist_ok=True)
-    with open(os.path.join(args.out, args.benchmark, "summary.json"), "w") as fh:
+    with open(path, "w") as fh:
         json.dump(summary, fh, indent=1)
     print(json.dumps({k: summary[k] for k in ("benchmark", "iters", "median_true_score", "target")}))
 

@@ -2,7 +2,9 @@
 
 x_{t+1} = x_t + s_d * net(([x_t, u_t] - mu_v) / s_v) + mu_d, trained by Adam on the mean squared
 error of the normalised change for a fixed budget of ``epochs`` (shuffled minibatches of
-``batch_size``), as one ``lax.scan`` over epochs and minibatches, so ``jax.vmap(fit)`` over keys
+``batch_size``; with ``schedule="cosine"``, the tuning component's default, the step size decays from ``learnrate`` to ``learnrate/100`` along a
+cosine over the whole budget, so a large initial rate still converges), as one ``lax.scan`` over
+epochs and minibatches, so ``jax.vmap(fit)`` over keys
 trains an ensemble in one call. The network is a plain tuple of (W, b) arrays; ``step`` is a
 few matmuls.
 """
@@ -57,8 +59,13 @@ def _step(activation: str):
     return step
 
 
+def _build(hidden: tuple, activation: str, epochs: int, batch_size: int, schedule: str = "constant"):
+    """(step, jitted train) for one static structure, cached (positional/keyword calls share it)."""
+    return _build_cached(tuple(hidden), activation, int(epochs), int(batch_size), schedule)
+
+
 @functools.lru_cache(maxsize=None)
-def _build(hidden: tuple, activation: str, epochs: int, batch_size: int):
+def _build_cached(hidden: tuple, activation: str, epochs: int, batch_size: int, schedule: str):
     act = ACTIVATIONS[activation]
     step = _step(activation)
 
@@ -76,10 +83,15 @@ def _build(hidden: tuple, activation: str, epochs: int, batch_size: int):
         Vn, Dn = (V - vm) / vs, (Dl - dm) / ds
         k_init, k_shuffle = jax.random.split(key)
         layers = _init_layers(k_init, (V.shape[1], *hidden, X.shape[1]), dtype)
-        opt = optax.adam(learnrate)
         M = V.shape[0]
         bs = min(batch_size, M)
         nb = M // bs
+        if schedule == "cosine":   # learnrate is traced: the schedule is arithmetic on it
+            total = max(epochs * nb, 1)
+            lr = lambda i: learnrate * (0.01 + 0.99 * 0.5 * (1.0 + jnp.cos(jnp.pi * jnp.minimum(i, total) / total)))
+        else:
+            lr = learnrate
+        opt = optax.adam(lr)
 
         def loss(layers, v, d, wb):
             err = _net(layers, v, act) - d
@@ -102,14 +114,16 @@ def _build(hidden: tuple, activation: str, epochs: int, batch_size: int):
 
 
 def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128, hiddensize3: int = 128,
-        hiddensize4: int = 128, activation: str = "tanh", learnrate: float = 1e-3,
-        epochs: int = 30, batch_size: int = 256) -> Model:
+        hiddensize4: int = 128, activation: str = "tanh", learnrate: float = 1e-2,
+        epochs: int = 30, batch_size: int = 256, schedule: str = "constant") -> Model:
     """MLP model of the state change (thesis 4.2.1, Table 4.1).
 
     Args:
       numhiddenlayers: 1..4; hiddensize1..4: widths of the active layers.
       activation: relu | selu | tanh | sigmoid.  learnrate: Adam step size (traced).
       epochs, batch_size: fixed training budget (static).
+      schedule: ``constant`` or ``cosine`` (decay learnrate -> learnrate/100 over the budget; the
+        tuning component's default, see :func:`builder`).
     Returns:
       Markov Model; params :class:`MLPParams`; jittable and vmappable ``fit``.
     Example:
@@ -117,8 +131,10 @@ def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128
     """
     if activation not in ACTIVATIONS:
         raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}")
+    if schedule not in ("cosine", "constant"):
+        raise ValueError("schedule must be 'cosine' or 'constant'")
     sizes = (hiddensize1, hiddensize2, hiddensize3, hiddensize4)[: int(numhiddenlayers)]
-    step, train = _build(tuple(int(s) for s in sizes), activation, int(epochs), int(batch_size))
+    step, train = _build(tuple(int(s) for s in sizes), activation, int(epochs), int(batch_size), schedule)
 
     def fit(dataset, key):
         return train(dataset, key, learnrate)
@@ -128,24 +144,30 @@ def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128
 
 def config_space(system=None):
     """Table 4.1: numhiddenlayers 1..4, hiddensize1..4 (16..256, active by layer count),
-    activation, learnrate (log 1e-5..1e-1)."""
+    activation, learnrate (log 1e-5..1e-1; default 1e-2, which the cosine-decayed 30-epoch budget
+    trains well, see docs/results/tuning.md)."""
     from ConfigSpace import Categorical, ConfigurationSpace, Float, GreaterThanCondition, Integer
     cs = ConfigurationSpace(name="mlp")
     nl = Integer("numhiddenlayers", (1, 4), default=2)
     hs = [Integer(f"hiddensize{i}", (16, 256), default=128, log=True) for i in range(1, 5)]
     cs.add([nl, *hs, Categorical("activation", ["relu", "selu", "tanh", "sigmoid"], default="tanh"),
-            Float("learnrate", (1e-5, 1e-1), default=1e-3, log=True)])
+            Float("learnrate", (1e-5, 1e-1), default=1e-2, log=True)])
     cs.add([GreaterThanCondition(hs[i], nl, i) for i in range(1, 4)])
     return cs
 
 
-def builder(epochs: int = 30, batch_size: int = 256):
-    """``build(config, system)`` with a fixed training budget."""
+def builder(epochs: int = 30, batch_size: int = 256, schedule: str = "cosine"):
+    """``build(config, system)`` with a fixed training budget.
+
+    The budget is not tuned (it is not in Table 4.1); a config dict given directly (e.g. a
+    surrogate's) may override it with ``epochs``,
+    ``batch_size`` and ``schedule`` keys.
+    """
     def build(config, system=None) -> Model:
         c = dict(config)
         return mlp(int(c["numhiddenlayers"]), *(int(c.get(f"hiddensize{i}", 128)) for i in range(1, 5)),
-                   activation=c["activation"], learnrate=float(c["learnrate"]), epochs=epochs,
-                   batch_size=batch_size)
+                   activation=c["activation"], learnrate=float(c["learnrate"]), epochs=int(c.get("epochs", epochs)),
+                   batch_size=int(c.get("batch_size", batch_size)), schedule=str(c.get("schedule", schedule)))
     return build
 
 
