@@ -7,7 +7,7 @@ import os
 def add_parser(sub):
     p = sub.add_parser("demo", help="cart-pole end-to-end tuning demo (MLP + iLQR + quadratic cost)")
     p.add_argument("--iters", type=int, default=50)
-    p.add_argument("--trajectories", type=int, default=100)
+    p.add_argument("--trajectories", type=int, default=200)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="jmpc_demo")
     p.set_defaults(func=run)
@@ -32,8 +32,7 @@ def run(args):
     tuner = AutoMPC(bm.system, bm.task, data, models=["mlp"], objectives=["quad"], optimizers=["ilqr"],
                     fixed={"mlp:numhiddenlayers": 2, "mlp:hiddensize1": 64, "mlp:hiddensize2": 64,
                            "mlp:activation": "tanh", "ilqr:horizon": 20},   # one static structure: one compile
-                    surrogate=("mlp", {"numhiddenlayers": 2, "hiddensize1": 128, "hiddensize2": 128,
-                                       "activation": "tanh", "learnrate": 1e-2}),   # see docs/results/tuning.md
+                    surrogate=("mlp", None),   # the MLP component's default (lr 1e-2, cosine decay): docs/results/tuning.md
                     plant=bm.plant, seed=args.seed, backend="process", workers=1, out=args.out, progress=True)
     res = tuner.tune(args.iters)
     print(f"incumbent: surrogate score {res.surrogate_score}, true score {res.true_score} "
