@@ -19,7 +19,7 @@ from collections import deque
 from multiprocessing.connection import wait
 from typing import Callable, Sequence
 
-from jmpc.tune._evaluate import Evaluator, ProblemSpec, TrialResult, failed
+from jmpc.tune._evaluate import Evaluator, ProblemSpec, TrialResult, failed, match_precision
 
 
 class InProcessBackend:
@@ -43,6 +43,7 @@ class InProcessBackend:
 def _worker_main(conn, spec):
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     try:
+        match_precision(spec)
         ev = Evaluator(spec)
     except BaseException as e:  # noqa: BLE001 - reported to the master, which stops
         conn.send(("setup_error", f"{type(e).__name__}: {e}"))
@@ -182,6 +183,7 @@ def _dask_evaluate(spec: ProblemSpec, cfgs: list) -> list:
     ev = _DASK_EVALUATORS.get(id(spec))
     if ev is None:
         _DASK_EVALUATORS.clear()
+        match_precision(spec)
         ev = _DASK_EVALUATORS[id(spec)] = Evaluator(spec)
     return [tuple(r) for r in ev.evaluate(cfgs)]
 

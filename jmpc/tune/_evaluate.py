@@ -227,6 +227,16 @@ def failed(spec_crash_cost: float, status: str, seconds: float, message: str) ->
     return TrialResult(status, float(spec_crash_cost), None, None, None, None, float(seconds), message[:500])
 
 
+def match_precision(spec: ProblemSpec) -> None:
+    """In a worker process: compute in the tuner's precision (``spec.x64``).
+
+    Only worker entry points call this; an in-process evaluator never changes the caller's
+    global JAX configuration.
+    """
+    if bool(jax.config.jax_enable_x64) != spec.x64:
+        jax.config.update("jax_enable_x64", spec.x64)
+
+
 class Evaluator:
     """Worker-side state: tasks, surrogate, compile cache. ``evaluate(configs) -> [TrialResult]``."""
 
@@ -237,8 +247,6 @@ class Evaluator:
         for p in spec.sys_path:
             if p not in sys.path:
                 sys.path.append(p)
-        if bool(jax.config.jax_enable_x64) != spec.x64:
-            jax.config.update("jax_enable_x64", spec.x64)
         for mod in spec.imports:
             importlib.import_module(mod)
         self.spec = spec

@@ -15,10 +15,11 @@ def _baseline_rmse(ds):
 def test_beats_trivial_predictor(pendulum_data):
     _, ds = pendulum_data
     train, test = ds.take(np.arange(30)), ds.take(np.arange(30, 40))
-    m = mlp(numhiddenlayers=2, hiddensize1=64, hiddensize2=64, learnrate=1e-2, epochs=10, batch_size=64)
+    m = mlp(numhiddenlayers=2, hiddensize1=64, hiddensize2=64, learnrate=1e-2, epochs=40, batch_size=64,
+            schedule="cosine")
     p = m.fit(train, jax.random.key(0))
     r = float(one_step_rmse(m, p, test))
-    assert r < 0.3 * _baseline_rmse(test), r  # ~0.06 vs 0.30 measured
+    assert r < 0.3 * _baseline_rmse(test), r  # measured 0.016-0.020 over seeds vs 0.30
 
 
 def test_vmapped_fit_is_an_ensemble_and_dtype(pendulum_data):
