@@ -223,6 +223,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="small budgets (minutes on 2 cores)")
     ap.add_argument("--json", action="store_true", help="print one final JSON line")
     ap.add_argument("--skip-w1", action="store_true")
+    ap.add_argument("--no-peers", action="store_true", help="skip the optimizer peer rows (trajax, when importable)")
     ap.add_argument("--only", default="", help="comma list of w1,w2,w3,w4 to run (default all)")
     ap.add_argument("--out", default="", help="write the JSON result to this file")
     ap.add_argument("--plot", default="", help="write the W2 curve PNG here")
@@ -252,6 +253,8 @@ def main(argv=None):
         res["w2"] = w2_throughput(bm, models, batches, steps, 3 if args.quick else 5)
         if args.plot:
             plot_w2(res["w2"], args.plot, res["machine"])
+    if not args.no_peers:
+        res.update(peers(args.quick))
     if "w1" in only:
         from perf_w1 import run_w1
         res.update(run_w1(quick=args.quick, matmul_flops=res["matmul_flops"], compile_counter=COMPILES))
@@ -265,6 +268,28 @@ def main(argv=None):
     if args.json:
         print(json.dumps(res))
     return 0
+
+
+def peers(quick: bool) -> dict:
+    """iLQR single solve and 40 vmapped closed loops, jmpc vs google/trajax in this run (when importable)."""
+    import optim_speed as osp
+
+    rows = osp.jmpc_rows(3 if quick else 7, quick)
+    trajax = osp.trajax_rows(3 if quick else 7)
+    rows += trajax
+    by = {r["name"]: r for r in rows}
+    out = {"peer_rows": rows, "trajax_available": bool(trajax)}
+    pairs = {
+        "single_solve_ratio_vs_trajax": ("jmpc iLQR single solve, maxiter=3, cold start",
+                                         "trajax iLQR single solve, maxiter=3, cold start"),
+        "batch40_ratio_vs_trajax": ("jmpc iLQR 40 closed loops (vmap, perturbed b/L/m), maxiter=3",
+                                    "trajax iLQR 40 closed loops (vmap, perturbed b/L/m), maxiter=3"),
+    }
+    for k, (a, b) in pairs.items():
+        if a in by and b in by:
+            out[k] = by[a]["run_s"] / by[b]["run_s"]   # <= 1.0: jmpc no slower
+            print(f"peer: {k} = {out[k]:.3f} (jmpc {by[a]['run_s']:.4f} s, trajax {by[b]['run_s']:.4f} s)", flush=True)
+    return out
 
 
 def plot_w2(rows, path, machine):

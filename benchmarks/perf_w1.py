@@ -59,7 +59,7 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
     # 2. the tuner's evaluator over the whole ensemble; SMAC outside jit
     cs = config_space(bm.system, ["mlp"], ["quad"], ["ilqr"], seed=0)
     spec = ProblemSpec(bm.system, (task_to_dict(bm.task),), d_i, d_h, ("mlp", sur_cfg),
-                       jax.tree_util.tree_map(np.asarray, sur_params), bm.plant, "end-to-end", "median",
+                       jax.tree_util.tree_map(np.asarray, sur_params), None, "end-to-end", "median",
                        202.0, None, True, 0, 1, None)
     evaluator = Evaluator(spec)
     fit_times, fit_compile, fit_flops = [], [], []
