@@ -64,9 +64,10 @@ def block(tree):
     return jax.tree_util.tree_map(lambda a: a.block_until_ready() if hasattr(a, "block_until_ready") else a, tree)
 
 
-def timeit(fn, repeats: int):
-    """(median seconds, all samples) of ``fn()`` after one warm-up call."""
-    block(fn())
+def timeit(fn, repeats: int, warmup: bool = True):
+    """(median seconds, all samples) of ``fn()`` after one warm-up call (unless already warm)."""
+    if warmup:
+        block(fn())
     ts = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -149,7 +150,11 @@ def batched_eval_fn(bm, model, solver_name, steps):
         ro = closed_loop(bm.plant.step, pp, ctrl, cp, x0, steps, key)
         return task.metric.fn(ro.xs, ro.us, jnp.asarray(task.goal, ro.xs.dtype))
 
-    f = jax.jit(jax.vmap(one, in_axes=(0, None, 0, 0)))
+    if jax.device_count() > 1:   # lanes split over every visible device (jmpc.parallel)
+        from jmpc.parallel import sharded_vmap
+        f = sharded_vmap(one, in_axes=(0, None, 0, 0))
+    else:
+        f = jax.jit(jax.vmap(one, in_axes=(0, None, 0, 0)))
     return f, tt, sp
 
 
@@ -175,10 +180,10 @@ def w2_throughput(bm, models, batches, steps, repeats):
             for B in batches:
                 pp, x0, keys = lanes(bm, B, jax.random.key(B))
                 t0 = time.perf_counter()
-                block(f(pp, cp, x0, keys))
+                J = np.asarray(block(f(pp, cp, x0, keys)))      # compile + first call
                 first = time.perf_counter() - t0
-                t, _ = timeit(lambda: f(pp, cp, x0, keys), repeats)
-                J = np.asarray(f(pp, cp, x0, keys))
+                reps = repeats if B < 64 else 1                 # large batches: one timed call after warm-up
+                t, _ = timeit(lambda: f(pp, cp, x0, keys), reps, warmup=False)
                 rows.append({"model": mname, "optimizer": sname, "batch": B, "steps": steps,
                              "seconds": t, "compile_plus_first_seconds": first,
                              "controller_steps_per_s": B * steps / t, "median_J": float(np.median(J))})
@@ -223,6 +228,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="small budgets (minutes on 2 cores)")
     ap.add_argument("--json", action="store_true", help="print one final JSON line")
     ap.add_argument("--skip-w1", action="store_true")
+    ap.add_argument("--w2-steps", type=int, default=0, help="closed-loop steps per W2 lane (default 200; --quick 50)")
     ap.add_argument("--no-peers", action="store_true", help="skip the optimizer peer rows (trajax, when importable)")
     ap.add_argument("--only", default="", help="comma list of w1,w2,w3,w4 to run (default all)")
     ap.add_argument("--out", default="", help="write the JSON result to this file")
@@ -248,7 +254,7 @@ def main(argv=None):
         print(f"W4: compile {res['w4_compile_seconds']:.2f} s, recompiles on new numbers: {res['w4_recompiles']}",
               flush=True)
     if "w2" in only:
-        steps = 50 if args.quick else 200
+        steps = args.w2_steps or (50 if args.quick else 200)
         batches = (1, 8, 64, 512)
         res["w2"] = w2_throughput(bm, models, batches, steps, 3 if args.quick else 5)
         if args.plot:

@@ -227,6 +227,14 @@ def failed(spec_crash_cost: float, status: str, seconds: float, message: str) ->
     return TrialResult(status, float(spec_crash_cost), None, None, None, None, float(seconds), message[:500])
 
 
+def batch_map(fn, in_axes):
+    """``jax.vmap`` on one device; :func:`jmpc.parallel.sharded_vmap` over several."""
+    if jax.device_count() > 1:
+        from jmpc.parallel import sharded_vmap
+        return sharded_vmap(fn, in_axes=in_axes)
+    return jax.vmap(fn, in_axes=in_axes)
+
+
 def match_precision(spec: ProblemSpec) -> None:
     """In a worker process: compute in the tuner's precision (``spec.x64``).
 
@@ -301,7 +309,9 @@ class Evaluator:
             f = jax.vmap(f, in_axes=(None, 0, 0, 0, None))          # configurations x tasks
             return f
 
-        sur_f = jax.vmap(per_x0(sur.step, sur.observe, sur.init), in_axes=(0, None, None, None, None))
+        # surrogate members: one vmapped call, its member axis split over every visible device
+        # (identical results to one device; jmpc.parallel pads M to a multiple of the devices)
+        sur_f = batch_map(per_x0(sur.step, sur.observe, sur.init), in_axes=(0, None, None, None, None))
 
         def evaluate(member_params, cparams, x0s, goals, keys, plant_params):
             Js, shs, fins, _ = sur_f(member_params, cparams, x0s, goals, keys)   # (M, K, S)
