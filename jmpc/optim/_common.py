@@ -60,3 +60,12 @@ def rollout_cost(fp: FlatProblem, z0, U, unroll=1):
 def finite_or_inf(J):
     """J where finite, +inf elsewhere (NaN costs lose every comparison)."""
     return jnp.where(jnp.isfinite(J), J, jnp.inf)
+
+
+def horizon_space(low: int, high: int, default: int):
+    """A ConfigSpace with the one Table 4.1 hyperparameter ``horizon`` (iLQR, DT, QP)."""
+    import ConfigSpace as CS
+
+    cs = CS.ConfigurationSpace()
+    cs.add([CS.Integer("horizon", (low, high), default=default)])
+    return cs

@@ -184,11 +184,9 @@ def ilqr(horizon: int = 20, maxiter: int = 3, linesearch: int = 4, tol: float = 
 
 def ilqr_space(system):
     """ConfigSpace of iLQR (Table 4.1): horizon."""
-    import ConfigSpace as CS
+    from jmpc.optim._common import horizon_space
 
-    cs = CS.ConfigurationSpace()
-    cs.add([CS.Integer("horizon", (5, 40), default=20)])
-    return cs
+    return horizon_space(5, 40, 20)
 
 
 def _build(config, system):

@@ -430,11 +430,10 @@ def tracking_cost(key: str = "track") -> Cost:
 
 
 def _space(system=None):
-    import ConfigSpace as CS
+    """ConfigSpace (Table 4.1): horizon."""
+    from jmpc.optim._common import horizon_space
 
-    cs = CS.ConfigurationSpace()
-    cs.add(CS.UniformIntegerHyperparameter("horizon", 5, 25, default_value=10))
-    return cs
+    return horizon_space(5, 25, 10)
 
 
 def _build(config, system=None):

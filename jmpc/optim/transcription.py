@@ -180,11 +180,10 @@ def transcription(horizon: int = 10, maxiter: int = 10, qp_maxiter: int = 100, t
 
 
 def _space(system=None):
-    import ConfigSpace as CS
+    """ConfigSpace (Table 4.1): horizon."""
+    from jmpc.optim._common import horizon_space
 
-    cs = CS.ConfigurationSpace()
-    cs.add(CS.UniformIntegerHyperparameter("horizon", 5, 25, default_value=10))
-    return cs
+    return horizon_space(5, 25, 10)
 
 
 def _build(config, system=None):
