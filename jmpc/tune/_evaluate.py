@@ -278,6 +278,7 @@ class Evaluator:
             self.steps = t0.steps
             self.eps = 0.0
         self._cache: dict = {}
+        self._member_params = None
 
     # --- compiled evaluator per static structure
     def _rollout_fn(self, ctrl: Controller, key):
@@ -381,7 +382,9 @@ class Evaluator:
         x0s = jnp.asarray(np.tile(self.x0s, (C, 1, 1)))
         goals = jnp.asarray(np.tile(self.goals, (C, 1)))
         keys = jax.random.split(jax.random.fold_in(self.key, 2), S)
-        mp = jax.tree_util.tree_map(jnp.asarray, self.spec.surrogate_params)
+        if self._member_params is None:   # moved to the device once, not per trial
+            self._member_params = jax.tree_util.tree_map(jnp.asarray, self.spec.surrogate_params)
+        mp = self._member_params
         pp = self.spec.plant.params if self.spec.plant is not None else None
         out = fn(mp, cps, x0s, goals, keys, pp)
         out = {k: np.asarray(v) for k, v in out.items()}
