@@ -21,7 +21,8 @@ DEFAULT_WEIGHTS = {
 # hand-set optimizer numbers per benchmark (overriding ConfigSpace defaults)
 DEFAULT_OPTIMIZER = {
     ("cartpole", "mppi"): {"numtrajs": 400, "noisemagn": 0.2, "costscale": 10.0},
-    ("pendulum", "mppi"): {"numtrajs": 400, "noisemagn": 0.2, "costscale": 0.1},
+    ("pendulum", "mppi"): {"numtrajs": 400, "maxiter": 3, "noisemagn": 0.2, "costscale": 0.1,
+                           "noisecorr": 0.9, "noisedecay": 0.3},
 }
 
 

@@ -59,18 +59,31 @@ def test_noise_scale_is_traced_and_bounds_hold():
         assert np.all(np.abs(U) <= 10.0)
 
 
-@pytest.mark.parametrize("name,weights,sp", [
-    ("cartpole", ([100, 1, 1, 0.01], [100, 10, 0.1, 0.01], [0.001]), (0.2, 10.0)),
-    # known weak: J = 37 in float32 but 50 in float64 with this key (hand-set numbers, untuned)
-    pytest.param("pendulum", ([100, 1], [100, 1], [0.001]), (0.2, 0.1),
-                 marks=[pytest.mark.slow, pytest.mark.xfail(reason="MPPI pendulum J=50 > 40 in float64, untuned")]),
+def test_correlated_noise_has_unit_variance_and_lag_one_correlation():
+    from jmpc.optim.mppi import _ar1
+
+    n = jax.random.normal(jax.random.key(0), (20000, 6, 1))
+    np.testing.assert_array_equal(_ar1(n, 0.0), n)          # rho = 0 is white noise, unchanged
+    e = np.asarray(_ar1(n, 0.8))[..., 0]
+    np.testing.assert_allclose(e.std(axis=0), 1.0, atol=0.02)
+    for t in range(5):
+        np.testing.assert_allclose(np.corrcoef(e[:, t], e[:, t + 1])[0, 1], 0.8, atol=0.02)
+
+
+@pytest.mark.parametrize("name,weights,maxiter,sp", [
+    # classic MPPI: white noise, one iteration per step
+    ("cartpole", ([100, 1, 1, 0.01], [100, 10, 0.1, 0.01], [0.001]), 1, (0.2, 10.0)),
+    # white noise chatters around the unstable top (J = 37-50 over these keys); AR(1) noise annealed
+    # over 3 iterations holds it (J = 27-28)
+    ("pendulum", ([100, 1], [100, 1], [0.001]), 3, (0.2, 0.1, 0.9, 0.3)),
 ])
-def test_swing_up_with_true_model(name, weights, sp):
+def test_swing_up_with_true_model(name, weights, maxiter, sp):
     bm = benchmarks.get(name)
     tt = quad_transformer(*weights)
-    ctrl = mpc(known(bm.plant.step, bm.plant.params), tt.cost, mppi(horizon=20, numtrajs=400))
+    ctrl = mpc(known(bm.plant.step, bm.plant.params), tt.cost, mppi(horizon=20, numtrajs=400, maxiter=maxiter))
     params = mpc_params(bm.plant.params, tt.params(bm.task), bm.task, mppi_params(*sp))
-    ro = jax.jit(lambda p, x0, k: closed_loop(bm.plant.step, bm.plant.params, ctrl, p, x0, 200, k))(
-        params, jnp.asarray(bm.task.init_states[0]), jax.random.key(0))
-    J = float(bm.task.score(ro.xs, ro.us))
-    assert J <= 40.0, J
+    keys = jax.vmap(jax.random.key)(jnp.arange(3))
+    xs = jax.jit(jax.vmap(lambda k: closed_loop(bm.plant.step, bm.plant.params, ctrl, params,
+                                                jnp.asarray(bm.task.init_states[0]), 200, k).xs))(keys)
+    J = [float(bm.task.score(x, None)) for x in xs]
+    assert max(J) <= 40.0, J
