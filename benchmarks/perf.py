@@ -12,6 +12,13 @@ Usage::
 
     python benchmarks/perf.py --quick --json          # minutes on 2 cores
     python benchmarks/perf.py --json                  # full W1 and 200-step W2
+
+On CPU the usable cores are exposed as that many XLA host devices
+(``--xla_force_host_platform_device_count``, set here before JAX starts unless ``XLA_FLAGS``
+already names it; ``JMPC_HOST_DEVICES=1`` keeps one device). XLA runs one small batched matmul on
+one thread, so the surrogate-ensemble fit and the closed-loop lanes only use both cores when their
+batch axis is split over two devices (``jmpc.parallel.sharded_vmap``). On a GPU the extra host
+devices are unused.
 """
 from __future__ import annotations
 
@@ -24,11 +31,13 @@ import statistics
 import sys
 import time
 
-import jax
-import jax.numpy as jnp
-import numpy as np
-
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+os.environ.setdefault("JMPC_HOST_DEVICES", "auto")
+import jmpc  # noqa: E402,F401  (sets the host device count before JAX starts)
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from jmpc import benchmarks  # noqa: E402

@@ -10,6 +10,10 @@ from __future__ import annotations
 
 import importlib
 
+from jmpc import _host
+
+_host.use_host_devices("auto" if _host._is_command_line() else "1")   # before JAX starts
+
 from jmpc.errors import JmpcError
 from jmpc.types import Controller, Metric, Plant, System, Task
 from jmpc.data import Dataset, load_dataset, make_dataset

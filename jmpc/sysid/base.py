@@ -28,12 +28,15 @@ from jmpc.types import Array, Params
 class ModelTraits(NamedTuple):
     """What a model guarantees: ``markov`` (z == x), ``linear`` (step affine in (z, u)),
     ``differentiable`` (smooth enough for iLQR / direct transcription), ``jittable_fit``
-    (``fit`` can be vmapped over bootstrap keys)."""
+    (``fit`` can be vmapped over bootstrap keys), ``shardable_fit`` (that vmapped fit may also be
+    split over several devices by ``shard_map``; verified for the MLP, whose fit is matmuls only:
+    an ARX fit, which calls LAPACK, deadlocked as a 2-host-device program)."""
 
     markov: bool = True
     linear: bool = False
     differentiable: bool = True
     jittable_fit: bool = False
+    shardable_fit: bool = False
 
 
 class Model(NamedTuple):

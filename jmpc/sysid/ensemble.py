@@ -13,8 +13,10 @@ from jmpc.types import Params, PRNGKey
 def fit_ensemble(model: Model, dataset: Dataset, key: PRNGKey, size: int) -> Params:
     """Fit ``size`` members on bootstrap resamples by trajectory; params with leading axis ``size``.
 
-    Jittable fits are one ``jax.vmap`` over member keys (indices drawn and gathered inside);
-    others loop and stack. Member i uses ``jax.random.split(key, size)[i]`` split into
+    Jittable fits are one ``jax.vmap`` over member keys (indices drawn and gathered inside),
+    with the member axis split over all visible devices when there are several and the model's
+    traits allow it (``shardable_fit``; :func:`jmpc.parallel.sharded_vmap`, identical members
+    either way); others loop and stack. Member i uses ``jax.random.split(key, size)[i]`` split into
     (resample key, fit key), so both paths draw the same resamples.
 
     Example:
@@ -30,6 +32,9 @@ def fit_ensemble(model: Model, dataset: Dataset, key: PRNGKey, size: int) -> Par
         return model.fit(Dataset(x[idx], u[idx], L[idx]), kf)
 
     if model.traits.jittable_fit:
+        if model.traits.shardable_fit and jax.device_count() > 1:   # members split over the devices
+            from jmpc.parallel import sharded_vmap
+            return sharded_vmap(one)(keys)
         return jax.jit(jax.vmap(one))(keys)
     members = []
     for k in keys:

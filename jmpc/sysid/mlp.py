@@ -21,7 +21,7 @@ from jmpc.components import Component, register
 from jmpc.sysid._common import transitions
 from jmpc.sysid.base import Model, ModelTraits, markov_model
 
-TRAITS = ModelTraits(markov=True, linear=False, differentiable=True, jittable_fit=True)
+TRAITS = ModelTraits(markov=True, linear=False, differentiable=True, jittable_fit=True, shardable_fit=True)
 
 ACTIVATIONS = {"relu": jax.nn.relu, "selu": jax.nn.selu, "tanh": jnp.tanh, "sigmoid": jax.nn.sigmoid}
 

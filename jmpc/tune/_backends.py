@@ -90,7 +90,20 @@ class ProcessBackend:
         self.workers = [self._start() for _ in range(self.W)]
 
     def _start(self) -> _Worker:
-        return _Worker(self.ctx, self.spec)
+        # each spawned worker sees its share of the cores as XLA host devices (jmpc._host)
+        from jmpc._host import FLAG, usable_cores
+
+        old = os.environ.get("XLA_FLAGS")
+        kept = [f for f in (old or "").split() if not f.startswith(FLAG)]
+        n = max(1, usable_cores() // self.W)
+        os.environ["XLA_FLAGS"] = " ".join(kept + ([f"{FLAG}={n}"] if n > 1 else []))
+        try:
+            return _Worker(self.ctx, self.spec)
+        finally:
+            if old is None:
+                os.environ.pop("XLA_FLAGS", None)
+            else:
+                os.environ["XLA_FLAGS"] = old
 
     def _await_ready(self, w: _Worker):
         from jmpc.errors import JmpcError

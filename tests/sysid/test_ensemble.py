@@ -32,3 +32,20 @@ def test_non_jittable_fit_loops_and_stacks(pendulum_data):
     np.testing.assert_allclose(np.asarray(out[2]), np.asarray(model.step(member(ps, 2), x[2], jnp.ones(1))))
     out2 = step(ps, x, jnp.ones((3, 1)))
     np.testing.assert_allclose(np.asarray(out2), np.asarray(out))
+
+
+def test_mlp_ensemble_split_over_devices_equals_member_fits(pendulum_data):
+    # the suite runs on 2 forced host devices: 3 members are split (and padded) over them
+    from jmpc.sysid import mlp
+
+    assert jax.device_count() == 2
+    _, ds = pendulum_data
+    ds = ds.take(np.arange(8))
+    model = mlp(1, 16, activation="tanh", epochs=2, batch_size=64)
+    key = jax.random.key(5)
+    ps = fit_ensemble(model, ds, key, 3)
+    for i, k in enumerate(jax.random.split(key, 3)):
+        kb, kf = jax.random.split(k)
+        ref = model.fit(ds.take(np.asarray(bootstrap_indices(kb, 8))), kf)
+        for a, b in zip(jax.tree.leaves(member(ps, i)), jax.tree.leaves(ref)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)

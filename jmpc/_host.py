@@ -1,0 +1,56 @@
+"""CPU cores as XLA host devices, decided before JAX starts (this module imports no JAX).
+
+XLA on CPU runs each small batched matmul of a vmapped MLP fit or closed loop on one thread, so a
+2-core machine does batch work at one core's speed. Exposing the cores as XLA host devices
+(``--xla_force_host_platform_device_count``) lets :func:`jmpc.parallel.sharded_vmap` split the
+batch axis (surrogate members, lanes) over them: the 40-member surrogate fit of the Table 6.1
+workload goes from 2.7 s to 1.8 s per epoch on 2 cores (docs/results/speed.md).
+
+Policy, applied once when ``jmpc`` is imported and only if JAX is not imported yet and
+``XLA_FLAGS`` does not already set the count:
+
+- ``JMPC_HOST_DEVICES=N`` (N >= 1) or ``auto`` (= usable cores): use that many;
+- unset: ``auto`` for the ``jmpc`` command line and the benchmark scripts, one device otherwise
+  (importing the library in a notebook changes nothing unless asked).
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+FLAG = "--xla_force_host_platform_device_count"
+
+
+def usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover (macOS)
+        return os.cpu_count() or 1
+
+
+def use_host_devices(default: str = "1") -> int | None:
+    """Set the XLA host device count from ``JMPC_HOST_DEVICES`` (or ``default``); returns it or None.
+
+    Does nothing (None) once JAX is imported or when ``XLA_FLAGS`` already names the count.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "jax" in sys.modules or FLAG in flags:
+        return None
+    want = os.environ.get("JMPC_HOST_DEVICES", default).strip().lower()
+    try:
+        n = usable_cores() if want == "auto" else int(want)
+    except ValueError:
+        n = 0
+    if n < 1:
+        msg = f"JMPC_HOST_DEVICES must be a positive integer or 'auto', got {want!r}"
+        if _is_command_line():
+            print(f"jmpc: error: {msg}", file=sys.stderr)
+            raise SystemExit(2)
+        raise ValueError(msg)
+    if n > 1:
+        os.environ["XLA_FLAGS"] = f"{flags} {FLAG}={n}".strip()
+    return n
+
+
+def _is_command_line() -> bool:
+    return os.path.basename(sys.argv[0] if sys.argv else "") == "jmpc"
