@@ -150,8 +150,17 @@ def w3_latency(bm, models, repeats: int):
             "w3_compile_seconds": compile_s, "w3_repeats": repeats}
 
 
-def batched_eval_fn(bm, model, solver_name, steps):
-    """jit(vmap over lanes) of a closed loop: lane = (plant params, x0, key) with shared controller."""
+W2_CHUNK = {"cpu": 32}   # lanes per device at a time (jmpc.parallel.chunked_vmap); other platforms: all
+
+
+def batched_eval_fn(bm, model, solver_name, steps, chunk="auto"):
+    """jit(vmap over lanes) of a closed loop: lane = (plant params, x0, key) with shared controller.
+
+    ``chunk="auto"``: at most ``W2_CHUNK[platform]`` lanes at a time per device (CPU: 32, so a big
+    batch keeps the working set of 32 lanes); None: every lane at once.
+    """
+    if chunk == "auto":
+        chunk = W2_CHUNK.get(jax.default_backend())
     ctrl, tt, sp = controller_for(model, solver_name)
     task = bm.task
 
@@ -161,9 +170,10 @@ def batched_eval_fn(bm, model, solver_name, steps):
 
     if jax.device_count() > 1:   # lanes split over every visible device (jmpc.parallel)
         from jmpc.parallel import sharded_vmap
-        f = sharded_vmap(one, in_axes=(0, None, 0, 0))
+        f = sharded_vmap(one, in_axes=(0, None, 0, 0), chunk=chunk)
     else:
-        f = jax.jit(jax.vmap(one, in_axes=(0, None, 0, 0)))
+        from jmpc.parallel import chunked_vmap
+        f = jax.jit(chunked_vmap(one, in_axes=(0, None, 0, 0), chunk=chunk))
     return f, tt, sp
 
 
@@ -179,12 +189,12 @@ def lanes(bm, B, key):
     return pp, x0, jax.random.split(key, B)
 
 
-def w2_throughput(bm, models, batches, steps, repeats):
+def w2_throughput(bm, models, batches, steps, repeats, chunk="auto"):
     rows = []
     for mname in ("mlp", "sindy"):
         model, params = models[mname]
         for sname in ("ilqr", "mppi"):
-            f, tt, sp = batched_eval_fn(bm, model, sname, steps)
+            f, tt, sp = batched_eval_fn(bm, model, sname, steps, chunk)
             cp = mpc_params(params, tt.params(bm.task, None), bm.task, sp)
             for B in batches:
                 pp, x0, keys = lanes(bm, B, jax.random.key(B))
@@ -242,6 +252,8 @@ def main(argv=None):
     ap.add_argument("--only", default="", help="comma list of w1,w2,w3,w4 to run (default all)")
     ap.add_argument("--out", default="", help="write the JSON result to this file")
     ap.add_argument("--plot", default="", help="write the W2 curve PNG here")
+    ap.add_argument("--w2-chunk", default="auto",
+                    help="W2 lanes per device at a time: auto (CPU 32, GPU all), none, or an integer")
     args = ap.parse_args(argv)
     only = set(filter(None, args.only.split(","))) or {"w1", "w2", "w3", "w4"}
     if args.skip_w1:
@@ -265,7 +277,10 @@ def main(argv=None):
     if "w2" in only:
         steps = args.w2_steps or (50 if args.quick else 200)
         batches = (1, 8, 64, 512)
-        res["w2"] = w2_throughput(bm, models, batches, steps, 3 if args.quick else 5)
+        chunk = {"auto": "auto", "none": None}.get(args.w2_chunk.lower()) if not args.w2_chunk.isdigit() \
+            else int(args.w2_chunk)
+        res["w2_chunk"] = W2_CHUNK.get(jax.default_backend()) if chunk == "auto" else chunk
+        res["w2"] = w2_throughput(bm, models, batches, steps, 3 if args.quick else 5, chunk)
         if args.plot:
             plot_w2(res["w2"], args.plot, res["machine"])
     if not args.no_peers:

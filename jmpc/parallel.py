@@ -57,13 +57,45 @@ def _pad_leading(tree, multiple: int):
     return jax.tree_util.tree_map(padleaf, tree), size
 
 
-def sharded_vmap(fn: Callable, mesh: Mesh | None = None, in_axes=0) -> Callable:
+def chunked_vmap(fn: Callable, in_axes=0, chunk: int | None = None) -> Callable:
+    """``jax.vmap(fn, in_axes)`` that runs at most ``chunk`` lanes at a time (not jitted).
+
+    A batch larger than ``chunk`` is mapped by ``jax.lax.map(..., batch_size=chunk)``: a scan over
+    chunks, each chunk vmapped, so the working set of a huge batch stays that of ``chunk`` lanes
+    (on CPU a 512-lane closed loop otherwise falls out of the cache and runs slower per lane than
+    64 lanes). Results equal ``jax.vmap``; ``chunk=None`` is plain ``jax.vmap``.
+    """
+    vf = jax.vmap(fn, in_axes=in_axes)
+    if chunk is None:
+        return vf
+    chunk = int(chunk)
+    if chunk < 1:
+        raise ValueError("chunk must be a positive integer")
+
+    def run(*args):
+        axes = in_axes if isinstance(in_axes, (tuple, list)) else (in_axes,) * len(args)
+        mapped = tuple(a for a, ax in zip(args, axes) if ax == 0)
+        size = jax.tree_util.tree_leaves(mapped)[0].shape[0]
+        if size <= chunk:
+            return vf(*args)
+
+        def one(xs):
+            it = iter(xs)
+            return fn(*[next(it) if ax == 0 else a for a, ax in zip(args, axes)])
+
+        return jax.lax.map(one, mapped, batch_size=chunk)
+
+    return run
+
+
+def sharded_vmap(fn: Callable, mesh: Mesh | None = None, in_axes=0, chunk: int | None = None) -> Callable:
     """``vmap(fn, in_axes)`` with the mapped axis sharded over ``mesh`` (jitted).
 
     Args:
       fn: single-instance function.
       mesh: a mesh with axis ``"batch"`` (default :func:`batch_mesh`).
       in_axes: like ``jax.vmap``: 0 or None per positional argument (only 0 and None).
+      chunk: at most this many lanes at a time per device (:func:`chunked_vmap`); None: all.
     Returns:
       ``g(*args)`` whose outputs have leading axis = batch size, equal to ``jax.vmap(fn)(*args)``.
 
@@ -74,7 +106,7 @@ def sharded_vmap(fn: Callable, mesh: Mesh | None = None, in_axes=0) -> Callable:
     """
     mesh = batch_mesh() if mesh is None else mesh
     ndev = mesh.devices.size
-    vf = jax.vmap(fn, in_axes=in_axes)
+    vf = chunked_vmap(fn, in_axes=in_axes, chunk=chunk)
 
     def run(*args):
         axes = in_axes if isinstance(in_axes, (tuple, list)) else (in_axes,) * len(args)

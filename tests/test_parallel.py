@@ -44,3 +44,16 @@ def test_sharded_actually_splits_work():
     hlo = g.lower(members, x0).compile().as_text()
     # each device's program sees a local batch of 2, not the global 4
     assert "f64[2,41,4]" in hlo or "f32[2,41,4]" in hlo or "[2,40," in hlo
+
+
+@pytest.mark.parametrize("chunk", [2, 3, 8])   # 3: a remainder chunk; 8: larger than the batch
+def test_chunked_equals_vmap(chunk):
+    from jmpc.parallel import chunked_vmap
+
+    one, members = _setup(7)
+    x0 = jnp.array([0.2, 0.0, 0.0, 0.0])
+    ref = jax.vmap(one, in_axes=(0, None))(members, x0)
+    out = jax.jit(chunked_vmap(one, in_axes=(0, None), chunk=chunk))(members, x0)
+    np.testing.assert_allclose(np.asarray(out), np.asarray(ref), rtol=1e-12, atol=1e-12)
+    sh = sharded_vmap(one, batch_mesh(), in_axes=(0, None), chunk=chunk)(members, x0)
+    np.testing.assert_allclose(np.asarray(sh), np.asarray(ref), rtol=1e-12, atol=1e-12)
