@@ -150,17 +150,20 @@ def w3_latency(bm, models, repeats: int):
             "w3_compile_seconds": compile_s, "w3_repeats": repeats}
 
 
-W2_CHUNK = {"cpu": 32}   # lanes per device at a time (jmpc.parallel.chunked_vmap); other platforms: all
+# lanes per device at a time on CPU (jmpc.parallel.chunked_vmap); other platforms: all at once.
+# An MPPI lane carries numtrajs (200) rollouts, an iLQR lane one plan and its line search, so
+# MPPI's chunk is smaller: both keep about the working set of the fastest batch measured.
+W2_CHUNK = {"cpu": {"ilqr": 32, "mppi": 4}}
 
 
 def batched_eval_fn(bm, model, solver_name, steps, chunk="auto"):
     """jit(vmap over lanes) of a closed loop: lane = (plant params, x0, key) with shared controller.
 
-    ``chunk="auto"``: at most ``W2_CHUNK[platform]`` lanes at a time per device (CPU: 32, so a big
-    batch keeps the working set of 32 lanes); None: every lane at once.
+    ``chunk="auto"``: at most ``W2_CHUNK[platform][solver]`` lanes at a time per device (CPU: iLQR
+    32, MPPI 4, so a big batch keeps the working set of a small one); None: every lane at once.
     """
     if chunk == "auto":
-        chunk = W2_CHUNK.get(jax.default_backend())
+        chunk = W2_CHUNK.get(jax.default_backend(), {}).get(solver_name)
     ctrl, tt, sp = controller_for(model, solver_name)
     task = bm.task
 
@@ -253,7 +256,7 @@ def main(argv=None):
     ap.add_argument("--out", default="", help="write the JSON result to this file")
     ap.add_argument("--plot", default="", help="write the W2 curve PNG here")
     ap.add_argument("--w2-chunk", default="auto",
-                    help="W2 lanes per device at a time: auto (CPU 32, GPU all), none, or an integer")
+                    help="W2 lanes per device at a time: auto (CPU: iLQR 32, MPPI 4; GPU: all), none, or an integer")
     args = ap.parse_args(argv)
     only = set(filter(None, args.only.split(","))) or {"w1", "w2", "w3", "w4"}
     if args.skip_w1:
