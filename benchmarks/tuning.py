@@ -40,6 +40,8 @@ def main():
     ap.add_argument("--surrogate-lr", type=float, default=None,
                     help="surrogate MLP learning rate (default: the MLP component's default config)")
     ap.add_argument("--ensemble", type=int, default=1, help="surrogate members (bootstrap of D_H)")
+    ap.add_argument("--affine", action="store_true",
+                    help="control-affine MLPs (mlp:controlaffine=yes) for the SysID model and the surrogate")
     ap.add_argument("--aggregate", default="median", help="aggregate over members x tasks x x0")
     ap.add_argument("--out", default="benchmarks/results/tuning")
     args = ap.parse_args()
@@ -48,9 +50,16 @@ def main():
     fixed = {"mlp:numhiddenlayers": 2, "mlp:hiddensize1": args.hidden, "mlp:hiddensize2": args.hidden,
              "mlp:activation": "tanh", "ilqr:horizon": args.horizon}
     surrogate = ("mlp", None)
-    if args.surrogate_lr is not None:
-        surrogate = ("mlp", {"numhiddenlayers": 2, "hiddensize1": 128, "hiddensize2": 128, "activation": "tanh",
-                             "learnrate": args.surrogate_lr})
+    if args.surrogate_lr is not None or args.affine:
+        from jmpc.sysid.mlp import config_space as mlp_space
+
+        cfg = dict(mlp_space().get_default_configuration())
+        if args.surrogate_lr is not None:
+            cfg["learnrate"] = args.surrogate_lr
+        if args.affine:
+            cfg["controlaffine"] = "yes"
+            fixed["mlp:controlaffine"] = "yes"
+        surrogate = ("mlp", cfg)
     rows = []
     for seed in args.seeds:
         out = os.path.join(args.out, args.benchmark, f"seed{seed}")

@@ -41,6 +41,21 @@ def _net(layers, v, act):
     return v @ W + b
 
 
+def _delta(layers, v, act, n: int, affine: bool):
+    """Normalised state change from normalised input v = [x, u] (..., n+m).
+
+    Plain: net(v). Control-affine: f(x) + G(x) u with [f, vec G] = net(x), so the change is exactly
+    linear in u (torque/force-driven mechanisms are) and extrapolates to controls larger than any
+    in the data, where a plain network saturates.
+    """
+    if not affine:
+        return _net(layers, v, act)
+    x, u = v[..., :n], v[..., n:]
+    out = _net(layers, x, act)
+    G = out[..., n:].reshape(out.shape[:-1] + (n, u.shape[-1]))
+    return out[..., :n] + jnp.einsum("...ij,...j->...i", G, u)
+
+
 def _init_layers(key, sizes, dtype):
     keys = jax.random.split(key, len(sizes) - 1)
     return tuple((jax.random.normal(k, (a, b), dtype) * jnp.sqrt(1.0 / a).astype(dtype), jnp.zeros((b,), dtype))
@@ -48,26 +63,27 @@ def _init_layers(key, sizes, dtype):
 
 
 @functools.lru_cache(maxsize=None)
-def _step(activation: str):
+def _step(activation: str, affine: bool = False):
     """The step for one activation (layer sizes come from the params pytree)."""
     act = ACTIVATIONS[activation]
 
     def step(params, x, u):
         v = (jnp.concatenate([x, u.astype(x.dtype)]) - params.v_mean) / params.v_std
-        return x + _net(params.layers, v, act) * params.d_std + params.d_mean
+        return x + _delta(params.layers, v, act, x.shape[-1], affine) * params.d_std + params.d_mean
 
     return step
 
 
-def _build(hidden: tuple, activation: str, epochs: int, batch_size: int, schedule: str = "constant"):
+def _build(hidden: tuple, activation: str, epochs: int, batch_size: int, schedule: str = "constant",
+           controlaffine: bool = False):
     """(step, jitted train) for one static structure, cached (positional/keyword calls share it)."""
-    return _build_cached(tuple(hidden), activation, int(epochs), int(batch_size), schedule)
+    return _build_cached(tuple(hidden), activation, int(epochs), int(batch_size), schedule, bool(controlaffine))
 
 
 @functools.lru_cache(maxsize=None)
-def _build_cached(hidden: tuple, activation: str, epochs: int, batch_size: int, schedule: str):
+def _build_cached(hidden: tuple, activation: str, epochs: int, batch_size: int, schedule: str, affine: bool):
     act = ACTIVATIONS[activation]
-    step = _step(activation)
+    step = _step(activation, affine)
 
     @jax.jit
     def train(dataset, key, learnrate):
@@ -82,7 +98,9 @@ def _build_cached(hidden: tuple, activation: str, epochs: int, batch_size: int, 
         vs, ds = std(V, vm), std(Dl, dm)
         Vn, Dn = (V - vm) / vs, (Dl - dm) / ds
         k_init, k_shuffle = jax.random.split(key)
-        layers = _init_layers(k_init, (V.shape[1], *hidden, X.shape[1]), dtype)
+        n, m = X.shape[1], U.shape[1]
+        sizes = (n, *hidden, n * (1 + m)) if affine else (n + m, *hidden, n)
+        layers = _init_layers(k_init, sizes, dtype)
         M = V.shape[0]
         bs = min(batch_size, M)
         nb = M // bs
@@ -94,7 +112,7 @@ def _build_cached(hidden: tuple, activation: str, epochs: int, batch_size: int, 
         opt = optax.adam(lr)
 
         def loss(layers, v, d, wb):
-            err = _net(layers, v, act) - d
+            err = _delta(layers, v, act, n, affine) - d
             return (wb * (err ** 2).sum(-1)).sum() / jnp.maximum(wb.sum(), 1.0)
 
         def minibatch(carry, idx):
@@ -115,7 +133,7 @@ def _build_cached(hidden: tuple, activation: str, epochs: int, batch_size: int, 
 
 def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128, hiddensize3: int = 128,
         hiddensize4: int = 128, activation: str = "tanh", learnrate: float = 1e-2,
-        epochs: int = 30, batch_size: int = 256, schedule: str = "constant") -> Model:
+        epochs: int = 30, batch_size: int = 256, schedule: str = "constant", controlaffine: bool = False) -> Model:
     """MLP model of the state change (thesis 4.2.1, Table 4.1).
 
     Args:
@@ -124,6 +142,8 @@ def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128
       epochs, batch_size: fixed training budget (static).
       schedule: ``constant`` or ``cosine`` (decay learnrate -> learnrate/100 over the budget; the
         tuning component's default, see :func:`builder`).
+      controlaffine: predict the change as f(x) + G(x) u (static; see :func:`_delta`): the right
+        structure for force- or torque-driven mechanisms, and it extrapolates in u.
     Returns:
       Markov Model; params :class:`MLPParams`; jittable and vmappable ``fit``.
     Example:
@@ -134,24 +154,27 @@ def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128
     if schedule not in ("cosine", "constant"):
         raise ValueError("schedule must be 'cosine' or 'constant'")
     sizes = (hiddensize1, hiddensize2, hiddensize3, hiddensize4)[: int(numhiddenlayers)]
-    step, train = _build(tuple(int(s) for s in sizes), activation, int(epochs), int(batch_size), schedule)
+    step, train = _build(tuple(int(s) for s in sizes), activation, int(epochs), int(batch_size), schedule,
+                         bool(controlaffine))
 
     def fit(dataset, key):
         return train(dataset, key, learnrate)
 
-    return markov_model(f"mlp{sizes}{activation}", fit, step, TRAITS)
+    return markov_model(f"mlp{sizes}{activation}{'-affine' if controlaffine else ''}", fit, step, TRAITS)
 
 
 def config_space(system=None):
     """Table 4.1: numhiddenlayers 1..4, hiddensize1..4 (16..256, active by layer count),
     activation, learnrate (log 1e-5..1e-1; default 1e-2, which the cosine-decayed 30-epoch budget
-    trains well, see docs/results/tuning.md)."""
+    trains well, see docs/results/tuning.md); plus jmpc's ``controlaffine`` (no | yes, default
+    no: the thesis's plain network)."""
     from ConfigSpace import Categorical, ConfigurationSpace, Float, GreaterThanCondition, Integer
     cs = ConfigurationSpace(name="mlp")
     nl = Integer("numhiddenlayers", (1, 4), default=2)
     hs = [Integer(f"hiddensize{i}", (16, 256), default=128, log=True) for i in range(1, 5)]
     cs.add([nl, *hs, Categorical("activation", ["relu", "selu", "tanh", "sigmoid"], default="tanh"),
-            Float("learnrate", (1e-5, 1e-1), default=1e-2, log=True)])
+            Float("learnrate", (1e-5, 1e-1), default=1e-2, log=True),
+            Categorical("controlaffine", ["no", "yes"], default="no")])
     cs.add([GreaterThanCondition(hs[i], nl, i) for i in range(1, 4)])
     return cs
 
@@ -167,7 +190,8 @@ def builder(epochs: int = 30, batch_size: int = 256, schedule: str = "cosine"):
         c = dict(config)
         return mlp(int(c["numhiddenlayers"]), *(int(c.get(f"hiddensize{i}", 128)) for i in range(1, 5)),
                    activation=c["activation"], learnrate=float(c["learnrate"]), epochs=int(c.get("epochs", epochs)),
-                   batch_size=int(c.get("batch_size", batch_size)), schedule=str(c.get("schedule", schedule)))
+                   batch_size=int(c.get("batch_size", batch_size)), schedule=str(c.get("schedule", schedule)),
+                   controlaffine=str(c.get("controlaffine", False)).lower() in ("true", "yes", "1"))
     return build
 
 

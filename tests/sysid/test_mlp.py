@@ -56,7 +56,7 @@ def test_no_recompile_when_learnrate_changes(pendulum_data):
 def test_config_space_conditionals():
     cs = config_space()
     assert set(cs) == {"numhiddenlayers", "hiddensize1", "hiddensize2", "hiddensize3", "hiddensize4",
-                       "learnrate", "activation"}
+                       "learnrate", "activation", "controlaffine"}
     assert set(cs["activation"].choices) == {"relu", "selu", "tanh", "sigmoid"}
     assert cs["learnrate"].log
     conds = {c.child.name: (c.parent.name, c.value) for c in cs.conditions}
@@ -64,3 +64,37 @@ def test_config_space_conditionals():
                      "hiddensize4": ("numhiddenlayers", 3)}
     cfg = cs.sample_configuration()
     assert ("hiddensize4" in dict(cfg)) == (cfg["numhiddenlayers"] == 4)
+
+
+def test_control_affine_mlp_is_affine_in_u_and_extrapolates_in_u():
+    # pendulum data has torques in [-2, 2] (BENCHMARKS.md); the task allows [-10, 10]
+    from jmpc import benchmarks
+
+    bm = benchmarks.get("pendulum")
+    ds = bm.generate(jax.random.key(0), 150, 200)
+    rng = np.random.default_rng(0)
+    X = jnp.asarray(np.c_[rng.uniform(-3, 3, 500), rng.uniform(-5, 5, 500)])
+    U = jnp.asarray(rng.choice([-10.0, 10.0], (500, 1)))
+    true = jax.vmap(lambda x, u: bm.plant.step(bm.plant.params, x, u))(X, U)
+    err = {}
+    for affine in (False, True):
+        m = mlp(2, 64, 64, activation="tanh", learnrate=1e-2, epochs=30, batch_size=256, schedule="cosine",
+                controlaffine=affine)
+        p = m.fit(ds, jax.random.key(1))
+        pred = jax.vmap(lambda x, u: m.step(p, x, u))(X, U)
+        err[affine] = float(jnp.sqrt(jnp.mean((pred - true) ** 2)))
+        if affine:   # exactly affine in u: the midpoint control gives the midpoint prediction
+            x = X[0]
+            y1, y2, y3 = (m.step(p, x, jnp.array([v])) for v in (-7.0, 1.5, 10.0))
+            np.testing.assert_allclose(np.asarray(y2), np.asarray(y1 + (y3 - y1) * (8.5 / 17.0)), rtol=1e-9, atol=1e-9)
+    # measured here: plain 0.127, control-affine 0.024 (2x128 on 250 trajectories: 0.19-0.33 vs 0.024-0.027)
+    assert err[True] < 0.5 * err[False], err
+
+
+def test_control_affine_is_in_the_config_space_and_builds():
+    from jmpc.sysid.mlp import builder
+
+    cs = config_space()
+    assert cs["controlaffine"].default_value == "no"
+    m = builder(epochs=1)({**dict(cs.get_default_configuration()), "controlaffine": "yes"})
+    assert m.name.endswith("-affine")
