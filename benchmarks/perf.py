@@ -90,17 +90,20 @@ def machine_info():
     return {
         "platform": dev.platform, "device": getattr(dev, "device_kind", str(dev)), "devices": len(jax.devices()),
         "cpu_count": os.cpu_count(), "python": platform.python_version(), "jax": jax.__version__,
-        "host": platform.node(),
+        "host": platform.node(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "compile_cache": jax.config.jax_compilation_cache_dir,
     }
 
 
 def matmul_rate(quick: bool):
-    """Measured float32 matmul rate in FLOP/s (the arithmetic ceiling used for the W1 floor)."""
+    """Measured float32 matmul rate in FLOP/s (the arithmetic ceiling used for the W1 floor).
+
+    At HIGHEST precision, so that on a GPU it is a float32 rate, not TF32 tensor cores."""
     n = 8192 if jax.devices()[0].platform == "gpu" else (1024 if quick else 2048)
     k1, k2 = jax.random.split(jax.random.key(0))
     a = jax.random.normal(k1, (n, n), jnp.float32)
     b = jax.random.normal(k2, (n, n), jnp.float32)
-    f = jax.jit(lambda a, b: a @ b)
+    f = jax.jit(lambda a, b: jnp.matmul(a, b, precision=jax.lax.Precision.HIGHEST))
     t, _ = timeit(lambda: f(a, b), 5)
     return 2.0 * n**3 / t
 
@@ -253,12 +256,18 @@ def main(argv=None):
     ap.add_argument("--w2-steps", type=int, default=0, help="closed-loop steps per W2 lane (default 200; --quick 50)")
     ap.add_argument("--no-peers", action="store_true", help="skip the optimizer peer rows (trajax, when importable)")
     ap.add_argument("--only", default="", help="comma list of w1,w2,w3,w4 to run (default all)")
+    ap.add_argument("--fit-unroll", type=int, default=0,
+                    help="minibatch steps per MLP training-loop iteration on an accelerator "
+                         "(jmpc.sysid.mlp.GPU_UNROLL; default: the library's)")
     ap.add_argument("--out", default="", help="write the JSON result to this file")
     ap.add_argument("--plot", default="", help="write the W2 curve PNG here")
     ap.add_argument("--w2-chunk", default="auto",
                     help="W2 lanes per device at a time: auto (CPU: iLQR 32, MPPI 4; GPU: all), none, or an integer")
     args = ap.parse_args(argv)
     only = set(filter(None, args.only.split(","))) or {"w1", "w2", "w3", "w4"}
+    if args.fit_unroll > 0:
+        import jmpc.sysid.mlp as mlp_mod
+        mlp_mod.GPU_UNROLL = args.fit_unroll
     if args.skip_w1:
         only.discard("w1")
 
@@ -266,6 +275,8 @@ def main(argv=None):
     res = {"machine": machine_info(), "quick": args.quick}
     print(f"machine: {res['machine']}", flush=True)
     res["matmul_flops"] = matmul_rate(args.quick)
+    from jmpc.sysid.mlp import default_unroll
+    res["machine"]["mlp_fit_unroll"] = default_unroll()
     print(f"float32 matmul: {res['matmul_flops'] / 1e9:.1f} GFLOP/s", flush=True)
     t0 = time.perf_counter()
     models = fitted_models(bm, jax.random.key(0), args.quick)

@@ -50,10 +50,12 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
     sur_cfg = {"numhiddenlayers": 3, "hiddensize1": 128, "hiddensize2": 128, "hiddensize3": 128,
                "activation": "tanh", "learnrate": 1e-3}
     sur = mlp(3, 128, 128, 128, activation="tanh", learnrate=1e-3, epochs=sur_epochs, batch_size=256)
-    t0 = time.perf_counter()
+    csec = (lambda: compile_counter.seconds) if compile_counter else (lambda: 0.0)
+    t0, c0 = time.perf_counter(), csec()
     sur_params = fit_ensemble(sur, d_h, jax.random.key(2), members)
     jax.block_until_ready(sur_params)
-    phases["surrogate_training"] = time.perf_counter() - t0
+    phases["surrogate_training"] = time.perf_counter() - t0           # wall, its compile included
+    phases["surrogate_training_compile"] = csec() - c0
     sur_flops = mlp_train_flops((5, 128, 128, 128, 4), n_h, sur_epochs, members)
 
     # 2. the tuner's evaluator over the whole ensemble; SMAC outside jit
@@ -64,7 +66,6 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
     evaluator = Evaluator(spec)
     fit_times, fit_compile, fit_flops = [], [], []
     orig_build = ev_mod.build_pipeline
-    csec = (lambda: compile_counter.seconds) if compile_counter else (lambda: 0.0)
 
     def timed_build(config, system, train, key, fixed_model=None):
         ts, cs0 = time.perf_counter(), csec()
@@ -124,4 +125,6 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
         floor = sur_flops / matmul_flops
         out["w1_surrogate_floor_seconds"] = floor
         out["w1_surrogate_ratio_to_floor"] = phases["surrogate_training"] / floor
+        out["w1_surrogate_run_ratio_to_floor"] = (phases["surrogate_training"]
+                                                  - phases["surrogate_training_compile"]) / floor
     return out

@@ -12,6 +12,9 @@ Policy, applied once when ``jmpc`` is imported and only if JAX is not imported y
 - ``JMPC_HOST_DEVICES=N`` (N >= 1) or ``auto`` (= usable cores): use that many;
 - unset: ``auto`` for the ``jmpc`` command line and the benchmark scripts, one device otherwise
   (importing the library in a notebook changes nothing unless asked).
+
+The ``jmpc`` command line also keeps JAX's persistent compilation cache (:func:`use_compile_cache`),
+so a second tuning run of the same structures loads its executables instead of compiling them.
 """
 from __future__ import annotations
 
@@ -54,3 +57,32 @@ def use_host_devices(default: str = "1") -> int | None:
 
 def _is_command_line() -> bool:
     return os.path.basename(sys.argv[0] if sys.argv else "") == "jmpc"
+
+
+CACHE_ENV = "JAX_COMPILATION_CACHE_DIR"
+
+
+def use_compile_cache(default_on: bool) -> str | None:
+    """Point JAX's persistent compilation cache at a directory before JAX starts; returns it or None.
+
+    ``JMPC_COMPILE_CACHE``: ``0``/``off`` disables it, ``1``/``on`` enables it at the default place,
+    any other value is the directory; unset means ``default_on`` (True for the ``jmpc`` command
+    line). The default place is ``$XDG_CACHE_HOME/jmpc/xla`` (``~/.cache/jmpc/xla``), capped at
+    2 GB (JAX evicts the least recently used entries). An explicit ``JAX_COMPILATION_CACHE_DIR``
+    always wins, and nothing changes once JAX is imported.
+    """
+    if "jax" in sys.modules:
+        return None
+    if os.environ.get(CACHE_ENV):
+        return os.environ[CACHE_ENV]
+    want = os.environ.get("JMPC_COMPILE_CACHE", "").strip()
+    if want.lower() in ("0", "off", "no", "false") or (not want and not default_on):
+        return None
+    if want and want.lower() not in ("1", "on", "yes", "true"):
+        path = os.path.expanduser(want)
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        path = os.path.join(base, "jmpc", "xla")
+    os.environ[CACHE_ENV] = path
+    os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(2 * 1024 ** 3))
+    return path

@@ -29,3 +29,36 @@ def test_bad_value_is_one_clear_error(bad):
     r = _run({"JMPC_HOST_DEVICES": bad})
     assert r.returncode != 0
     assert "JMPC_HOST_DEVICES must be a positive integer or 'auto'" in r.stderr
+
+
+CACHE_PROBE = "import jmpc, jax; print(jax.config.jax_compilation_cache_dir)"
+
+
+def _cache_env(extra):
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("JAX_COMPILATION_CACHE_DIR", "JMPC_COMPILE_CACHE", "XDG_CACHE_HOME")}
+    env.update(extra)
+    return env
+
+
+def test_compile_cache_off_for_library_import_on_when_asked(tmp_path):
+    r = subprocess.run([sys.executable, "-c", CACHE_PROBE], env=_cache_env({}), capture_output=True, text=True,
+                       timeout=120)
+    assert r.stdout.strip() == "None"
+    r = subprocess.run([sys.executable, "-c", CACHE_PROBE], env=_cache_env({"JMPC_COMPILE_CACHE": str(tmp_path)}),
+                       capture_output=True, text=True, timeout=120)
+    assert r.stdout.strip() == str(tmp_path)
+
+
+def test_command_line_default_cache_dir_and_explicit_jax_setting_wins(tmp_path, monkeypatch):
+    from jmpc import _host
+    monkeypatch.delitem(sys.modules, "jax")          # the policy only acts before JAX starts
+    for k in ("JAX_COMPILATION_CACHE_DIR", "JMPC_COMPILE_CACHE"):
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert _host.use_compile_cache(default_on=True) == str(tmp_path / "jmpc" / "xla")
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", "/elsewhere")
+    assert _host.use_compile_cache(default_on=True) == "/elsewhere"
+    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR")
+    monkeypatch.setenv("JMPC_COMPILE_CACHE", "off")
+    assert _host.use_compile_cache(default_on=True) is None

@@ -34,7 +34,9 @@ def test_sharded_equals_vmap(num_members):
     ref = jax.vmap(one, in_axes=(0, None))(members, x0)
     out = sharded_vmap(one, batch_mesh(), in_axes=(0, None))(members, x0)
     assert out.shape == ref.shape == (num_members, 41, 4)
-    np.testing.assert_array_equal(np.asarray(out), np.asarray(ref))
+    # the same program per lane; XLA may vectorise a 2-lane shard differently from a 4-lane batch,
+    # so equal to float64 rounding (seen: bitwise on one VM, 1 ulp apart on another)
+    np.testing.assert_allclose(np.asarray(out), np.asarray(ref), rtol=1e-13, atol=1e-14)
 
 
 def test_sharded_actually_splits_work():

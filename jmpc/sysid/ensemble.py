@@ -24,14 +24,8 @@ def fit_ensemble(model: Model, dataset: Dataset, key: PRNGKey, size: int) -> Par
     """
     N = dataset.num_trajectories
     keys = jax.random.split(key, int(size))
-    x, u, L = jnp.asarray(dataset.x), jnp.asarray(dataset.u), jnp.asarray(dataset.lengths)
-
-    def one(k):
-        kb, kf = jax.random.split(k)
-        idx = bootstrap_indices(kb, N)
-        return model.fit(Dataset(x[idx], u[idx], L[idx]), kf)
-
     if model.traits.jittable_fit:
+        one = member_fit(model, dataset)
         if model.traits.shardable_fit and jax.device_count() > 1:   # members split over the devices
             from jmpc.parallel import sharded_vmap
             return sharded_vmap(one)(keys)
@@ -41,6 +35,20 @@ def fit_ensemble(model: Model, dataset: Dataset, key: PRNGKey, size: int) -> Par
         kb, kf = jax.random.split(k)
         members.append(model.fit(dataset.take(np.asarray(bootstrap_indices(kb, N))), kf))
     return jax.tree.map(lambda *a: jnp.stack(a), *members)
+
+
+def member_fit(model: Model, dataset: Dataset):
+    """``fit(member_key) -> params`` of one bootstrap member (traceable; what :func:`fit_ensemble`
+    vmaps): the key splits into (resample key, fit key) and the resample is drawn by trajectory."""
+    N = dataset.num_trajectories
+    x, u, L = jnp.asarray(dataset.x), jnp.asarray(dataset.u), jnp.asarray(dataset.lengths)
+
+    def one(k):
+        kb, kf = jax.random.split(k)
+        idx = bootstrap_indices(kb, N)
+        return model.fit(Dataset(x[idx], u[idx], L[idx]), kf)
+
+    return one
 
 
 def member(params: Params, i: int) -> Params:

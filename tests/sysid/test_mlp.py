@@ -98,3 +98,13 @@ def test_control_affine_is_in_the_config_space_and_builds():
     assert cs["controlaffine"].default_value == "no"
     m = builder(epochs=1)({**dict(cs.get_default_configuration()), "controlaffine": "yes"})
     assert m.name.endswith("-affine")
+
+
+def test_unrolled_training_loop_trains_the_same_network(pendulum_data):
+    """``unroll`` only regroups the minibatch scan: same parameters to float rounding."""
+    _, ds = pendulum_data
+    kw = dict(numhiddenlayers=1, hiddensize1=16, epochs=2, batch_size=64)
+    p1 = mlp(**kw, unroll=1).fit(ds, jax.random.key(3))
+    p4 = mlp(**kw, unroll=4).fit(ds, jax.random.key(3))
+    for a, b in zip(jax.tree.leaves(p1), jax.tree.leaves(p4)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-8)
