@@ -33,6 +33,7 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 os.environ.setdefault("JMPC_HOST_DEVICES", "auto")
+os.environ.setdefault("JMPC_XLA_DEFAULTS", "1")   # jmpc's XLA flag defaults, as on the command line
 import jmpc  # noqa: E402,F401  (sets the host device count before JAX starts)
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -195,26 +196,54 @@ def lanes(bm, B, key):
     return pp, x0, jax.random.split(key, B)
 
 
-def w2_throughput(bm, models, batches, steps, repeats, chunk="auto"):
+def w2_throughput(bm, models, batches, steps, rounds, chunk="auto", min_call_s=0.2):
+    """Controller steps/s per (model, optimizer, batch), timed in interleaved rounds.
+
+    Every batch size is compiled and warmed first; then each of ``rounds`` rounds times every batch
+    size once (small batches: the mean of as many calls as fill ``min_call_s``), and a batch's
+    figure is the median over rounds. Interleaving puts each batch size under the same drift of a
+    shared machine, so the curve compares batch sizes rather than moments of the run.
+    """
     rows = []
     for mname in ("mlp", "sindy"):
         model, params = models[mname]
         for sname in ("ilqr", "mppi"):
             f, tt, sp = batched_eval_fn(bm, model, sname, steps, chunk)
             cp = mpc_params(params, tt.params(bm.task, None), bm.task, sp)
+            setup = {}
             for B in batches:
                 pp, x0, keys = lanes(bm, B, jax.random.key(B))
                 t0 = time.perf_counter()
                 J = np.asarray(block(f(pp, cp, x0, keys)))      # compile + first call
                 first = time.perf_counter() - t0
-                reps = repeats if B < 64 else 1                 # large batches: one timed call after warm-up
-                t, _ = timeit(lambda: f(pp, cp, x0, keys), reps, warmup=False)
+                t, _ = timeit(lambda: f(pp, cp, x0, keys), 1, warmup=False)
+                setup[B] = (pp, x0, keys, J, first, max(1, int(min_call_s / max(t, 1e-9))))
+            samples = {B: [] for B in batches}
+            for _ in range(rounds):
+                for B in batches:
+                    pp, x0, keys, _, _, calls = setup[B]
+                    t0 = time.perf_counter()
+                    for _ in range(calls):
+                        block(f(pp, cp, x0, keys))
+                    samples[B].append((time.perf_counter() - t0) / calls)
+            for B in batches:
+                t = statistics.median(samples[B])
+                J, first = setup[B][3], setup[B][4]
                 rows.append({"model": mname, "optimizer": sname, "batch": B, "steps": steps,
-                             "seconds": t, "compile_plus_first_seconds": first,
+                             "seconds": t, "samples": samples[B], "compile_plus_first_seconds": first,
                              "controller_steps_per_s": B * steps / t, "median_J": float(np.median(J))})
+                spread = (max(samples[B]) - min(samples[B])) / t
                 print(f"  W2 {mname:5s} {sname:4s} B={B:4d}: {t:8.3f} s  {B * steps / t:10.0f} steps/s  "
-                      f"median J {np.median(J):.0f}", flush=True)
+                      f"(spread {100 * spread:.0f} % over {rounds} rounds)  median J {np.median(J):.0f}", flush=True)
     return rows
+
+
+def w2_monotone(rows) -> dict:
+    """Per model/optimizer: is controller-steps/s non-decreasing in the batch size?"""
+    out = {}
+    for r in rows:
+        out.setdefault(f"{r['model']}_{r['optimizer']}", []).append(r["controller_steps_per_s"])
+    return {k: bool(all(b >= a for a, b in zip(v, v[1:]))) for k, v in out.items()}
 
 
 def w4_compiles(bm, models, steps):
@@ -254,6 +283,7 @@ def main(argv=None):
     ap.add_argument("--json", action="store_true", help="print one final JSON line")
     ap.add_argument("--skip-w1", action="store_true")
     ap.add_argument("--w2-steps", type=int, default=0, help="closed-loop steps per W2 lane (default 200; --quick 50)")
+    ap.add_argument("--w2-rounds", type=int, default=0, help="interleaved W2 timing rounds (default 7; --quick 3)")
     ap.add_argument("--no-peers", action="store_true", help="skip the optimizer peer rows (trajax, when importable)")
     ap.add_argument("--only", default="", help="comma list of w1,w2,w3,w4 to run (default all)")
     ap.add_argument("--fit-unroll", type=int, default=0,
@@ -294,7 +324,9 @@ def main(argv=None):
         chunk = {"auto": "auto", "none": None}.get(args.w2_chunk.lower()) if not args.w2_chunk.isdigit() \
             else int(args.w2_chunk)
         res["w2_chunk"] = W2_CHUNK.get(jax.default_backend()) if chunk == "auto" else chunk
-        res["w2"] = w2_throughput(bm, models, batches, steps, 3 if args.quick else 5, chunk)
+        res["w2"] = w2_throughput(bm, models, batches, steps, args.w2_rounds or (3 if args.quick else 7), chunk)
+        res["w2_monotone"] = w2_monotone(res["w2"])
+        print(f"W2 monotone in batch size: {res['w2_monotone']}", flush=True)
         if args.plot:
             plot_w2(res["w2"], args.plot, res["machine"])
     if not args.no_peers:

@@ -14,6 +14,7 @@ from jmpc import _host
 
 _host.use_host_devices("auto" if _host._is_command_line() else "1")   # before JAX starts
 _host.use_compile_cache(default_on=_host._is_command_line())
+_host.use_xla_defaults(default_on=_host._is_command_line())
 
 from jmpc.errors import JmpcError
 from jmpc.types import Controller, Metric, Plant, System, Task

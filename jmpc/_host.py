@@ -14,7 +14,8 @@ Policy, applied once when ``jmpc`` is imported and only if JAX is not imported y
   (importing the library in a notebook changes nothing unless asked).
 
 The ``jmpc`` command line also keeps JAX's persistent compilation cache (:func:`use_compile_cache`),
-so a second tuning run of the same structures loads its executables instead of compiling them.
+so a second tuning run of the same structures loads its executables instead of compiling them, and
+adds jmpc's XLA flag defaults (:func:`use_xla_defaults`), which shorten GPU compilation.
 """
 from __future__ import annotations
 
@@ -68,7 +69,8 @@ def use_compile_cache(default_on: bool) -> str | None:
     ``JMPC_COMPILE_CACHE``: ``0``/``off`` disables it, ``1``/``on`` enables it at the default place,
     any other value is the directory; unset means ``default_on`` (True for the ``jmpc`` command
     line). The default place is ``$XDG_CACHE_HOME/jmpc/xla`` (``~/.cache/jmpc/xla``), capped at
-    2 GB (JAX evicts the least recently used entries). An explicit ``JAX_COMPILATION_CACHE_DIR``
+    2 GB (JAX evicts the least recently used entries); programs that compile in 0.5 s or more are
+    kept. An explicit ``JAX_COMPILATION_CACHE_DIR``
     always wins, and nothing changes once JAX is imported.
     """
     if "jax" in sys.modules:
@@ -85,4 +87,32 @@ def use_compile_cache(default_on: bool) -> str | None:
         path = os.path.join(base, "jmpc", "xla")
     os.environ[CACHE_ENV] = path
     os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(2 * 1024 ** 3))
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")   # JAX's default: 1 s
     return path
+
+
+#: XLA flags jmpc adds (unless XLA_FLAGS already names the flag). Triton GEMM fusions cost more to
+#: compile than the tiny matmuls of MPC and SysID gain from them: on an H200 the surrogate fit of
+#: the Table 6.1 workload compiled in 3.8 s instead of 6.4 s and ran 0.48 s instead of 0.41 s; W1
+#: cold went from 19.8 s to 15.2 s (benchmarks/xla_flags.py, docs/results/speed.md). GPU-only flags:
+#: a CPU build of XLA accepts and ignores them.
+XLA_DEFAULTS = ("--xla_gpu_enable_triton_gemm=false",)
+
+
+def use_xla_defaults(default_on: bool) -> list[str]:
+    """Append :data:`XLA_DEFAULTS` to ``XLA_FLAGS`` before JAX starts; returns the flags added.
+
+    ``JMPC_XLA_DEFAULTS=0`` turns it off, ``1`` on; unset means ``default_on`` (True for the
+    ``jmpc`` command line and the benchmark scripts). A flag already in ``XLA_FLAGS`` keeps the
+    user's value.
+    """
+    if "jax" in sys.modules:
+        return []
+    want = os.environ.get("JMPC_XLA_DEFAULTS", "").strip().lower()
+    if want in ("0", "off", "no", "false") or (not want and not default_on):
+        return []
+    flags = os.environ.get("XLA_FLAGS", "")
+    added = [f for f in XLA_DEFAULTS if f.split("=")[0] not in flags]
+    if added:
+        os.environ["XLA_FLAGS"] = " ".join([flags, *added]).strip()
+    return added

@@ -62,3 +62,14 @@ def test_command_line_default_cache_dir_and_explicit_jax_setting_wins(tmp_path, 
     monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR")
     monkeypatch.setenv("JMPC_COMPILE_CACHE", "off")
     assert _host.use_compile_cache(default_on=True) is None
+
+
+def test_xla_defaults_added_on_request_and_user_value_wins():
+    code = "import os, jmpc; print(os.environ.get('XLA_FLAGS', ''))"
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JMPC_XLA_DEFAULTS")}
+    out = lambda e: subprocess.run([sys.executable, "-c", code], env={**env, **e}, capture_output=True,
+                                   text=True, timeout=120).stdout
+    assert "xla_gpu_enable_triton_gemm" not in out({})                      # library import: unchanged
+    assert "--xla_gpu_enable_triton_gemm=false" in out({"JMPC_XLA_DEFAULTS": "1"})
+    mine = out({"JMPC_XLA_DEFAULTS": "1", "XLA_FLAGS": "--xla_gpu_enable_triton_gemm=true"})
+    assert "triton_gemm=true" in mine and "triton_gemm=false" not in mine

@@ -17,6 +17,8 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from jmpc import _linalg as _la   # no LAPACK custom calls: see jmpc/_linalg.py
+
 from jmpc.components import Component, register
 from jmpc.sysid._common import transitions
 from jmpc.sysid.base import Model, ModelTraits, markov_model
@@ -81,8 +83,8 @@ def _build(inducingcount: int, steps: int, batch_size: int, learnrate: float):
 
             def one(ll, sf, sn, mu, Lraw, y):
                 Kzz = _kernel(th["Z"], th["Z"], ll, sf) + 1e-5 * eye
-                Lz = jnp.linalg.cholesky(Kzz)
-                A = jax.scipy.linalg.solve_triangular(Lz, _kernel(th["Z"], vb, ll, sf), lower=True)  # (M, B)
+                Lz = _la.cholesky(Kzz)
+                A = _la.solve_lower(Lz, _kernel(th["Z"], vb, ll, sf))  # (M, B)
                 Ls = jnp.tril(Lraw)
                 mean = A.T @ mu
                 var = jnp.exp(2 * sf) - (A ** 2).sum(0) + ((Ls.T @ A) ** 2).sum(0)
@@ -117,17 +119,17 @@ def _build(inducingcount: int, steps: int, batch_size: int, learnrate: float):
         wp = jnp.concatenate([w, jnp.zeros((pad,), dtype)]).reshape(nchunks, chunk)
 
         def alpha(ll, sf, sn, d):
-            Lz = jnp.linalg.cholesky(_kernel(th["Z"], th["Z"], ll, sf) + 1e-5 * eye)
+            Lz = _la.cholesky(_kernel(th["Z"], th["Z"], ll, sf) + 1e-5 * eye)
 
             def acc(carry, c):
                 G, r = carry
-                A = jax.scipy.linalg.solve_triangular(Lz, _kernel(th["Z"], c[0], ll, sf), lower=True) * c[2]
+                A = _la.solve_lower(Lz, _kernel(th["Z"], c[0], ll, sf)) * c[2]
                 return (G + A @ A.T, r + A @ c[1][:, d]), None
 
             (G, r), _ = jax.lax.scan(acc, (jnp.zeros((M, M), dtype), jnp.zeros((M,), dtype)), (Vp, Dp, wp))
             s2 = jnp.exp(2 * sn)
-            mu = jnp.linalg.solve(eye + G / s2, r / s2)
-            return jax.scipy.linalg.solve_triangular(Lz.T, mu, lower=False)
+            mu = _la.spd_solve(eye + G / s2, r / s2)
+            return _la.solve_upper(Lz.T, mu)
 
         al = jax.vmap(alpha)(th["log_ls"], th["log_sf"], th["log_sn"], jnp.arange(n))
         return GPParams(th["Z"], th["log_ls"], th["log_sf"], al, vm, vs, dm, ds)
