@@ -17,6 +17,7 @@ import jax
 import numpy as np
 
 from jmpc import components
+from jmpc._smac import ask
 from jmpc.data import Dataset
 from jmpc.sysid.metrics import horizon_steps, one_step_rmse, rollout_rmse
 from jmpc.types import System
@@ -87,7 +88,7 @@ def tune_model(name: str, dataset: Dataset, system: System, iters: int, seed: in
             from smac.runhistory.dataclasses import TrialValue
             cache: dict = {}  # SMAC may propose a configuration again in small spaces
             for _ in range(n_trials):
-                info = smac.ask()
+                info = ask(smac)
                 c = dict(info.config)
                 sig = tuple(sorted(c.items()))
                 if sig not in cache:

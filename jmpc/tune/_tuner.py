@@ -20,6 +20,7 @@ from typing import Any, NamedTuple, Sequence
 import jax
 import numpy as np
 
+from jmpc._smac import ask as _ask
 from jmpc.data import Dataset
 from jmpc.errors import JmpcError
 from jmpc.tasks import task_to_dict
@@ -294,7 +295,7 @@ class AutoMPC:
             i = 0
             while i < n_trials:
                 B = min(self.batch, n_trials - i)
-                infos = [smac.ask() for _ in range(B)]
+                infos = [_ask(smac) for _ in range(B)]
                 configs = [{k: _jsonable(v) for k, v in dict(info.config).items()} for info in infos]
                 results: dict = {}
                 for b in range(B):
