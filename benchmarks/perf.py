@@ -286,18 +286,12 @@ def main(argv=None):
     ap.add_argument("--w2-rounds", type=int, default=0, help="interleaved W2 timing rounds (default 7; --quick 3)")
     ap.add_argument("--no-peers", action="store_true", help="skip the optimizer peer rows (trajax, when importable)")
     ap.add_argument("--only", default="", help="comma list of w1,w2,w3,w4 to run (default all)")
-    ap.add_argument("--fit-unroll", type=int, default=0,
-                    help="minibatch steps per MLP training-loop iteration on an accelerator "
-                         "(jmpc.sysid.mlp.GPU_UNROLL; default: the library's)")
     ap.add_argument("--out", default="", help="write the JSON result to this file")
     ap.add_argument("--plot", default="", help="write the W2 curve PNG here")
     ap.add_argument("--w2-chunk", default="auto",
                     help="W2 lanes per device at a time: auto (CPU: iLQR 32, MPPI 4; GPU: all), none, or an integer")
     args = ap.parse_args(argv)
     only = set(filter(None, args.only.split(","))) or {"w1", "w2", "w3", "w4"}
-    if args.fit_unroll > 0:
-        import jmpc.sysid.mlp as mlp_mod
-        mlp_mod.GPU_UNROLL = args.fit_unroll
     if args.skip_w1:
         only.discard("w1")
 
@@ -305,8 +299,6 @@ def main(argv=None):
     res = {"machine": machine_info(), "quick": args.quick}
     print(f"machine: {res['machine']}", flush=True)
     res["matmul_flops"] = matmul_rate(args.quick)
-    from jmpc.sysid.mlp import default_unroll
-    res["machine"]["mlp_fit_unroll"] = default_unroll()
     print(f"float32 matmul: {res['matmul_flops'] / 1e9:.1f} GFLOP/s", flush=True)
     t0 = time.perf_counter()
     models = fitted_models(bm, jax.random.key(0), args.quick)

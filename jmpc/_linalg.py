@@ -17,7 +17,6 @@ import jax
 import jax.numpy as jnp
 
 
-
 def cholesky(A: jax.Array) -> jax.Array:
     """Lower Cholesky factor L of a symmetric positive definite ``A`` (M, M): A = L L^T.
 
@@ -37,32 +36,27 @@ def cholesky(A: jax.Array) -> jax.Array:
     return L
 
 
-def solve_lower(L: jax.Array, B: jax.Array) -> jax.Array:
-    """X with L X = B for lower-triangular L (M, M) and B (M,) or (M, K): forward substitution."""
-    M = L.shape[-1]
+def _substitute(T: jax.Array, B: jax.Array, rows: jax.Array) -> jax.Array:
+    """X with T X = B for triangular T, solving row by row in the order ``rows`` (each row uses
+    only rows already solved: the others of X are still zero)."""
     vec = B.ndim == 1
     B2 = B[:, None] if vec else B
 
     def row(X, i):
-        x = (B2[i] - L[i] @ X) / L[i, i]           # rows >= i of X are still zero
-        return X.at[i].set(x), None
+        return X.at[i].set((B2[i] - T[i] @ X) / T[i, i]), None
 
-    X, _ = jax.lax.scan(row, jnp.zeros_like(B2), jnp.arange(M))
+    X, _ = jax.lax.scan(row, jnp.zeros_like(B2), rows)
     return X[:, 0] if vec else X
+
+
+def solve_lower(L: jax.Array, B: jax.Array) -> jax.Array:
+    """X with L X = B for lower-triangular L (M, M) and B (M,) or (M, K): forward substitution."""
+    return _substitute(L, B, jnp.arange(L.shape[-1]))
 
 
 def solve_upper(U: jax.Array, B: jax.Array) -> jax.Array:
     """X with U X = B for upper-triangular U (M, M): back substitution."""
-    M = U.shape[-1]
-    vec = B.ndim == 1
-    B2 = B[:, None] if vec else B
-
-    def row(X, i):
-        x = (B2[i] - U[i] @ X) / U[i, i]           # rows <= i of X are still zero
-        return X.at[i].set(x), None
-
-    X, _ = jax.lax.scan(row, jnp.zeros_like(B2), jnp.arange(M - 1, -1, -1))
-    return X[:, 0] if vec else X
+    return _substitute(U, B, jnp.arange(U.shape[-1] - 1, -1, -1))
 
 
 def cho_solve(L: jax.Array, B: jax.Array) -> jax.Array:

@@ -18,7 +18,6 @@ import jax.numpy as jnp
 import optax
 
 from jmpc import _linalg as _la   # no LAPACK custom calls: see jmpc/_linalg.py
-
 from jmpc.components import Component, register
 from jmpc.sysid._common import transitions
 from jmpc.sysid.base import Model, ModelTraits, markov_model

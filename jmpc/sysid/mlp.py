@@ -74,23 +74,11 @@ def _step(activation: str, affine: bool = False):
     return step
 
 
-def default_unroll() -> int:
-    """Minibatch steps per iteration of the training scan on the default backend (``unroll`` of
-    ``lax.scan``). CPU: 1 (2- and 4-fold unrolling were not faster). Accelerators: GPU_UNROLL,
-    because there each loop iteration costs a launch and a host round trip that tiny
-    minibatch steps cannot hide (benchmarks/fit_speed.py, docs/results/speed.md)."""
-    return 1 if jax.default_backend() == "cpu" else GPU_UNROLL
-
-
-GPU_UNROLL = 1
-
-
 def _build(hidden: tuple, activation: str, epochs: int, batch_size: int, schedule: str = "constant",
-           controlaffine: bool = False, unroll: int | None = None):
+           controlaffine: bool = False, unroll: int = 1):
     """(step, jitted train) for one static structure, cached (positional/keyword calls share it)."""
-    unroll = default_unroll() if unroll is None else int(unroll)
     return _build_cached(tuple(hidden), activation, int(epochs), int(batch_size), schedule, bool(controlaffine),
-                         max(unroll, 1))
+                         max(int(unroll), 1))
 
 
 @functools.lru_cache(maxsize=None)
@@ -148,7 +136,7 @@ def _build_cached(hidden: tuple, activation: str, epochs: int, batch_size: int, 
 def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128, hiddensize3: int = 128,
         hiddensize4: int = 128, activation: str = "tanh", learnrate: float = 1e-2,
         epochs: int = 30, batch_size: int = 256, schedule: str = "constant", controlaffine: bool = False,
-        unroll: int | None = None) -> Model:
+        unroll: int = 1) -> Model:
     """MLP model of the state change (thesis 4.2.1, Table 4.1).
 
     Args:
@@ -159,8 +147,9 @@ def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128
         tuning component's default, see :func:`builder`).
       controlaffine: predict the change as f(x) + G(x) u (static; see :func:`_delta`): the right
         structure for force- or torque-driven mechanisms, and it extrapolates in u.
-      unroll: minibatch steps per training-loop iteration (static; None: :func:`default_unroll`).
-        Changes speed only: the same arithmetic in the same order.
+      unroll: minibatch steps per training-loop iteration (static ``lax.scan`` unroll). Changes
+        speed only, results equal to rounding; 1 was fastest on CPU and on an H200
+        (benchmarks/fit_speed.py, docs/results/speed.md).
     Returns:
       Markov Model; params :class:`MLPParams`; jittable and vmappable ``fit``.
     Example:
