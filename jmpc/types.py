@@ -95,6 +95,33 @@ class Plant(NamedTuple):
     params: Params
 
 
+class Component(NamedTuple):
+    """A tunable component: its ConfigSpace and a builder, exported by its module as ``COMPONENT``.
+
+    The tuner's catalog (:mod:`jmpc.tune`) collects these; component modules import nothing above
+    them. Hyperparameter names equal the factory's keyword arguments (thesis Table 4.1).
+
+    Attributes:
+      kind: ``"model"``, ``"objective"`` or ``"optimizer"``.
+      name: class name in the joint space (``"mlp"``, ``"quad"``, ``"ilqr"``).
+      space: ``space(system) -> ConfigSpace.ConfigurationSpace``.
+      build: ``build(config, system)`` with ``config`` this component's active hyperparameters:
+        model -> :class:`~jmpc.sysid.base.Model`; objective -> :class:`~jmpc.costs.base.TaskTransformer`;
+        optimizer -> ``(Solver, traced solver params)``. Configurations with equal ``static``
+        values must return the *same* function objects, so compiled programs are shared.
+      meta: ``ModelTraits`` | ``CostTraits`` | ``Requirements`` (compatibility in the joint space).
+      static: names of the hyperparameters that fix the compiled structure (shapes, branches);
+        every other hyperparameter is a traced number or only changes the fit.
+    """
+
+    kind: str
+    name: str
+    space: Callable[[Any], Any]
+    build: Callable[..., Any]
+    meta: Any = None
+    static: tuple = ()
+
+
 class Controller(NamedTuple):
     """A receding-horizon controller as a pure function pair.
 

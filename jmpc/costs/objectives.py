@@ -1,4 +1,5 @@
-"""Task transformers (thesis 6.2) with their ConfigSpaces (Table 4.1), registered as components.
+"""Task transformers (thesis 6.2) with their ConfigSpaces (Table 4.1), exported as components
+(``COMPONENTS``) for the tuner's catalog.
 
 A transformer maps (task, configuration) to an objective: the :class:`Cost` is static and shared
 by all tasks and configurations of one structure; the weights, goal and data statistics are the
@@ -12,11 +13,11 @@ from typing import Any, Callable
 import jax.numpy as jnp
 import numpy as np
 
-from jmpc.components import Component, register
 from jmpc.costs.base import Cost, TaskTransformer, add
 from jmpc.costs.gaussreg import gaussian_reg, gaussian_reg_params
 from jmpc.costs.quadratic import quadratic
 from jmpc.errors import JmpcError
+from jmpc.types import Component
 
 WEIGHT_RANGE = (1e-3, 1e4)
 REG_RANGE = (1e-4, 1e2)
@@ -103,9 +104,9 @@ def _build_quad_gaussreg(config, system):
                                      _diag(config, "rdiagvals", system.m), wx, wu)
 
 
-def register_objective(name: str, cost: Cost, params: Callable[[Any, Any, Any], Any],
-                       space: Callable[[Any], Any]) -> Component:
-    """Register a user-defined objective with its own ConfigSpace.
+def objective_component(name: str, cost: Cost, params: Callable[[Any, Any, Any], Any],
+                        space: Callable[[Any], Any]) -> Component:
+    """A user-defined objective with its own ConfigSpace, as a component (``jmpc.tune.register`` it).
 
     Args:
       name: component name.
@@ -114,12 +115,14 @@ def register_objective(name: str, cost: Cost, params: Callable[[Any, Any, Any], 
       space: ``space(system) -> ConfigSpace.ConfigurationSpace``.
     Example::
 
-        register_objective("energy", my_cost, lambda c, task, s: {"w": jnp.asarray(c["w"])}, my_space)
+        jmpc.tune.register(objective_component("energy", my_cost, lambda c, task, s: {"w": jnp.asarray(c["w"])},
+                                               my_space))
     """
     build = lambda config, system: TaskTransformer(cost, lambda task, stats=None: params(config, task, stats))
-    return register(Component("objective", name, space, build, cost.traits))
+    return Component("objective", name, space, build, cost.traits)
 
 
-QUAD = register(Component("objective", "quad", quad_space, _build_quad, quadratic().traits))
-QUAD_GAUSSREG = register(Component("objective", "quad+gaussreg", quad_gaussreg_space, _build_quad_gaussreg,
-                                   _quad_gaussreg_cost().traits))
+QUAD = Component("objective", "quad", quad_space, _build_quad, quadratic().traits)
+QUAD_GAUSSREG = Component("objective", "quad+gaussreg", quad_gaussreg_space, _build_quad_gaussreg,
+                          _quad_gaussreg_cost().traits)
+COMPONENTS = (QUAD, QUAD_GAUSSREG)

@@ -1,5 +1,5 @@
-"""Horizon optimizers behind one interface (:mod:`jmpc.optim.base`): LQR, iLQR, MPPI, and (when
-present) direct transcription and QP-MPC. Importing registers each as an optimizer component.
+"""Horizon optimizers behind one interface (:mod:`jmpc.optim.base`): LQR, iLQR, MPPI, direct
+transcription and QP-MPC. Each module exports its tuning ``COMPONENT`` for the catalog in :mod:`jmpc.tune`.
 
 Example::
 
@@ -10,19 +10,9 @@ from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
 from jmpc.optim.ilqr import ILQRState, ilqr
 from jmpc.optim.lqr import LQRState, dare, lqr
 from jmpc.optim.mppi import MPPIState, mppi, mppi_params
+from jmpc.optim.qp import qp, tracking_cost
+from jmpc.optim.transcription import transcription
 
 __all__ = ["RESULT", "Problem", "ProblemParams", "Requirements", "Solver", "shift_plan",
-           "ILQRState", "ilqr", "LQRState", "dare", "lqr", "MPPIState", "mppi", "mppi_params"]
-
-try:  # QP-MPC (OSQP); registers "qp"
-    from jmpc.optim.qp import qp, tracking_cost  # noqa: F401
-    __all__ += ["qp", "tracking_cost"]
-except ModuleNotFoundError as _e:  # pragma: no cover - only while the module does not exist
-    if _e.name != "jmpc.optim.qp":
-        raise
-try:  # direct transcription; registers "dt"
-    from jmpc.optim.transcription import transcription  # noqa: F401
-    __all__ += ["transcription"]
-except ModuleNotFoundError as _e:  # pragma: no cover
-    if _e.name != "jmpc.optim.transcription":
-        raise
+           "ILQRState", "ilqr", "LQRState", "dare", "lqr", "MPPIState", "mppi", "mppi_params",
+           "qp", "tracking_cost", "transcription"]

@@ -20,15 +20,15 @@ Reference: thesis Sec. 4.2.3; Tassa, Mansard & Todorov (2014) "Control-limited D
 """
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from jmpc.components import Component, register
 from jmpc.optim._common import clip_u, finite_or_inf, flatten, rollout_cost
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
-from jmpc.types import Array, PRNGKey
+from jmpc.types import Array, Component, PRNGKey
 
 REQUIREMENTS = Requirements(differentiable_model=True, twice_differentiable_cost=True)
 
@@ -71,6 +71,7 @@ def _solve_box(Quu, Qu, Qux, u, lo, hi):
     return k, K
 
 
+@functools.lru_cache(maxsize=None)   # same arguments -> the same Solver object: jit caches hit
 def ilqr(horizon: int = 20, maxiter: int = 3, linesearch: int = 4, tol: float = 1e-6,
          mu_init: float = 1e-3, unroll: int | bool = 1, elementwise_max: int = 16,
          unroll_iterations: bool = False) -> Solver:
@@ -193,4 +194,4 @@ def _build(config, system):
     return ilqr(horizon=int(config["horizon"]), maxiter=int(config.get("maxiter", 3))), {}
 
 
-COMPONENT = register(Component("optimizer", "ilqr", ilqr_space, _build, REQUIREMENTS))
+COMPONENT = Component("optimizer", "ilqr", ilqr_space, _build, REQUIREMENTS, static=("horizon",))

@@ -17,18 +17,20 @@ Reference: thesis Sec. 4.2.3.
 """
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from jmpc.components import Component, register
 from jmpc.errors import JmpcError
 from jmpc.optim._common import clip_u, flatten
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
-from jmpc.types import Array, PRNGKey
+from jmpc.types import Array, Component, PRNGKey
 
-REQUIREMENTS = Requirements(linear_model=True, quadratic_cost=True)
+# LQR linearises the model at the goal (jacfwd), so any differentiable model will do (thesis Table 5.2
+# pairs it with SINDy); exact for linear models
+REQUIREMENTS = Requirements(differentiable_model=True, quadratic_cost=True)
 
 
 class LQRState(NamedTuple):
@@ -104,6 +106,7 @@ def lq_backward(A, B, c, q, r, Qm, N, Rm, qT, QT, H: int):
     return k, K
 
 
+@functools.lru_cache(maxsize=None)   # same arguments -> the same Solver object: jit caches hit
 def lqr(horizon: int = 20, ishorizonfinite: bool = True, dare_iterations: int = 40) -> Solver:
     """LQR solver factory (see module docstring).
 
@@ -174,4 +177,4 @@ def _build(config, system):
     return lqr(horizon=int(config.get("horizon", 20)), ishorizonfinite=finite), {}
 
 
-COMPONENT = register(Component("optimizer", "lqr", lqr_space, _build, REQUIREMENTS))
+COMPONENT = Component("optimizer", "lqr", lqr_space, _build, REQUIREMENTS, static=("ishorizonfinite", "horizon"))

@@ -17,15 +17,15 @@ Reference: thesis Sec. 4.2.3; Williams et al. (2017) "Information theoretic MPC"
 """
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from jmpc.components import Component, register
 from jmpc.optim._common import clip_u, finite_or_inf, flatten, rollout_cost
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
-from jmpc.types import Array, PRNGKey
+from jmpc.types import Array, Component, PRNGKey
 
 REQUIREMENTS = Requirements()
 
@@ -52,6 +52,7 @@ def _ar1(n, rho):
     return jnp.concatenate([e0[:, None], jnp.swapaxes(es, 0, 1)], axis=1)
 
 
+@functools.lru_cache(maxsize=None)   # same arguments -> the same Solver object: jit caches hit
 def mppi(horizon: int = 20, numtrajs: int = 200, maxiter: int = 1, noisemagn: float = 0.2,
          costscale: float = 1.0, noisecorr: float = 0.0, noisedecay: float = 1.0) -> Solver:
     """MPPI solver factory.
@@ -137,4 +138,4 @@ def _build(config, system):
                                float(config.get("noisecorr", 0.0)), float(config.get("noisedecay", 1.0)))
 
 
-COMPONENT = register(Component("optimizer", "mppi", mppi_space, _build, REQUIREMENTS))
+COMPONENT = Component("optimizer", "mppi", mppi_space, _build, REQUIREMENTS, static=("horizon", "numtrajs", "maxiter"))

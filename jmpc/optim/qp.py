@@ -23,6 +23,7 @@ like for any quadratic (time-varying) cost.
 """
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -31,11 +32,10 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from jmpc import _jaxopt
-from jmpc.components import Component, register
 from jmpc.costs.base import Cost, CostTraits
 from jmpc.errors import JmpcError
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
-from jmpc.types import Array
+from jmpc.types import Array, Component
 
 BACKENDS = ("jax", "osqp")
 
@@ -343,6 +343,7 @@ def _init_state(problem: Problem, params: ProblemParams, z0, key, m: int, H: int
     return QPState(U, U, Z, jnp.zeros((H, nz), dt), jnp.zeros((H, m), dt), jnp.zeros((H, n), dt), key, jnp.asarray(False))
 
 
+@functools.lru_cache(maxsize=None)   # same arguments -> the same Solver object: jit caches hit
 def qp(horizon: int = 10, backend: str = "jax", maxiter: int = 4000, tol: float = 1e-6) -> Solver:
     """Linear QP-MPC: the exact sparse QP of an affine model + quadratic cost, solved by OSQP.
 
@@ -440,4 +441,5 @@ def _build(config, system=None):
     return qp(horizon=int(config["horizon"])), None
 
 
-register(Component("optimizer", "qp", _space, _build, Requirements(linear_model=True, quadratic_cost=True)))
+COMPONENT = Component("optimizer", "qp", _space, _build, Requirements(linear_model=True, quadratic_cost=True),
+                      static=("horizon",))

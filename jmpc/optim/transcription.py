@@ -19,17 +19,17 @@ implicit differentiation of each QP subproblem (jaxopt's KKT implicit diff).
 """
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from jmpc.components import Component, register
 from jmpc.errors import JmpcError
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
 from jmpc.optim.qp import (QPState, _init_state, flat_problem, horizon_qp, plan_cost, solve_horizon_qp,
                            split_duals, split_step, warm_plan)
-from jmpc.types import Array
+from jmpc.types import Array, Component
 
 DTState = QPState  # same fields: U, U_solved, Z, y_dyn, y_u, y_x, key, solved (see jmpc.optim.qp.QPState)
 
@@ -73,6 +73,7 @@ def admm_qp(P: Array, q: Array, G: Array, l: Array, h: Array, w0: Array, y0: Arr
 REQUIREMENTS = Requirements(differentiable_model=True, twice_differentiable_cost=True)
 
 
+@functools.lru_cache(maxsize=None)   # same arguments -> the same Solver object: jit caches hit
 def transcription(horizon: int = 10, maxiter: int = 10, qp_maxiter: int = 100, tol: float = 1e-5,
                   line_search: tuple = (1.0, 0.5, 0.25, 0.1, 0.025, 0.0), reg: float = 1e-6,
                   merit_weight: float = 10.0) -> Solver:
@@ -190,4 +191,4 @@ def _build(config, system=None):
     return transcription(horizon=int(config["horizon"])), None
 
 
-register(Component("optimizer", "dt", _space, _build, REQUIREMENTS))
+COMPONENT = Component("optimizer", "dt", _space, _build, REQUIREMENTS, static=("horizon",))

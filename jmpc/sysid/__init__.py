@@ -1,7 +1,7 @@
 """System identification: ARX, Koopman, SINDy, GP, MLP models, ensembles and k-step metrics.
 
-Each model module registers a ``"model"`` component in :mod:`jmpc.components` (ConfigSpace of
-Table 4.1 names and ``build(config, system) -> Model``).
+Each model module exports its ``COMPONENT`` (:class:`~jmpc.types.Component`: ConfigSpace of Table 4.1
+names and ``build(config, system) -> Model``), which the tuner's catalog (:mod:`jmpc.tune`) collects.
 
 Example::
 
@@ -9,8 +9,6 @@ Example::
     m = mlp(numhiddenlayers=2); p = m.fit(train, key); rollout_rmse(m, p, test, k=20)
 """
 from jmpc.sysid.base import Model, ModelTraits, known, linearize, markov_model, rollout
-from jmpc.sysid import arx as _arx_mod, gp as _gp_mod, koopman as _koopman_mod  # noqa: F401
-from jmpc.sysid import mlp as _mlp_mod, sindy as _sindy_mod  # noqa: F401
 from jmpc.sysid.arx import arx
 from jmpc.sysid.ensemble import ensemble_step, fit_ensemble, member
 from jmpc.sysid.gp import gp

@@ -50,3 +50,22 @@ def fourier(v, frequencies: int):
 def tensor(a, b):
     """Outer product flattened: a_i b_j at index i * len(b) + j."""
     return (a[:, None] * b[None, :]).reshape(-1)
+
+
+def basis_space(name: str, extra=(), trig_default: str = "false"):
+    """ConfigSpace of a lifted basis (Koopman, SINDy; Table 4.1): usepolybasis, polydegree
+    (2..8, active when usepolybasis), usetrigbasis, trigfreq (1..8, active when usetrigbasis), plus ``extra``."""
+    from ConfigSpace import Categorical, ConfigurationSpace, EqualsCondition, Integer
+    cs = ConfigurationSpace(name=name)
+    up = Categorical("usepolybasis", ["false", "true"], default="false")
+    pd = Integer("polydegree", (2, 8), default=3)
+    ut = Categorical("usetrigbasis", ["false", "true"], default=trig_default)
+    tf = Integer("trigfreq", (1, 8), default=1)
+    cs.add([up, pd, ut, tf, *extra])
+    cs.add([EqualsCondition(pd, up, "true"), EqualsCondition(tf, ut, "true")])
+    return cs
+
+
+def flag(v) -> bool:
+    """A ConfigSpace boolean ("true"/"false" categorical, or a bool) as a Python bool."""
+    return v in (True, "true", "True", 1)

@@ -12,9 +12,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jmpc.components import Component, register
 from jmpc.sysid._common import weighted_lstsq
 from jmpc.sysid.base import Model, ModelTraits
+from jmpc.types import Component
 
 TRAITS = ModelTraits(markov=False, linear=True, differentiable=True, jittable_fit=True)
 
@@ -117,5 +117,5 @@ def config_space(system=None):
     return cs
 
 
-COMPONENT = register(Component("model", "arx", config_space,
-                               lambda config, system: arx(history=int(config["history"])), TRAITS))
+COMPONENT = Component("model", "arx", config_space, lambda config, system: arx(history=int(config["history"])),
+                      TRAITS, static=("history",))

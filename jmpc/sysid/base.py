@@ -110,21 +110,3 @@ def rollout(model: Model, params: Params, x0: Array, us: Array) -> Array:
 
     _, xs = jax.lax.scan(body, z0, us)
     return jnp.concatenate([x0[None], xs])
-
-
-def known_component(system_name: str | None = None):
-    """A ``"model"`` component ``"true"`` whose build returns :func:`known` for a benchmark's plant.
-
-    ``build(config, system)`` looks the plant up by ``config["benchmark"]`` (empty space otherwise).
-    """
-    from ConfigSpace import ConfigurationSpace
-
-    from jmpc.components import Component
-
-    def build(config, system=None):
-        from jmpc import benchmarks
-        bm = benchmarks.get(dict(config).get("benchmark", system_name))
-        return known(bm.plant.step, bm.plant.params)
-
-    return Component("model", "true", lambda system=None: ConfigurationSpace(name="true"), build,
-                     ModelTraits(jittable_fit=True))

@@ -18,9 +18,9 @@ import jax.numpy as jnp
 import optax
 
 from jmpc import _linalg as _la   # no LAPACK custom calls: see jmpc/_linalg.py
-from jmpc.components import Component, register
 from jmpc.sysid._common import transitions
 from jmpc.sysid.base import Model, ModelTraits, markov_model
+from jmpc.types import Component
 
 TRAITS = ModelTraits(markov=True, linear=False, differentiable=True, jittable_fit=True)
 
@@ -164,4 +164,4 @@ def builder(steps: int = 1000, batch_size: int = 256):
     return lambda config, system=None: gp(int(config["inducingcount"]), steps, batch_size)
 
 
-COMPONENT = register(Component("model", "gp", config_space, builder(), TRAITS))
+COMPONENT = Component("model", "gp", config_space, builder(), TRAITS, static=("inducingcount",))

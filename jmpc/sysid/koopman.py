@@ -11,10 +11,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jmpc.components import Component, register
 from jmpc.sysid._common import transitions, weighted_lstsq
-from jmpc.sysid._features import fourier
+from jmpc.sysid._features import basis_space, flag, fourier
 from jmpc.sysid.base import Model, ModelTraits
+from jmpc.types import Component
 
 TRAITS = ModelTraits(markov=False, linear=True, differentiable=True, jittable_fit=True)
 
@@ -77,29 +77,14 @@ def koopman(usepolybasis: bool = False, polydegree: int = 2, usetrigbasis: bool 
 
 def config_space(system=None):
     """Table 4.1: usepolybasis, polydegree (2..8 | usepolybasis), usetrigbasis, trigfreq (1..8 | usetrigbasis)."""
-    return _basis_space("koopman")
-
-
-def _basis_space(name, extra=(), trig_default="false"):
-    from ConfigSpace import Categorical, ConfigurationSpace, EqualsCondition, Integer
-    cs = ConfigurationSpace(name=name)
-    up = Categorical("usepolybasis", ["false", "true"], default="false")
-    pd = Integer("polydegree", (2, 8), default=3)
-    ut = Categorical("usetrigbasis", ["false", "true"], default=trig_default)
-    tf = Integer("trigfreq", (1, 8), default=1)
-    cs.add([up, pd, ut, tf, *extra])
-    cs.add([EqualsCondition(pd, up, "true"), EqualsCondition(tf, ut, "true")])
-    return cs
-
-
-def _flag(v) -> bool:
-    return v in (True, "true", "True", 1)
+    return basis_space("koopman")
 
 
 def build(config, system=None) -> Model:
     """Model for a configuration of :func:`config_space`."""
-    return koopman(_flag(config.get("usepolybasis", False)), int(config.get("polydegree", 2)),
-                   _flag(config.get("usetrigbasis", False)), int(config.get("trigfreq", 1)))
+    return koopman(flag(config.get("usepolybasis", False)), int(config.get("polydegree", 2)),
+                   flag(config.get("usetrigbasis", False)), int(config.get("trigfreq", 1)))
 
 
-COMPONENT = register(Component("model", "koopman", config_space, build, TRAITS))
+COMPONENT = Component("model", "koopman", config_space, build, TRAITS,
+                      static=("usepolybasis", "polydegree", "usetrigbasis", "trigfreq"))

@@ -17,9 +17,9 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from jmpc.components import Component, register
 from jmpc.sysid._common import transitions
 from jmpc.sysid.base import Model, ModelTraits, markov_model
+from jmpc.types import Component
 
 TRAITS = ModelTraits(markov=True, linear=False, differentiable=True, jittable_fit=True, shardable_fit=True)
 
@@ -201,4 +201,6 @@ def builder(epochs: int = 30, batch_size: int = 256, schedule: str = "cosine"):
     return build
 
 
-COMPONENT = register(Component("model", "mlp", config_space, builder(), TRAITS))
+COMPONENT = Component("model", "mlp", config_space, builder(), TRAITS,
+                      static=("numhiddenlayers", "hiddensize1", "hiddensize2", "hiddensize3", "hiddensize4",
+                              "activation", "controlaffine"))

@@ -19,10 +19,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jmpc.components import Component, register
 from jmpc.errors import JmpcError
-from jmpc.sysid._features import fourier, polynomial, polynomial_powers, tensor
+from jmpc.sysid._features import basis_space, flag, fourier, polynomial, polynomial_powers, tensor
 from jmpc.sysid.base import Model, ModelTraits, markov_model
+from jmpc.types import Component
 
 TRAITS = ModelTraits(markov=True, linear=False, differentiable=True, jittable_fit=False)
 
@@ -141,23 +141,22 @@ def config_space(system=None):
     """Table 4.1 (usepolybasis, polydegree | usepolybasis, usetrigbasis, trigfreq | usetrigbasis)
     plus ``triginteraction`` (| usetrigbasis) and ``threshold`` (log, 1e-6..1e-1)."""
     from ConfigSpace import Categorical, EqualsCondition, Float
-    from jmpc.sysid.koopman import _basis_space
     ti = Categorical("triginteraction", ["false", "true"], default="true")
     th = Float("threshold", (1e-6, 1e-1), default=1e-3, log=True)
     # default: Fourier(x) with interactions (the structure of swing-up mechanics); SMAC's
     # initial design starts from the default configuration
-    cs = _basis_space("sindy", extra=(ti, th), trig_default="true")
+    cs = basis_space("sindy", extra=(ti, th), trig_default="true")
     cs.add(EqualsCondition(cs["triginteraction"], cs["usetrigbasis"], "true"))
     return cs
 
 
 def build(config, system=None) -> Model:
     """Model for a configuration of :func:`config_space`."""
-    from jmpc.sysid.koopman import _flag
-    return sindy(_flag(config.get("usepolybasis", False)), int(config.get("polydegree", 2)),
-                 _flag(config.get("usetrigbasis", False)), int(config.get("trigfreq", 1)),
-                 _flag(config.get("triginteraction", False)), float(config.get("threshold", 1e-3)),
+    return sindy(flag(config.get("usepolybasis", False)), int(config.get("polydegree", 2)),
+                 flag(config.get("usetrigbasis", False)), int(config.get("trigfreq", 1)),
+                 flag(config.get("triginteraction", False)), float(config.get("threshold", 1e-3)),
                  n=None if system is None else system.n, m=None if system is None else system.m)
 
 
-COMPONENT = register(Component("model", "sindy", config_space, build, TRAITS))
+COMPONENT = Component("model", "sindy", config_space, build, TRAITS,
+                      static=("usepolybasis", "polydegree", "usetrigbasis", "trigfreq", "triginteraction"))
