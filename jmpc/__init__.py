@@ -1,6 +1,7 @@
 """jmpc: JAX-native automatic synthesis of data-driven model predictive controllers.
 
-Public API (lazily imported)::
+Everything is imported lazily, and importing jmpc changes no global JAX/XLA state (the command
+line sets its process defaults itself: :mod:`jmpc.runtime`)::
 
     import jmpc
     bm = jmpc.benchmarks.get("cartpole")
@@ -10,24 +11,20 @@ from __future__ import annotations
 
 import importlib
 
-from jmpc import _host
-
-_host.use_host_devices("auto" if _host._is_command_line() else "1")   # before JAX starts
-_host.use_compile_cache(default_on=_host._is_command_line())
-_host.use_xla_defaults(default_on=_host._is_command_line())
-
-from jmpc.errors import JmpcError
-from jmpc.types import Controller, Metric, Plant, System, Task
-from jmpc.data import Dataset, load_dataset, make_dataset
-from jmpc.tasks import load_task, make_task
-from jmpc.sim import Rollout, batched_closed_loop, closed_loop
-
 __version__ = "0.1.0"
 
-_SUBMODULES = {"benchmarks", "sysid", "costs", "optim", "control", "tune", "sim", "data", "tasks"}
+_SUBMODULES = {"benchmarks", "sysid", "costs", "optim", "control", "tune", "sim", "data", "tasks", "types",
+               "parallel", "runtime", "errors"}
 _LAZY = {
-    "AutoMPC": ("jmpc.tune", "AutoMPC"),
-    "load_controller": ("jmpc.tune", "load_controller"),
+    "JmpcError": ("jmpc.errors", "JmpcError"),
+    "Controller": ("jmpc.types", "Controller"), "Metric": ("jmpc.types", "Metric"), "Plant": ("jmpc.types", "Plant"),
+    "System": ("jmpc.types", "System"), "Task": ("jmpc.types", "Task"), "Component": ("jmpc.types", "Component"),
+    "Dataset": ("jmpc.data", "Dataset"), "load_dataset": ("jmpc.data", "load_dataset"),
+    "make_dataset": ("jmpc.data", "make_dataset"),
+    "load_task": ("jmpc.tasks", "load_task"), "make_task": ("jmpc.tasks", "make_task"),
+    "Rollout": ("jmpc.sim", "Rollout"), "closed_loop": ("jmpc.sim", "closed_loop"),
+    "batched_closed_loop": ("jmpc.sim", "batched_closed_loop"),
+    "AutoMPC": ("jmpc.tune", "AutoMPC"), "load_controller": ("jmpc.tune", "load_controller"),
     "mpc": ("jmpc.control", "mpc"),
 }
 
@@ -39,3 +36,7 @@ def __getattr__(name):
         mod, attr = _LAZY[name]
         return getattr(importlib.import_module(mod), attr)
     raise AttributeError(f"module 'jmpc' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | _SUBMODULES | set(_LAZY))

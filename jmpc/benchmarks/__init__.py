@@ -17,7 +17,9 @@ from jmpc.types import Plant, System, Task
 class Benchmark(NamedTuple):
     """A benchmark: system, true plant, its task (and multi-task set), and data generator.
 
-    ``generate(key, num_trajectories, length) -> Dataset`` draws random-control data.
+    ``generate(key, num_trajectories, length) -> Dataset`` draws random-control data;
+    ``defaults``: hand-set tuner configuration values (flat names, e.g. ``"quad:qdiagvals1"``,
+    ``"mppi:numtrajs"``) that ``jmpc control`` uses instead of the ConfigSpace defaults.
     """
 
     name: str
@@ -26,22 +28,23 @@ class Benchmark(NamedTuple):
     task: Task
     tasks: tuple
     generate: Callable
+    defaults: dict = {}
 
 
 def _pendulum():
     from jmpc.benchmarks import pendulum as p
-    return Benchmark("pendulum", p.SYSTEM, p.PLANT, p.TASK, (p.TASK,), p.generate)
+    return Benchmark("pendulum", p.SYSTEM, p.PLANT, p.TASK, (p.TASK,), p.generate, p.CONTROL_DEFAULTS)
 
 
 def _cartpole():
     from jmpc.benchmarks import cartpole as c
-    return Benchmark("cartpole", c.SYSTEM, c.PLANT, c.TASK, (c.TASK,), c.generate)
+    return Benchmark("cartpole", c.SYSTEM, c.PLANT, c.TASK, (c.TASK,), c.generate, c.CONTROL_DEFAULTS)
 
 
 def _cartpole_multitask():
     from jmpc.benchmarks import cartpole as c
     tasks = c.multitask_tasks()
-    return Benchmark("cartpole-multitask", c.SYSTEM, c.PLANT, tasks[2], tasks, c.generate)
+    return Benchmark("cartpole-multitask", c.SYSTEM, c.PLANT, tasks[2], tasks, c.generate, c.MULTITASK_DEFAULTS)
 
 
 def _halfcheetah():

@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jmpc.benchmarks._datagen import generate_dataset
+from jmpc.costs.objectives import quad_config
 from jmpc.tasks import make_task, threshold_metric
 from jmpc.types import Plant, System
 
@@ -74,3 +75,9 @@ def generate(key, num_trajectories: int = 500, length: int = 200):
     return generate_dataset(step, DEFAULT_PARAMS, key, num_trajectories, length,
                             np.array([-1.0, -10.0, -1.0, -10.0]), np.array([1.0, 10.0, 1.0, 10.0]),
                             np.array([-20.0]), np.array([20.0]))
+
+
+#: hand-set controller settings for ``jmpc control`` (flat tuner names; the ConfigSpace defaults elsewhere)
+CONTROL_DEFAULTS = {**quad_config([100, 1, 1, 0.01], [100, 10, 0.1, 0.01], [0.001]),
+                    "mppi:numtrajs": 400, "mppi:noisemagn": 0.2, "mppi:costscale": 10.0}
+MULTITASK_DEFAULTS = {**CONTROL_DEFAULTS, **quad_config([100, 1, 1, 0.01], [100, 10, 1.0, 0.01], [0.001])}

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jmpc.benchmarks._datagen import generate_dataset
+from jmpc.costs.objectives import quad_config
 from jmpc.tasks import make_task, threshold_metric
 from jmpc.types import Plant, System
 
@@ -77,3 +78,9 @@ def generate(key, num_trajectories: int = 500, length: int = 200):
     """Random-control data: x0 ~ U([-1,1] x [-3,3]), u ~ U[-2, 2] each step."""
     return generate_dataset(step, DEFAULT_PARAMS, key, num_trajectories, length,
                             np.array([-1.0, -3.0]), np.array([1.0, 3.0]), np.array([-2.0]), np.array([2.0]))
+
+
+#: hand-set controller settings for ``jmpc control`` (flat tuner names; the ConfigSpace defaults elsewhere)
+CONTROL_DEFAULTS = {**quad_config([100, 1], [100, 1], [0.001]),
+                    "mppi:numtrajs": 400, "mppi:maxiter": 3, "mppi:noisemagn": 0.2, "mppi:costscale": 0.1,
+                    "mppi:noisecorr": 0.9, "mppi:noisedecay": 0.3}

@@ -32,8 +32,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from jmpc import runtime
     from jmpc.errors import JmpcError
 
+    try:   # the command line's process defaults, before JAX starts (importing jmpc sets none)
+        runtime.configure(command_line=True)
+    except ValueError as e:
+        print(f"jmpc: error: {e}", file=sys.stderr)
+        return 2
     args = build_parser().parse_args(argv)
     try:
         rc = args.func(args)

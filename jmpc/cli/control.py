@@ -1,4 +1,8 @@
-"""``jmpc control``: one closed loop of a benchmark with default (hand-set) weights.
+"""``jmpc control``: one closed loop of a benchmark with its hand-set default settings.
+
+The controller is built by the tuner's one configuration-to-controller path
+(:func:`jmpc.tune.build_pipeline`) from the default configuration of the chosen classes, with the
+benchmark's hand-set values (``Benchmark.defaults``) applied.
 
 Example::
 
@@ -9,41 +13,21 @@ from __future__ import annotations
 
 import json
 
-MODELS = ("true", "arx", "koopman", "sindy", "gp", "mlp")
-OPTIMIZERS = ("lqr", "ilqr", "mppi", "dt", "qp")
-
-# hand-set quadratic weights (Q, F, R) per benchmark; other benchmarks use the ConfigSpace defaults
-DEFAULT_WEIGHTS = {
-    "cartpole": ([100, 1, 1, 0.01], [100, 10, 0.1, 0.01], [0.001]),
-    "cartpole-multitask": ([100, 1, 1, 0.01], [100, 10, 1.0, 0.01], [0.001]),
-    "pendulum": ([100, 1], [100, 1], [0.001]),
-}
-# hand-set optimizer numbers per benchmark (overriding ConfigSpace defaults)
-DEFAULT_OPTIMIZER = {
-    ("cartpole", "mppi"): {"numtrajs": 400, "noisemagn": 0.2, "costscale": 10.0},
-    ("pendulum", "mppi"): {"numtrajs": 400, "maxiter": 3, "noisemagn": 0.2, "costscale": 0.1,
-                           "noisecorr": 0.9, "noisedecay": 0.3},
-}
-
 
 def add_parser(sub):
-    p = sub.add_parser("control", help="run one closed loop of a benchmark (default weights)")
+    from jmpc.tune import names
+
+    p = sub.add_parser("control", help="run one closed loop of a benchmark (default settings)")
     p.add_argument("--benchmark", required=True)
-    p.add_argument("--model", default="true", choices=MODELS)
-    p.add_argument("--optimizer", default="ilqr", choices=OPTIMIZERS)
+    p.add_argument("--model", default="true", choices=["true", *names("model")],
+                   help="'true': the benchmark's own dynamics; else a SysID model fitted at its defaults")
+    p.add_argument("--optimizer", default="ilqr", choices=names("optimizer"))
+    p.add_argument("--objective", default="quad", choices=names("objective"))
     p.add_argument("--horizon", type=int, default=None)
     p.add_argument("--trajectories", type=int, default=200, help="training trajectories for learned models")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
-
-
-def _default_config(space, overrides: dict):
-    cfg = dict(space.get_default_configuration())
-    for k, v in overrides.items():
-        if k in space:
-            cfg[k] = v
-    return cfg
 
 
 def run(args):
@@ -52,57 +36,35 @@ def run(args):
     import jax
     import jax.numpy as jnp
 
-    from jmpc import benchmarks, components
-    from jmpc.control import mpc, mpc_params
-    from jmpc.costs import quad_transformer
+    from jmpc import benchmarks
     from jmpc.errors import JmpcError
     from jmpc.sim import closed_loop
     from jmpc.sysid.base import known
+    from jmpc.tune import build_pipeline, default_config
 
     if args.horizon is not None and args.horizon < 1:
         raise JmpcError("--horizon must be a positive integer")
     bm = benchmarks.get(args.benchmark)
     system, task = bm.system, bm.task
-    key = jax.random.key(args.seed)
-    k_data, k_fit, k_run = jax.random.split(key, 3)
-
-    t0 = time.perf_counter()
-    if args.model == "true":
-        model, model_params = known(bm.plant.step, bm.plant.params), bm.plant.params
-    else:
-        comp = components.get("model", args.model)
-        model = comp.build(_default_config(comp.space(system), {}), system)
-        ds = bm.generate(k_data, args.trajectories, task.steps)
-        model_params = model.fit(ds, k_fit)
-    fit_seconds = time.perf_counter() - t0
-
-    if args.benchmark in DEFAULT_WEIGHTS:
-        tt = quad_transformer(*DEFAULT_WEIGHTS[args.benchmark])
-    else:
-        comp = components.get("objective", "quad")
-        tt = comp.build(_default_config(comp.space(system), {}), system)
-
-    comp = components.get("optimizer", args.optimizer)
-    overrides = dict(DEFAULT_OPTIMIZER.get((args.benchmark, args.optimizer), {}))
+    k_data, k_fit, k_run = jax.random.split(jax.random.key(args.seed), 3)
+    values = dict(bm.defaults)
     if args.horizon is not None:
-        overrides["horizon"] = args.horizon
-        if args.optimizer == "lqr":
-            overrides["ishorizonfinite"] = "true"
-    solver, solver_params = comp.build(_default_config(comp.space(system), overrides), system)
-
-    req = solver.requirements
-    if req.linear_model and not model.traits.linear and args.optimizer == "qp":
-        raise JmpcError(f"optimizer {args.optimizer!r} needs a linear model; {args.model!r} is not")
-    if req.differentiable_model and not model.traits.differentiable:
-        raise JmpcError(f"optimizer {args.optimizer!r} needs a differentiable model; {args.model!r} is not")
-
-    ctrl = mpc(model, tt.cost, solver)
-    params = mpc_params(model_params, tt.params(task, None), task, solver_params)
+        values[f"{args.optimizer}:horizon"] = args.horizon
+        values["lqr:ishorizonfinite"] = "true"
+    learned = args.model != "true"
+    config = default_config(system, [args.model] if learned else None, [args.objective], [args.optimizer], values)
+    pipe = build_pipeline(config, system, None if learned else known(bm.plant.step, bm.plant.params))
+    t0 = time.perf_counter()
+    if learned:
+        model_params = pipe.model.fit(bm.generate(k_data, args.trajectories, task.steps), k_fit)
+    else:
+        model_params = bm.plant.params
+    fit_seconds = time.perf_counter() - t0
+    params = pipe.params(model_params, task)
     x0 = jnp.asarray(task.init_states[0])
-    steps = task.steps
 
     def loop(params, x0, key):
-        ro = closed_loop(bm.plant.step, bm.plant.params, ctrl, params, x0, steps, key)
+        ro = closed_loop(bm.plant.step, bm.plant.params, pipe.controller, params, x0, task.steps, key)
         return task.score(ro.xs, ro.us), ro
 
     t0 = time.perf_counter()
@@ -111,13 +73,12 @@ def run(args):
     t0 = time.perf_counter()
     J, ro = jax.block_until_ready(compiled(params, x0, k_run))
     run_seconds = time.perf_counter() - t0
-
-    out = {"score": float(J), "steps": int(steps), "compile_seconds": round(compile_seconds, 3),
+    out = {"score": float(J), "steps": int(task.steps), "compile_seconds": round(compile_seconds, 3),
            "run_seconds": round(run_seconds, 4), "benchmark": bm.name, "model": args.model,
-           "optimizer": args.optimizer, "fit_seconds": round(fit_seconds, 3),
+           "optimizer": args.optimizer, "fit_seconds": round(fit_seconds, 3), "config": config,
            "finite": bool(jnp.all(jnp.isfinite(ro.xs)))}
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{bm.name} {args.model}/{args.optimizer}: J = {out['score']:g} over {steps} steps "
+        print(f"{bm.name} {args.model}/{args.optimizer}: J = {out['score']:g} over {task.steps} steps "
               f"(compile {compile_seconds:.2f} s, run {run_seconds:.3f} s)")

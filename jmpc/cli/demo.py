@@ -19,7 +19,7 @@ def run(args):
     from jmpc import benchmarks
     from jmpc.errors import JmpcError
     from jmpc.cli.tune import fixed_hash_seed
-    from jmpc.tune import AutoMPC
+    from jmpc.tune import AutoMPC, Execution, SearchSpace
 
     fixed_hash_seed()
 
@@ -29,11 +29,12 @@ def run(args):
     data = bm.generate(jax.random.key(args.seed + 1000), args.trajectories, 200)
     print(f"cart-pole swing-up: {args.trajectories} random-control trajectories, {args.iters} tuning trials "
           "(MLP model, iLQR optimizer, quadratic objective; surrogate: an MLP trained on the holdout half)")
-    tuner = AutoMPC(bm.system, bm.task, data, models=["mlp"], objectives=["quad"], optimizers=["ilqr"],
-                    fixed={"mlp:numhiddenlayers": 2, "mlp:hiddensize1": 64, "mlp:hiddensize2": 64,
-                           "mlp:activation": "tanh", "ilqr:horizon": 20},   # one static structure: one compile
-                    surrogate=("mlp", None),   # the MLP component's default (lr 1e-2, cosine decay): docs/results/tuning.md
-                    plant=bm.plant, seed=args.seed, backend="process", workers=1, out=args.out, progress=True)
+    space = SearchSpace(models=["mlp"], objectives=["quad"], optimizers=["ilqr"],
+                        fixed={"mlp:numhiddenlayers": 2, "mlp:hiddensize1": 64, "mlp:hiddensize2": 64,
+                               "mlp:activation": "tanh", "ilqr:horizon": 20})   # one static structure: one compile
+    # surrogate: the MLP component's default (lr 1e-2, cosine decay), docs/results/tuning.md
+    tuner = AutoMPC(bm.system, bm.task, data, space=space, plant=bm.plant, seed=args.seed, out=args.out,
+                    execution=Execution(backend="process", workers=1, progress=True))
     res = tuner.tune(args.iters)
     print(f"incumbent: surrogate score {res.surrogate_score}, true score {res.true_score} "
           f"(lower is better; 201 = never upright), {res.seconds:.0f} s")

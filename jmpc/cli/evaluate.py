@@ -51,7 +51,6 @@ def run(args):
     from jmpc import benchmarks
     from jmpc.errors import JmpcError
     from jmpc.tune import aggregate
-    from jmpc.tune._evaluate import check_aggregate
 
     if not os.path.isdir(args.dir):
         raise JmpcError(f"directory not found: {args.dir}")
@@ -65,7 +64,7 @@ def run(args):
     if how is None:
         run_json = os.path.join(args.dir, "run.json")
         how = json.load(open(run_json)).get("aggregate", "median") if os.path.exists(run_json) else "median"
-    how = check_aggregate(how)
+    aggregate([0.0], how)   # an unknown aggregate: one line, before any work
     per = true_scores(args.dir, bm)
     score = aggregate([v for t in per for v in t], how)
     out = {"true_score": score, "aggregate": how, "per_task": per, "benchmark": bm.name}

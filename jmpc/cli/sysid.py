@@ -11,11 +11,13 @@ import json
 
 
 def add_parser(sub):
+    from jmpc.tune import names
+
     p = sub.add_parser("sysid", help="fit / tune a SysID model and report held-out 1 s RMSE")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--benchmark", help="benchmark name (data generated)")
     src.add_argument("--data", help="dataset .npz (x (N,T+1,n), u (N,T,m), optional lengths)")
-    p.add_argument("--model", required=True, choices=["arx", "koopman", "sindy", "gp", "mlp"])
+    p.add_argument("--model", required=True, choices=names("model"))
     p.add_argument("--tune-iters", type=int, default=0, help="SMAC trials (0: default config)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--trajectories", type=int, default=100, help="trajectories to generate (--benchmark)")
@@ -30,10 +32,10 @@ def run(args):
 
     import jax
 
-    from jmpc import benchmarks, components
+    from jmpc import benchmarks
     from jmpc.data import load_npz
     from jmpc.errors import JmpcError
-    from jmpc.sysid.tuning import tune_model
+    from jmpc.tune import tune_model
     from jmpc.types import System
 
     if args.tune_iters < 0:
@@ -51,12 +53,12 @@ def run(args):
         if ds.num_trajectories < 3:
             raise JmpcError(f"{args.data}: need at least 3 trajectories for a 70/15/15 split, got {ds.num_trajectories}")
         system = System(tuple(f"x{i}" for i in range(ds.n)), tuple(f"u{i}" for i in range(ds.m)), args.dt)
-    comp = components.get("model", args.model)
-    res = tune_model(args.model, ds, system, iters=args.tune_iters, seed=args.seed, component=comp)
-    out = {"model": args.model, "rmse_1s": res.test_rmse, "rmse_1step": res.test_rmse_1step,
-           "fit_seconds": res.fit_seconds}
+    res = tune_model(args.model, ds, system, iters=args.tune_iters, seed=args.seed)
+    t = res.test
+    out = {"model": args.model, "rmse_1s": t["rmse"], "rmse_1step": t["rmse_1step"], "fit_seconds": t["fit_seconds"],
+           "config": res.best_config}
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{args.model}: held-out 1 s RMSE {res.test_rmse:.4g}, 1-step RMSE {res.test_rmse_1step:.4g} "
-              f"(fit {res.fit_seconds:.1f} s, config {res.config})")
+        print(f"{args.model}: held-out 1 s RMSE {t['rmse']:.4g}, 1-step RMSE {t['rmse_1step']:.4g} "
+              f"(fit {t['fit_seconds']:.1f} s, config {res.best_config})")

@@ -103,7 +103,7 @@ def run(args):
     from jmpc import benchmarks
     from jmpc.data import load_dataset
     from jmpc.tasks import load_task
-    from jmpc.tune import AutoMPC
+    from jmpc.tune import AutoMPC, Execution, Scoring, SearchSpace
 
     plant = None
     if args.benchmark:
@@ -131,14 +131,14 @@ def run(args):
         keep = {k: v for k, v in vars(args).items() if k != "func"}
         with open(_meta_path(args.out), "w") as fh:
             json.dump(keep, fh, indent=1)
-    tuner = AutoMPC(system, tasks, data, models=_names(args.model), objectives=_names(args.objective),
-                    optimizers=_names(args.optimizer), mode=args.mode, surrogate=(args.surrogate, None),
-                    ensemble=args.ensemble, aggregate=args.aggregate, holdout=args.holdout, plant=plant,
-                    fixed=fixed, plausible=tuple(args.plausible) if args.plausible else None,
-                    tie_break=not args.no_tie_break, kstep=args.kstep, seed=args.seed, batch=args.batch,
-                    backend=backend, workers=workers, scheduler=args.scheduler,
-                    trial_timeout=args.trial_timeout, imports=args.imports, out=args.out,
-                    progress=not args.json)
+    space = SearchSpace(_names(args.model), _names(args.objective), _names(args.optimizer), fixed=fixed)
+    scoring = Scoring(args.surrogate, ensemble=args.ensemble, aggregate=args.aggregate, holdout=args.holdout,
+                      plausible=tuple(args.plausible) if args.plausible else None, tie_break=not args.no_tie_break,
+                      kstep=args.kstep)
+    execution = Execution(backend, workers, args.scheduler, args.trial_timeout, batch=args.batch,
+                          imports=tuple(args.imports), progress=not args.json)
+    tuner = AutoMPC(system, tasks, data, mode=args.mode, space=space, scoring=scoring, execution=execution,
+                    plant=plant, seed=args.seed, out=args.out)
     res = tuner.tune(args.iters, resume=args.resume)
     out = {"best_config": res.best_config, "surrogate_score": res.surrogate_score, "true_score": res.true_score,
            "iterations": res.iterations, "seconds": round(res.seconds, 3)}

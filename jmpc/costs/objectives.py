@@ -104,6 +104,14 @@ def _build_quad_gaussreg(config, system):
                                      _diag(config, "rdiagvals", system.m), wx, wu)
 
 
+def quad_config(Q, F, R, name: str = "quad") -> dict:
+    """Flat tuner configuration values (``"quad:qdiagvals1"``, ...) of the quadratic weights Q, F (n,), R (m,)."""
+    out = {}
+    for prefix, w in (("qdiagvals", Q), ("fdiagvals", F), ("rdiagvals", R)):
+        out.update({f"{name}:{prefix}{i + 1}": float(v) for i, v in enumerate(w)})
+    return out
+
+
 def objective_component(name: str, cost: Cost, params: Callable[[Any, Any, Any], Any],
                         space: Callable[[Any], Any]) -> Component:
     """A user-defined objective with its own ConfigSpace, as a component (``jmpc.tune.register`` it).

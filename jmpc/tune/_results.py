@@ -79,7 +79,7 @@ def plot_trajectory(out: str, plant, task) -> str | None:
     else:
         meta = json.load(open(os.path.join(out, "controller", "controller.json")))
         sp = load_pytree(os.path.join(out, "surrogate.npz"))
-        from jmpc.tune._evaluate import build_model
+        from jmpc.tune._pipeline import build_model
         sur = build_model(*meta["surrogate"], task.system) if meta.get("surrogate") else None
         if sur is None:
             return None

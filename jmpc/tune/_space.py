@@ -1,4 +1,4 @@
-"""The joint configuration space H = H_S x H_L x H_O (thesis 4.1.2) assembled from the registry.
+"""The joint configuration space H = H_S x H_L x H_O (thesis 4.1.2) assembled from the catalog.
 
 Each component's own space is added under its name as prefix (``"mlp:numhiddenlayers"``,
 ``"ilqr:horizon"``), active only when the class categorical (``model``, ``objective``,
@@ -16,7 +16,7 @@ from ConfigSpace import (Categorical, ConfigurationSpace, Constant, ForbiddenAnd
 from ConfigSpace.hyperparameters import (CategoricalHyperparameter, OrdinalHyperparameter,
                                          UniformFloatHyperparameter, UniformIntegerHyperparameter)
 
-from jmpc import components
+from jmpc.tune import _catalog
 from jmpc.errors import JmpcError
 from jmpc.types import System
 
@@ -44,6 +44,17 @@ def compatible(kind_a: str, meta_a: Any, kind_b: str, meta_b: Any) -> bool:
         if getattr(req, "twice_differentiable_cost", False) and not getattr(meta_a, "twice_differentiable", True):
             return False
     return True
+
+
+def check_compatible(model_meta: Any, cost_meta: Any, requirements: Any, model_name: str = "model",
+                     solver_name: str = "optimizer") -> None:
+    """Raise a one-line :class:`JmpcError` unless the model and objective suit the optimizer
+    (:func:`compatible`; the same rule that forbids pairs in the joint space)."""
+    if not compatible("model", model_meta, "optimizer", requirements):
+        need = "linear" if getattr(requirements, "linear_model", False) else "differentiable"
+        raise JmpcError(f"optimizer {solver_name!r} needs a {need} model; {model_name!r} is not")
+    if not compatible("objective", cost_meta, "optimizer", requirements):
+        raise JmpcError(f"optimizer {solver_name!r} needs a quadratic, twice differentiable objective")
 
 
 def _override(space: ConfigurationSpace, prefix: str, fixed: Mapping, bounds: Mapping) -> ConfigurationSpace:
@@ -149,10 +160,10 @@ def config_space(system: System, models: Sequence[str] | None = None, objectives
     class_hps, metas = {}, {}
     comps_by_kind = {}
     for kind in kinds:
-        names = list(chosen[kind]) if chosen[kind] else components.names(kind)
+        names = list(chosen[kind]) if chosen[kind] else _catalog.names(kind)
         if not names:
             raise JmpcError(f"no {kind} components are registered")
-        comps = [components.get(kind, n) for n in names]
+        comps = [_catalog.get(kind, n) for n in names]
         comps_by_kind[kind] = comps
         metas[kind] = {c.name: c.meta for c in comps}
     defaults = _legal_defaults(metas)

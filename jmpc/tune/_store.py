@@ -1,8 +1,8 @@
 """Saving pytrees (npz of the flattened leaves + a JSON description of the structure) and the
 saved controller: ``save_controller(dir, ...)`` / ``load_controller(dir)``.
 
-The saved controller is config JSON + model params + tasks; ``load_controller`` rebuilds it from the
-component registry, so a robot loop needs only NumPy::
+The saved controller is config JSON + model params + tasks; ``load_controller`` rebuilds it through the
+one configuration-to-controller path (:func:`jmpc.tune._pipeline.build_pipeline`), so a robot loop needs only NumPy::
 
     ctrl = jmpc.load_controller("out")
     state = ctrl.init(x0)
@@ -124,7 +124,7 @@ class LoadedController:
 
 
 def load_controller(directory: str, task: int = 0) -> LoadedController:
-    """Rebuild a saved controller (a tuning ``--out`` directory or its ``controller/``) via the registry.
+    """Rebuild a saved controller (a tuning ``--out`` directory or its ``controller/``) from its configuration.
 
     Args:
       directory: path written by the tuner.
@@ -136,11 +136,8 @@ def load_controller(directory: str, task: int = 0) -> LoadedController:
         ctrl = jmpc.load_controller("runs/cartpole")
         s = ctrl.init(x0); u, s = ctrl.step(s, x0)
     """
-    from jmpc import components
-    from jmpc.data import Dataset
     from jmpc.tasks import task_from_dict
-    from jmpc.tune._evaluate import controller_params, make_controller
-    from jmpc.tune._space import split_config
+    from jmpc.tune._pipeline import build_pipeline
 
     d = directory
     if not os.path.exists(os.path.join(d, "controller.json")):
@@ -164,11 +161,6 @@ def load_controller(directory: str, task: int = 0) -> LoadedController:
         raise JmpcError(f"{d}: corrupt saved controller ({type(e).__name__}: {e})") from None
     if not 0 <= task < len(tasks):
         raise JmpcError(f"task index {task} out of range (saved {len(tasks)} tasks)")
-    parts = split_config(meta["config"])
-    model = components.get("model", parts["model"][0]).build(parts["model"][1], system)
-    tr = components.get("objective", parts["objective"][0]).build(parts["objective"][1], system)
-    solver, sparams = components.get("optimizer", parts["optimizer"][0]).build(parts["optimizer"][1], system)
-    ctrl = make_controller(model, tr.cost, solver)
-    stats = tuple(stats) if stats is not None else None
-    cp = controller_params(params, tr.params(tasks[task], stats), tasks[task], sparams)
-    return LoadedController(ctrl, cp, meta["config"], tasks[task], meta["seed"])
+    pipe = build_pipeline(meta["config"], system)
+    cp = pipe.params(params, tasks[task], tuple(stats) if stats is not None else None)
+    return LoadedController(pipe.controller, cp, meta["config"], tasks[task], meta["seed"])

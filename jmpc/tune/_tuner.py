@@ -1,51 +1,99 @@
-"""The SMAC3 tuning loop (ask/tell, outside jit) and the :class:`AutoMPC` facade (thesis Alg. 4.1, 6.1).
+"""The :class:`AutoMPC` facade (thesis Alg. 4.1, 6.1) and :func:`tune_model` (thesis 5.2).
 
-Modes: ``end-to-end`` (model + objective + optimizer scored in closed loop on the surrogate),
-``sysid`` (model only, k-step validation RMSE on D_H), ``decoupled`` (SysID first, then objective +
-optimizer with the SysID incumbent fixed).
+Modes are compositions of SMAC phases (:func:`jmpc.tune._loop.run_phase`):
 
-Each finished trial is appended to ``history.jsonl`` at once (flushed and fsynced). ``resume=True``
-replays the run: SMAC is asked again with the same seed and every recorded trial is told its
-recorded result instead of being evaluated, so a killed run continues where it stopped without
-losing or repeating trials.
+- ``end-to-end``: model + objective + optimizer scored in closed loop on the surrogate;
+- ``sysid``: the model alone, k-step validation RMSE on D_H;
+- ``decoupled``: the ``sysid`` phase, then objective + optimizer with its incumbent model
+  (kept from its trial, not refitted) fixed.
 """
 from __future__ import annotations
 
 import json
 import logging
 import os
+import sys
 import time
-from typing import Any, NamedTuple, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 import jax
 import numpy as np
 
-from jmpc._smac import ask as _ask
 from jmpc.data import Dataset
 from jmpc.errors import JmpcError
 from jmpc.tasks import task_to_dict
-from jmpc.tune._backends import make_backend
-from jmpc.tune._evaluate import (ProblemSpec, STATUS_OK, TrialResult, check_aggregate, fit_surrogates,
-                                 integer_valued, structure_key)
-from jmpc.tune._space import CLASS_KEYS, DELIM, config_space, split_config
+from jmpc.tune import _results
+from jmpc.tune._backends import Execution, check_execution
+from jmpc.tune._evaluate import ProblemSpec, check_aggregate, fit_surrogates, integer_valued, new_token
+from jmpc.tune._loop import HISTORY, Phase, PhaseResult, read_history, run_phase
+from jmpc.tune._pipeline import KeySchedule, build_model, key_schedule
+from jmpc.tune._space import CLASS_KEYS, config_space, split_config
+from jmpc.tune._store import load_pytree, save_controller, save_pytree
 from jmpc.types import Plant, System, Task
 
-HISTORY = "history.jsonl"
+MODES = ("end-to-end", "sysid", "decoupled")
+
+
+class SearchSpace(NamedTuple):
+    """What SMAC searches (:func:`jmpc.tune.config_space`).
+
+    Attributes:
+      models, objectives, optimizers: allowed class names (None: every one in the catalog).
+      fixed: ``{"ilqr:horizon": 20}`` fix a hyperparameter; ``{"model": "mlp"}`` fix a class.
+      bounds: ``{"mlp:learnrate": (1e-4, 1e-2)}`` or ``{"mlp:activation": ["tanh"]}``.
+      freeze: names fixed at their default value.
+      initial: configurations (flat dicts) evaluated first, e.g. hand-tuned ones; when given they
+        replace SMAC's Sobol initial design.
+    """
+
+    models: Sequence[str] | None = None
+    objectives: Sequence[str] | None = None
+    optimizers: Sequence[str] | None = None
+    fixed: Mapping = {}
+    bounds: Mapping = {}
+    freeze: Sequence[str] = ()
+    initial: Sequence[dict] = ()
+
+
+class Scoring(NamedTuple):
+    """How a configuration is scored (thesis 4.1.3, 6.1).
+
+    Attributes:
+      surrogate: surrogate model class, trained on D_H (its catalog default configuration unless
+        ``surrogate_config``).
+      ensemble: M surrogates on bootstrap resamples of D_H (Alg. 6.1); 1 = D_H itself.
+      aggregate: ``median`` | ``mean`` | ``worst`` | ``pXX`` over members x tasks x initial states.
+      holdout: fraction of trajectories in D_H.
+      plausible: (low, high) surrogate-score range; outside -> failed (thesis 5.5).
+      tie_break: add eps * shaped distance-to-goal to counting metrics (flat-landscape remedy).
+      kstep: validation horizon for SysID scoring (1 = one-step RMSE).
+      crash_cost: finite cost of a failed trial (None: steps + 2 for counting metrics, else 1e6).
+    """
+
+    surrogate: str = "mlp"
+    surrogate_config: Mapping | None = None
+    ensemble: int = 1
+    aggregate: str = "median"
+    holdout: float = 0.5
+    plausible: tuple | None = None
+    tie_break: bool = True
+    kstep: int = 1
+    crash_cost: float | None = None
 
 
 class TuneResult(NamedTuple):
-    """Outcome of :meth:`AutoMPC.tune`.
+    """Outcome of :meth:`AutoMPC.tune` (and :func:`tune_model`).
 
     Attributes:
-      best_config: flat incumbent configuration (dict).
-      surrogate_score: its aggregated surrogate score J-hat (RMSE in SysID mode).
+      best_config: flat incumbent configuration (dict; empty when every trial failed).
+      surrogate_score: its aggregated surrogate score J-hat (validation RMSE in SysID mode).
       true_score: its score on the true dynamics (None when unknown).
       iterations: number of trials in the history.
       seconds: wall time of this call.
-      history: list of trial records (dicts).
-      initial: configurations (flat dicts) evaluated first, e.g. hand-tuned ones; when given they
-        replace SMAC's Sobol initial design.
+      history: trial records (dicts).
       out: output directory (or None).
+      model_params: the incumbent's fitted model parameters (kept from its trial).
+      test: :func:`tune_model`'s held-out test figures, else None.
     """
 
     best_config: dict
@@ -55,28 +103,17 @@ class TuneResult(NamedTuple):
     seconds: float
     history: list
     out: str | None
+    model_params: Any = None
+    test: dict | None = None
 
 
-def _jsonable(v):
-    if isinstance(v, (np.generic,)):
-        return v.item()
-    return v
+class _Run(NamedTuple):
+    """What one :meth:`AutoMPC.tune` call shares between its phases (never stored on the tuner)."""
 
-
-def _read_history(path: str) -> list:
-    if not os.path.exists(path):
-        return []
-    out = []
-    with open(path) as fh:
-        for line in fh:
-            line = line.strip()
-            if not line:
-                continue
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:
-                break   # a line cut by a kill: dropped, that trial re-runs
-    return out
+    keys: KeySchedule
+    train: Dataset
+    holdout: Dataset
+    resume: bool
 
 
 class AutoMPC:
@@ -85,299 +122,197 @@ class AutoMPC:
     Args:
       system: the System.
       tasks: a Task or a list of tasks (multi-task tuning, thesis 6.2; they share steps and metric).
-      dataset: Dataset of trajectories, split by trajectory into D_I and the holdout D_H.
-      models, objectives, optimizers: allowed class names (None: all registered).
+      dataset: trajectories, split by trajectory into D_I and the holdout D_H
+        (``scoring.holdout``), or an explicit ``(D_I, D_H)`` pair.
       mode: ``end-to-end`` | ``sysid`` | ``decoupled``.
-      surrogate: ``(model name, config dict or None)`` trained on D_H (default MLP at defaults).
-      ensemble: M surrogates on bootstrap resamples of D_H (Alg. 6.1); 1 = train on D_H itself.
-      aggregate: ``median`` | ``mean`` | ``worst`` | ``pXX`` over members x tasks x initial states.
-      holdout: fraction of trajectories in D_H.
-      plant: the true Plant when known (the incumbent's true score is recorded).
-      fixed, bounds, freeze: see :func:`jmpc.tune.config_space`.
-      crash_cost: finite cost of a failed trial (default: steps + 2 for counting metrics).
-      plausible: (low, high) surrogate-score range; outside -> failed (thesis 5.5).
-      tie_break: add eps * shaped distance-to-goal to counting metrics (flat-landscape remedy).
-      kstep: validation horizon for SysID tuning (1 = one-step RMSE).
+      space: :class:`SearchSpace`; scoring: :class:`Scoring`; execution: :class:`Execution`.
+      plant: the true Plant when known (every trial's true score is recorded).
       sysid_iters: trials of the SysID phase in decoupled mode (default half).
-      seed: the tuner seed (split, surrogate, SMAC, fits, rollouts).
-      batch: configurations asked from SMAC per round.
-      backend: ``inprocess`` | ``process`` | ``dask`` (default ``process``).
-      workers: worker processes (process/dask); scheduler: Dask scheduler address to join.
-      trial_timeout: seconds per configuration (process/dask backends).
-      imports: modules workers import first (to register user components).
-      initial: configurations (flat dicts) evaluated first, e.g. hand-tuned ones; when given they
-        replace SMAC's Sobol initial design.
+      seed: the tuner seed (:func:`key_schedule`: split, fits, rollouts, surrogate; SMAC).
       out: output directory (history, incumbent, controller, plots); None keeps nothing.
-      progress: show a tqdm bar.
     Example::
 
         bm = jmpc.benchmarks.get("cartpole")
-        res = jmpc.AutoMPC(bm.system, bm.task, data, models=["mlp"], optimizers=["ilqr"],
-                           objectives=["quad"], plant=bm.plant, out="runs/cp").tune(100)
+        res = jmpc.AutoMPC(bm.system, bm.task, data, space=SearchSpace(models=["mlp"], optimizers=["ilqr"],
+                           objectives=["quad"]), plant=bm.plant, out="runs/cp").tune(100)
     """
 
-    def __init__(self, system: System, tasks, dataset: Dataset, *, models=None, objectives=None,
-                 optimizers=None, mode: str = "end-to-end", surrogate=("mlp", None), ensemble: int = 1,
-                 aggregate: str = "median", holdout: float = 0.5, plant: Plant | None = None,
-                 fixed: dict | None = None, bounds: dict | None = None, freeze: Sequence[str] = (),
-                 crash_cost: float | None = None, plausible: tuple | None = None, tie_break: bool = True,
-                 kstep: int = 1, sysid_iters: int | None = None, seed: int = 0, batch: int = 1,
-                 backend: str = "process", workers: int = 1, scheduler: str | None = None,
-                 trial_timeout: float | None = None, imports: Sequence[str] = (), sys_path: Sequence[str] = (),
-                 initial: Sequence[dict] = (), out: str | None = None, progress: bool = False):
-        if mode not in ("end-to-end", "sysid", "decoupled"):
-            raise JmpcError(f"unknown mode {mode!r} (end-to-end, sysid, decoupled)")
+    def __init__(self, system: System, tasks, dataset, *, mode: str = "end-to-end",
+                 space: SearchSpace = SearchSpace(), scoring: Scoring = Scoring(),
+                 execution: Execution = Execution(), plant: Plant | None = None, sysid_iters: int | None = None,
+                 seed: int = 0, out: str | None = None):
+        if mode not in MODES:
+            raise JmpcError(f"unknown mode {mode!r} ({', '.join(MODES)})")
         tasks = [tasks] if isinstance(tasks, Task) else list(tasks)
         if not tasks and mode != "sysid":
             raise JmpcError("tuning needs at least one task")
         for t in tasks:
             if t.system.n != system.n or t.system.m != system.m:
                 raise JmpcError(f"task {t.name!r} has n={t.system.n}, m={t.system.m}; system has n={system.n}, m={system.m}")
-        if dataset.n != system.n or dataset.m != system.m:
-            raise JmpcError(f"dataset has n={dataset.n}, m={dataset.m}; system has n={system.n}, m={system.m}")
-        if not 0 < holdout < 1:
-            raise JmpcError(f"holdout fraction must be in (0, 1), got {holdout}")
-        if ensemble < 1 or batch < 1:
-            raise JmpcError("--ensemble and --batch must be positive")
-        if trial_timeout is not None and not trial_timeout > 0:
-            raise JmpcError("--trial-timeout must be positive")
-        if plausible is not None and not plausible[0] < plausible[1]:
+        for d in ((dataset,) if isinstance(dataset, Dataset) else tuple(dataset)):
+            if d.n != system.n or d.m != system.m:
+                raise JmpcError(f"dataset has n={d.n}, m={d.m}; system has n={system.n}, m={system.m}")
+        if not 0 < scoring.holdout < 1:
+            raise JmpcError(f"holdout fraction must be in (0, 1), got {scoring.holdout}")
+        if scoring.ensemble < 1:
+            raise JmpcError("--ensemble must be positive")
+        if scoring.plausible is not None and not scoring.plausible[0] < scoring.plausible[1]:
             raise JmpcError("plausible range must have low < high")
-        self.system, self.tasks, self.dataset = system, tasks, dataset
-        self.models, self.objectives, self.optimizers = models, objectives, optimizers
-        self.mode, self.surrogate, self.ensemble = mode, surrogate, int(ensemble)
-        self.aggregate = check_aggregate(aggregate)
-        self.holdout, self.plant, self.seed = holdout, plant, int(seed)
-        self.fixed, self.bounds, self.freeze = dict(fixed or {}), dict(bounds or {}), tuple(freeze)
-        if crash_cost is None:
-            if tasks and integer_valued(tasks[0].metric.spec):
-                crash_cost = float(max(t.steps for t in tasks) + 2)
-            else:
-                crash_cost = 1e6
-        self.crash_cost = float(crash_cost)
-        self.plausible, self.tie_break, self.kstep = plausible, tie_break, int(kstep)
-        self.sysid_iters = sysid_iters
-        self.batch, self.backend, self.workers, self.scheduler = int(batch), backend, int(workers), scheduler
-        self.trial_timeout, self.imports, self.sys_path = trial_timeout, tuple(imports), tuple(sys_path)
-        self.out, self.progress, self.initial = out, progress, [dict(c) for c in initial]
-        self._log = logging.getLogger("jmpc.tune")
+        check_aggregate(scoring.aggregate)
+        if scoring.crash_cost is None:
+            counting = tasks and integer_valued(tasks[0].metric.spec)
+            scoring = scoring._replace(crash_cost=float(max(t.steps for t in tasks) + 2) if counting else 1e6)
+        self.system, self.tasks, self.dataset, self.mode, self.plant = system, tasks, dataset, mode, plant
+        self.space_options, self.scoring, self.execution = space, scoring, check_execution(execution)
+        self.sysid_iters, self.seed, self.out = sysid_iters, int(seed), out
 
     # ------------------------------------------------------------------------------------------
-    def space(self, kinds=CLASS_KEYS):
+    def space(self, kinds: Sequence[str] = CLASS_KEYS, fixed: Mapping | None = None):
         """The joint ConfigSpace (see :func:`jmpc.tune.config_space`)."""
-        return config_space(self.system, self.models, self.objectives, self.optimizers, self.fixed,
-                            self.bounds, self.freeze, self.seed, kinds)
+        s = self.space_options
+        return config_space(self.system, s.models, s.objectives, s.optimizers, fixed if fixed is not None else s.fixed,
+                            s.bounds, s.freeze, self.seed, kinds)
 
-    def _split(self):
-        key = jax.random.fold_in(jax.random.key(self.seed), 0)
-        d_i, d_h = self.dataset.split((1.0 - self.holdout, self.holdout), key)
-        return d_i, d_h
+    def _surrogate(self, run: _Run) -> tuple:
+        """((name, config), stacked member params), cached in ``out`` for resumed runs."""
+        from jmpc.tune import _catalog
 
-    def _surrogate_params(self, d_h):
-        from jmpc.tune._store import load_pytree, save_pytree
-
-        name, cfg = self.surrogate
+        name, cfg = self.scoring.surrogate, self.scoring.surrogate_config
         if cfg is None:
-            from jmpc import components
-            cfg = {k: _jsonable(v) for k, v in dict(components.get("model", name).space(self.system)
-                                                   .get_default_configuration()).items()}
+            cfg = {k: (v.item() if hasattr(v, "item") else v)
+                   for k, v in dict(_catalog.get("model", name).space(self.system).get_default_configuration()).items()}
         path = os.path.join(self.out, "surrogate.npz") if self.out else None
         if path and os.path.exists(path):
-            return (name, cfg), load_pytree(path)
-        params = fit_surrogates(name, cfg, self.system, d_h, self.ensemble,
-                                jax.random.fold_in(jax.random.key(self.seed), 3))
+            return (name, dict(cfg)), load_pytree(path)
+        params = fit_surrogates(name, dict(cfg), self.system, run.holdout, self.scoring.ensemble, run.keys.surrogate)
         if path:
             save_pytree(path, params)
-        return (name, cfg), params
+        return (name, dict(cfg)), params
 
-    def _spec(self, mode, d_i, d_h, sur, sur_params, fixed_model=None) -> ProblemSpec:
-        import sys
-        return ProblemSpec(self.system, tuple(task_to_dict(t) for t in self.tasks), d_i, d_h, sur, sur_params,
-                           self.plant, mode, self.aggregate, self.crash_cost, self.plausible, self.tie_break,
-                           self.seed, self.kstep, fixed_model, self.imports,
-                           tuple(self.sys_path) + tuple(p for p in sys.path if p), bool(jax.config.jax_enable_x64))
+    def _spec(self, mode: str, train: Dataset, holdout: Dataset, surrogate=None, fixed_model=None) -> ProblemSpec:
+        sc, ex = self.scoring, self.execution
+        sur, sur_params = surrogate if surrogate is not None else (None, None)
+        return ProblemSpec(self.system, tuple(task_to_dict(t) for t in self.tasks), train, holdout, sur,
+                           sur_params, self.plant, mode, sc.aggregate, sc.crash_cost, sc.plausible, sc.tie_break,
+                           self.seed, sc.kstep, fixed_model, tuple(ex.imports),
+                           tuple(ex.sys_path) + tuple(p for p in sys.path if p), bool(jax.config.jax_enable_x64),
+                           new_token())
+
+    def _phase(self, phase: Phase) -> PhaseResult:
+        return run_phase(phase, self.execution, self.seed, self.scoring.crash_cost, self.space_options.initial, self.out)
+
+    # --- the modes -----------------------------------------------------------------------------
+    def _sysid(self, iters: int, run: _Run, offset: int = 0) -> PhaseResult:
+        return self._phase(Phase("sysid", self.space(("model",)), self._spec("sysid", run.train, run.holdout), iters, offset))
+
+    def _end_to_end(self, iters: int, run: _Run) -> PhaseResult:
+        return self._phase(Phase("end-to-end", self.space(), self._spec("end-to-end", run.train, run.holdout, self._surrogate(run)), iters))
+
+    def _decoupled(self, iters: int, run: _Run) -> PhaseResult:
+        n1 = self.sysid_iters if self.sysid_iters is not None else max(1, iters // 2)
+        n1 = min(n1, iters - 1) if iters > 1 else 1
+        ident = self._sysid(n1, run)
+        if ident.best is None:
+            raise JmpcError("decoupled tuning: every SysID trial failed")
+        mname, mcfg = split_config(ident.best["config"])["model"]
+        mparams = ident.model_params
+        if mparams is None:   # a resumed run whose kept model file is missing: fit it again
+            mparams = build_model(mname, mcfg, self.system).fit(run.train, run.keys.fit)
+        mparams = jax.tree_util.tree_map(np.asarray, mparams)
+        spec = self._spec("control", run.train, run.holdout, self._surrogate(run), (mname, mcfg, mparams))
+        control = self._phase(Phase("control", self.space(("objective", "optimizer"), {**self.space_options.fixed,
+                                                                                      "model": mname}),
+                                    spec, iters - n1, offset=n1))
+        model_part = {k: v for k, v in ident.best["config"].items() if k == "model" or k.startswith(mname + ":")}
+        history = ident.history + [{**r, "config": {**model_part, **r["config"]}} for r in control.history]
+        best = None if control.best is None else {**control.best, "config": {**model_part, **control.best["config"]}}
+        return PhaseResult(history, best, mparams)
 
     # ------------------------------------------------------------------------------------------
     def tune(self, iters: int, resume: bool = False) -> TuneResult:
-        """Run (or, with ``resume``, continue) ``iters`` trials and save the results in ``out``.
-
-        Returns:
-          :class:`TuneResult`.
-        """
+        """Run (or, with ``resume``, continue) ``iters`` trials and save the results in ``out``."""
         t_start = time.perf_counter()
         if os.environ.get("PYTHONHASHSEED") is None:
-            self._log.warning("PYTHONHASHSEED is not set: SMAC's model-based asks then differ between processes "
-                              "(the same seed reproduces only within one process; `jmpc tune` sets it)")
+            logging.getLogger("jmpc.tune").warning(
+                "PYTHONHASHSEED is not set: SMAC's model-based asks then differ between processes "
+                "(the same seed reproduces only within one process; `jmpc tune` sets it)")
         if iters < 1:
             raise JmpcError(f"--iters must be positive, got {iters}")
         if self.out:
             os.makedirs(self.out, exist_ok=True)
-            hist_path = os.path.join(self.out, HISTORY)
-            if os.path.exists(hist_path) and not resume and _read_history(hist_path):
+            if not resume and read_history(os.path.join(self.out, HISTORY)):
                 raise JmpcError(f"{self.out} already holds a tuning run; pass --resume to continue it or pick another --out")
-        d_i, d_h = self._split()
-        history: list = []
-        if self.mode == "sysid":
-            spec = self._spec("sysid", d_i, d_h, None, None)
-            history = self._loop(self.space(("model",)), spec, iters, "sysid", offset=0)
-            best = self._best(history)
+        keys = key_schedule(self.seed)
+        if not isinstance(self.dataset, Dataset):
+            d_i, d_h = self.dataset
         else:
-            sur, sur_params = self._surrogate_params(d_h)
-            self._sur = sur
-            if self.mode == "end-to-end":
-                spec = self._spec("end-to-end", d_i, d_h, sur, sur_params)
-                history = self._loop(self.space(), spec, iters, "end-to-end", offset=0)
-                best = self._best(history)
-            else:
-                n1 = self.sysid_iters if self.sysid_iters is not None else max(1, iters // 2)
-                n1 = min(n1, iters - 1) if iters > 1 else 1
-                spec1 = self._spec("sysid", d_i, d_h, None, None)
-                h1 = self._loop(self.space(("model",)), spec1, n1, "sysid", offset=0)
-                best1 = self._best(h1)
-                if best1 is None:
-                    raise JmpcError("decoupled tuning: every SysID trial failed")
-                from jmpc.tune._evaluate import build_model
-                mname, mcfg = split_config(best1["config"])["model"]
-                model = build_model(mname, mcfg, self.system)
-                mparams = jax.tree_util.tree_map(np.asarray, model.fit(d_i, jax.random.fold_in(jax.random.key(self.seed), 1)))
-                spec2 = self._spec("control", d_i, d_h, sur, sur_params, (mname, mcfg, mparams))
-                fixed = {**self.fixed, "model": mname}
-                cs2 = config_space(self.system, [mname], self.objectives, self.optimizers, fixed, self.bounds,
-                                   self.freeze, self.seed, ("objective", "optimizer"))
-                h2 = self._loop(cs2, spec2, iters - n1, "control", offset=n1)
-                for r in h2:
-                    r["config"] = {**{k: v for k, v in best1["config"].items()}, **r["config"]}
-                history = h1 + h2
-                best = self._best(h2)
-        seconds = time.perf_counter() - t_start
-        if best is None:
-            res = TuneResult({}, None, None, len(history), seconds, history, self.out)
-        else:
-            res = TuneResult(best["config"], best["score"], best.get("true_score"), len(history), seconds,
-                             history, self.out)
+            d_i, d_h = self.dataset.split((1.0 - self.scoring.holdout, self.scoring.holdout), keys.split)
+        run = _Run(keys, d_i, d_h, resume)
+        mode = {"end-to-end": self._end_to_end, "sysid": self._sysid, "decoupled": self._decoupled}[self.mode]
+        res = mode(iters, run)
+        best, params = res.best, res.model_params
+        if best is not None and params is None and self.mode != "decoupled":   # resumed without the kept file
+            params = build_model(*split_config(best["config"])["model"], self.system).fit(d_i, keys.fit)
+        out = TuneResult(best["config"] if best else {}, best["score"] if best else None,
+                         best.get("true_score") if best else None, len(res.history), time.perf_counter() - t_start,
+                         res.history, self.out, params)
         if self.out:
-            self._save(res, d_i)
-        return res
+            self._save(out, d_i)
+        return out
 
-    @staticmethod
-    def _best(history):
-        ok = [r for r in history if r["status"] == STATUS_OK]
-        return min(ok, key=lambda r: (r["cost"], r["index"])) if ok else None
-
-    # ------------------------------------------------------------------------------------------
-    def _loop(self, cs, spec: ProblemSpec, n_trials: int, phase: str, offset: int) -> list:
-        """SMAC ask/tell for ``n_trials`` trials of ``phase``; replays recorded trials."""
-        from smac import HyperparameterOptimizationFacade as HPO, Scenario
-        from smac.runhistory import StatusType, TrialInfo, TrialValue
-        from ConfigSpace import Configuration
-
-        smac_dir = os.path.join(self.out or os.path.join(os.getcwd(), ".jmpc_smac"), "smac", phase)
-        scenario = Scenario(cs, deterministic=True, n_trials=n_trials + 1, seed=self.seed,
-                            crash_cost=self.crash_cost, output_directory=smac_dir)
-        try:
-            extra = [Configuration(cs, values={k: v for k, v in c.items() if k in cs}) for c in self.initial]
-        except Exception as e:  # noqa: BLE001 - ConfigSpace's own error names the value
-            raise JmpcError(f"initial configuration is not in the space: {e}") from None
-        smac = HPO(scenario, target_function=lambda config, seed=0: 0.0, overwrite=True, logging_level=40,
-                   intensifier=HPO.get_intensifier(scenario, max_config_calls=1),
-                   initial_design=(HPO.get_initial_design(scenario, n_configs=0, additional_configs=extra)
-                                   if extra else HPO.get_initial_design(scenario)))
-        hist_path = os.path.join(self.out, HISTORY) if self.out else None
-        recorded = {r["index"]: r for r in (_read_history(hist_path) if hist_path else []) if r.get("phase") == phase}
-        history: list = []
-        status_map = {STATUS_OK: StatusType.SUCCESS, "timeout": StatusType.TIMEOUT}
-        backend = None
-        bar = None
-        if self.progress:
-            from tqdm import tqdm
-            bar = tqdm(total=n_trials, initial=len(recorded), desc=f"tune[{phase}]", unit="trial", dynamic_ncols=True)
-        try:
-            i = 0
-            while i < n_trials:
-                B = min(self.batch, n_trials - i)
-                infos = [_ask(smac) for _ in range(B)]
-                configs = [{k: _jsonable(v) for k, v in dict(info.config).items()} for info in infos]
-                results: dict = {}
-                for b in range(B):
-                    r = recorded.get(offset + i + b)
-                    if r is not None:
-                        if r["config"] != configs[b]:
-                            self._log.warning("resume: trial %d differs from the replayed ask; using the record",
-                                              offset + i + b)
-                            infos[b] = TrialInfo(Configuration(cs, values=r["config"]), seed=infos[b].seed)
-                            configs[b] = r["config"]
-                        results[b] = r
-                todo = [b for b in range(B) if b not in results]
-                if todo:
-                    if backend is None:
-                        backend = make_backend(spec, self.backend, self.workers, self.scheduler, self.trial_timeout)
-                    groups: dict = {}
-                    for b in todo:
-                        groups.setdefault(structure_key(configs[b]), []).append(b)
-                    jobs = list(groups.values())
-                    if backend.name == "inprocess":
-                        jobs = [sum(jobs, [])]
-
-                    def on_result(j, p, tr: TrialResult, jobs=jobs):
-                        b = jobs[j][p]
-                        rec = self._record(offset + i + b, phase, configs[b], tr)
-                        results[b] = rec
-                        if hist_path:
-                            with open(hist_path, "a") as fh:
-                                fh.write(json.dumps(rec) + "\n")
-                                fh.flush()
-                                os.fsync(fh.fileno())
-                        history_so_far = [*history, *[results[k] for k in sorted(results)]]
-                        if bar is not None:
-                            best = self._best(history_so_far)
-                            bar.set_postfix(best=None if best is None else round(best["score"], 3))
-                            bar.update(1)
-
-                    backend.run([[configs[b] for b in job] for job in jobs], on_result)
-                for b in range(B):
-                    r = results[b]
-                    smac.tell(infos[b], TrialValue(cost=float(r["cost"]), time=float(r["seconds"]),
-                                                   status=status_map.get(r["status"], StatusType.CRASHED)))
-                    history.append(r)
-                i += B
-        finally:
-            if backend is not None:
-                backend.close()
-            if bar is not None:
-                bar.close()
-        return history
-
-    @staticmethod
-    def _record(index, phase, config, tr: TrialResult) -> dict:
-        return {"index": int(index), "phase": phase, "config": config, "status": tr.status,
-                "cost": float(tr.cost), "score": tr.score, "shaped": tr.shaped, "true_score": tr.true_score,
-                "band": list(tr.band) if tr.band is not None else None, "seconds": float(tr.seconds),
-                "message": tr.message}
-
-    # ------------------------------------------------------------------------------------------
     def _save(self, res: TuneResult, d_i: Dataset):
-        from jmpc.tune import _results
-        from jmpc.tune._store import save_controller, save_pytree
-
         _results.write_history(self.out, res.history)
-        inc = {"best_config": res.best_config, "surrogate_score": res.surrogate_score,
-               "true_score": res.true_score, "iterations": res.iterations, "mode": self.mode}
         with open(os.path.join(self.out, "incumbent.json"), "w") as fh:
-            json.dump(inc, fh, indent=1)
-        if not res.best_config or self.mode == "sysid":
-            if res.best_config and self.mode == "sysid":
-                _results.plot_curve(self.out, res.history, "validation RMSE")
+            json.dump({"best_config": res.best_config, "surrogate_score": res.surrogate_score,
+                       "true_score": res.true_score, "iterations": res.iterations, "mode": self.mode}, fh, indent=1)
+        if not res.best_config:
             return
-        from jmpc.tune._evaluate import build_model
-        mname, mcfg = split_config(res.best_config)["model"]
-        model = build_model(mname, mcfg, self.system)
-        mparams = model.fit(d_i, jax.random.fold_in(jax.random.key(self.seed), 1))
+        if self.mode == "sysid":
+            _results.plot_curve(self.out, res.history, "validation RMSE")
+            return
+        sc = self.scoring
         d = save_controller(self.out, res.best_config, self.system, [task_to_dict(t) for t in self.tasks],
-                            mparams, self.seed, self.imports,
-                            {"surrogate": list(getattr(self, "_sur", None) or []) or None, "mode": self.mode})
+                            res.model_params, self.seed, self.execution.imports,
+                            {"surrogate": [sc.surrogate, dict(sc.surrogate_config or {})], "mode": self.mode})
         save_pytree(os.path.join(d, "stats.npz"), list(d_i.statistics()))
         _results.plot_curve(self.out, res.history, "surrogate score")
         try:
             _results.plot_trajectory(self.out, self.plant, self.tasks[0])
         except Exception as e:  # noqa: BLE001 - a plot must not lose the tuning run
-            self._log.warning("trajectory plot failed: %s", e)
+            logging.getLogger("jmpc.tune").warning("trajectory plot failed: %s", e)
+
+
+def tune_model(name: str, dataset: Dataset, system: System, iters: int, seed: int, crash_cost: float = 1e3,
+               kstep: int | None = None, execution: Execution = Execution(backend="inprocess")) -> TuneResult:
+    """SMAC-tune one SysID model on 1 s open-loop RMSE (thesis 5.2): the ``sysid`` mode on a 70/15/15 split.
+
+    The trajectories are split 70/15/15 (train/validation/test, key ``seed``); each trial fits on
+    train and scores validation; the incumbent (the default configuration if ``iters`` is 0) is
+    refitted on train + validation and scored on test.
+    Returns:
+      :class:`TuneResult` with ``test = {"rmse", "rmse_1step", "fit_seconds"}`` and the refitted
+      ``model_params``.
+    Example::
+
+        r = tune_model("arx", ds, bm.system, iters=10, seed=0); r.test["rmse"]
+    """
+    from jmpc.sysid.metrics import horizon_steps, one_step_rmse, rollout_rmse
+
+    train, val, test = dataset.split((0.7, 0.15, 0.15), jax.random.split(jax.random.key(int(seed)))[0])
+    k = kstep or horizon_steps(system.dt)
+    tuner = AutoMPC(system, [], (train, val), mode="sysid", space=SearchSpace(models=[name]),
+                    scoring=Scoring(kstep=k, crash_cost=crash_cost), execution=execution, seed=seed)
+    if iters > 0:
+        res = tuner.tune(int(iters))
+    else:   # nothing to tune: the default configuration
+        res = TuneResult({}, None, None, 0, 0.0, [], None)
+    cfg = res.best_config or {k: (v.item() if hasattr(v, "item") else v)
+                              for k, v in dict(tuner.space(("model",)).get_default_configuration()).items()}
+    model = build_model(*split_config(cfg)["model"], system)
+    full = Dataset(np.concatenate([train.x, val.x]), np.concatenate([train.u, val.u]),
+                   np.concatenate([train.lengths, val.lengths]))
+    t0 = time.perf_counter()
+    params = jax.block_until_ready(model.fit(full, key_schedule(seed).fit))
+    test_fig = {"rmse": float(rollout_rmse(model, params, test, k)), "rmse_1step": float(one_step_rmse(model, params, test)),
+                "fit_seconds": time.perf_counter() - t0}
+    return res._replace(best_config=cfg, model_params=params, test=test_fig)

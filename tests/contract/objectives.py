@@ -11,7 +11,7 @@ import numpy as np
 
 from jmpc import costs
 from jmpc.benchmarks import cartpole
-from jmpc.components import get
+from jmpc.tune import get
 
 
 class ObjectiveCase(NamedTuple):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from jmpc import benchmarks, costs
-from jmpc.components import get, names
+from jmpc.tune import get, names, register
 from jmpc.errors import JmpcError
 
 
@@ -98,7 +98,7 @@ def test_user_defined_objective_registers():
     energy = costs.Cost(lambda p, x, u, t: p["w"] * jnp.sum(u * u), lambda p, x: 0.0 * jnp.sum(x),
                         costs.CostTraits(True, True))
     space = lambda system: CS.ConfigurationSpace({"w": (0.1, 10.0)})
-    costs.register_objective("test-energy", energy, lambda c, task, s: {"w": jnp.asarray(c["w"])}, space)
+    register(costs.objective_component("test-energy", energy, lambda c, task, s: {"w": jnp.asarray(c["w"])}, space))
     comp = get("objective", "test-energy")
     tt = comp.build({"w": 2.0}, None)
     assert tt.cost.stage(tt.params(None), jnp.zeros(2), jnp.array([3.0]), 0) == 18.0

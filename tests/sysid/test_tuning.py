@@ -1,36 +1,43 @@
+"""SysID tuning (thesis 5.2) through the one SMAC loop: a crashing or NaN fit costs that
+configuration, never the run; the catalog's models build shared functions."""
+import jax
 import numpy as np
 import pytest
 
-from jmpc import components
 from jmpc.errors import JmpcError
-from jmpc.sysid.tuning import _safe_cost, tune_model
+from jmpc.tune import AutoMPC, Evaluator, Scoring, SearchSpace, get, register, tune_model
+from jmpc.types import Component
+
+
+def _variant(name, base, fit=None, even_fails=False):
+    comp = get("model", base)
+
+    def build(config, system):
+        m = comp.build(config, system)
+        if even_fails and config["history"] % 2 == 0:
+            return m._replace(fit=lambda d, k: (_ for _ in ()).throw(RuntimeError("boom")))
+        return m._replace(fit=fit(m)) if fit else m
+
+    return register(comp._replace(name=name, build=build))
 
 
 @pytest.mark.slow  # ~30-50 s on 2 shared cores (SMAC start-up + one compile per history)
 def test_smac_tunes_arx_and_crashing_configs_cost_not_the_run(pendulum_data):
     bm, ds = pendulum_data
-    comp = components.get("model", "arx")
-
-    def flaky(config, system):  # even history fails: an exception inside fit
-        m = comp.build(config, system)
-        if config["history"] % 2 == 0:
-            return m._replace(fit=lambda d, k: (_ for _ in ()).throw(RuntimeError("boom")))
-        return m
-
-    res = tune_model("arx", ds.take(np.arange(12)), bm.system, iters=4, seed=1,
-                     component=comp._replace(build=flaky), crash_cost=123.0)
-    costs = {c["history"]: v for c, v in res.history}
+    _variant("flakyarx", "arx", even_fails=True)   # even history fails: an exception inside fit
+    res = tune_model("flakyarx", ds.take(np.arange(12)), bm.system, iters=4, seed=1, crash_cost=123.0)
+    costs = {r["config"]["flakyarx:history"]: r["cost"] for r in res.history}
     assert len(res.history) == 4 and any(h % 2 == 0 for h in costs)  # SMAC proposed failing ones too
     assert all(v == 123.0 for h, v in costs.items() if h % 2 == 0)
     assert all(v < 123.0 for h, v in costs.items() if h % 2 == 1)
-    assert res.config["history"] % 2 == 1 and res.val_rmse == min(costs.values())
-    assert np.isfinite(res.test_rmse) and np.isfinite(res.test_rmse_1step)
+    assert res.best_config["flakyarx:history"] % 2 == 1 and res.surrogate_score == min(costs.values())
+    assert np.isfinite(res.test["rmse"]) and np.isfinite(res.test["rmse_1step"])
 
 
-def test_registry_has_all_models():
-    assert {"arx", "koopman", "sindy", "gp", "mlp"} <= set(components.names("model"))
+def test_catalog_has_all_models():
     for name in ("arx", "koopman", "sindy", "gp", "mlp"):
-        comp = components.get("model", name)
+        comp = get("model", name)
+        assert isinstance(comp, Component) and comp.kind == "model"
         cs = comp.space(None)
         m1 = comp.build(dict(cs.get_default_configuration()), None)
         m2 = comp.build(dict(cs.get_default_configuration()), None)
@@ -39,28 +46,19 @@ def test_registry_has_all_models():
 
 
 def test_unknown_model_is_jmpc_error():
-    try:
-        components.get("model", "nope")
-    except JmpcError as e:
-        assert "nope" in str(e)
-    else:
-        raise AssertionError
+    with pytest.raises(JmpcError, match="nope"):
+        get("model", "nope")
 
 
 def test_failing_or_nan_fit_costs_crash_cost(pendulum_data):
     bm, ds = pendulum_data
-    comp = components.get("model", "koopman")
     small = ds.take(np.arange(3))
-    boom = comp._replace(build=lambda c, s: comp.build(c, s)._replace(fit=lambda d, k: 1 / 0))
-    assert _safe_cost("koopman", {}, bm.system, small, small, None, 5, boom, 77.0) == 77.0
-    import jax.numpy as jnp
-    nan = comp._replace(build=lambda c, s: comp.build(c, s)._replace(
-        fit=lambda d, k: jax_tree_nan(comp.build(c, s).fit(d, k))))
-    assert _safe_cost("koopman", {}, bm.system, small, small, None, 5, nan, 77.0) == 77.0
-    ok = _safe_cost("koopman", {}, bm.system, small, small, None, 5, comp, 77.0)
-    assert 0 < ok < 77.0
-
-
-def jax_tree_nan(p):
-    import jax
-    return jax.tree.map(lambda a: a * float("nan"), p)
+    _variant("boomkoopman", "koopman", fit=lambda m: lambda d, k: 1 / 0)
+    _variant("nankoopman", "koopman", fit=lambda m: lambda d, k: jax.tree.map(lambda a: a * np.nan, m.fit(d, k)))
+    spec = AutoMPC(bm.system, [], (small, small), mode="sysid",
+                   space=SearchSpace(models=["koopman"]), scoring=Scoring(kstep=5, crash_cost=77.0))._spec(
+        "sysid", small, small)
+    boom, nan, ok = Evaluator(spec).evaluate([{"model": m} for m in ("boomkoopman", "nankoopman", "koopman")])
+    assert boom.status == "crashed" and "ZeroDivisionError" in boom.message and boom.cost == 77.0
+    assert nan.status == "nonfinite" and nan.cost == 77.0
+    assert ok.status == "success" and 0 < ok.cost < 77.0 and ok.model_params is not None

@@ -4,7 +4,7 @@ import jax
 import numpy as np
 
 import tune_toys as T
-from jmpc.tune import AutoMPC
+from jmpc.tune import AutoMPC, Execution, Scoring, SearchSpace
 
 BASE = {"model": "toylin", "objective": "toyfault", "optimizer": "toygreedy", "toylin:ridge": 1e-3,
         "toyfault:q1": 10.0, "toyfault:q2": 1.0, "toyfault:r": 0.1, "toygreedy:candidates": 7,
@@ -17,9 +17,10 @@ TIMEOUT = 30.0  # generous: the first trial in a fresh worker compiles on a shar
 def test_crash_nan_timeout_are_failed_trials(tmp_path):
     faults = ("abort", "nan", "sleep", "segv", "none")
     initial = [dict(BASE, **{"toyfault:fault": f}) for f in faults]
-    tu = AutoMPC(T.SYSTEM, T.TASK, T.dataset(jax.random.key(0)), models=["toylin"], objectives=["toyfault"],
-                 optimizers=["toygreedy"], surrogate=("toylin", None), plant=T.PLANT, backend="process",
-                 workers=1, trial_timeout=TIMEOUT, initial=initial, imports=["tune_toys"], out=str(tmp_path))
+    tu = AutoMPC(T.SYSTEM, T.TASK, T.dataset(jax.random.key(0)),
+                 space=SearchSpace(["toylin"], ["toyfault"], ["toygreedy"], initial=initial),
+                 scoring=Scoring("toylin"), plant=T.PLANT, out=str(tmp_path),
+                 execution=Execution("process", workers=1, trial_timeout=TIMEOUT, imports=["tune_toys"]))
     res = tu.tune(5)
     hist = {r["config"]["toyfault:fault"]: r for r in res.history[:5]}
     assert [r["config"]["toyfault:fault"] for r in res.history] == list(faults)  # given configs go first

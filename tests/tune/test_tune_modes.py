@@ -1,4 +1,4 @@
-"""SysID-only and decoupled tuning, the k-step RMSE against a NumPy loop, plausibility rejection,
+"""SysID-only and decoupled tuning, the one k-step RMSE (model state filtered from data) against a NumPy loop, plausibility rejection,
 and multi-task scoring."""
 import jax
 import jax.numpy as jnp
@@ -7,7 +7,8 @@ import pytest
 
 import tune_toys as T
 from jmpc.tasks import make_task
-from jmpc.tune import AutoMPC, Evaluator, kstep_rmse
+from jmpc.sysid import rollout_rmse
+from jmpc.tune import AutoMPC, Evaluator, Execution, Scoring, SearchSpace
 
 
 @pytest.fixture(scope="module")
@@ -28,16 +29,16 @@ def test_kstep_rmse_matches_numpy_loop(data):
                 x = np.concatenate([x, data.u[i, s + t], [1.0]]) @ W
                 se += np.sum((x - data.x[i, s + t + 1]) ** 2)
                 cnt += data.n
-    assert kstep_rmse(model, p, data, k) == pytest.approx(np.sqrt(se / cnt), rel=1e-10)
+    assert float(rollout_rmse(model, p, data, k)) == pytest.approx(np.sqrt(se / cnt), rel=1e-10)
 
 
 def test_sysid_and_decoupled_modes(data):
-    kw = dict(models=["toylin"], objectives=["toyquad"], optimizers=["toygreedy"], surrogate=("toylin", None),
-              plant=T.PLANT, backend="inprocess", seed=0)
-    s = AutoMPC(T.SYSTEM, T.TASK, data, mode="sysid", kstep=3, **kw).tune(3)
+    kw = dict(space=SearchSpace(["toylin"], ["toyquad"], ["toygreedy"]), plant=T.PLANT,
+              execution=Execution("inprocess"), seed=0)
+    s = AutoMPC(T.SYSTEM, T.TASK, data, mode="sysid", scoring=Scoring("toylin", kstep=3), **kw).tune(3)
     assert {r["phase"] for r in s.history} == {"sysid"} and s.true_score is None
     assert s.surrogate_score == min(r["score"] for r in s.history) and s.surrogate_score < 1e-3
-    d = AutoMPC(T.SYSTEM, T.TASK, data, mode="decoupled", sysid_iters=2, **kw).tune(4)
+    d = AutoMPC(T.SYSTEM, T.TASK, data, mode="decoupled", sysid_iters=2, scoring=Scoring("toylin"), **kw).tune(4)
     assert [r["phase"] for r in d.history] == ["sysid", "sysid", "control", "control"]
     best_sysid = min(d.history[:2], key=lambda r: r["cost"])
     for r in d.history[2:]:      # the SysID incumbent is fixed in phase 2
@@ -49,20 +50,20 @@ def test_plausibility_and_multitask(data):
     goals = ([0.0, 0.0], [0.3, 0.0])
     tasks = [make_task(T.SYSTEM, T.TASK.metric, [-1.0], [1.0], T.TASK.init_states, T.TASK.steps, g, name=f"g{i}")
              for i, g in enumerate(goals)]
-    base = dict(models=["toylin"], objectives=["toyquad"], optimizers=["toygreedy"], plant=T.PLANT,
-                backend="inprocess", seed=0, aggregate="worst")
+    base = dict(space=SearchSpace(["toylin"], ["toyquad"], ["toygreedy"]), plant=T.PLANT,
+                execution=Execution("inprocess"), seed=0, scoring=Scoring(aggregate="worst"))
     tu = AutoMPC(T.SYSTEM, tasks, data, **base)
     sur = ("toylin", {"ridge": 1e-3})
     params = jax.tree_util.tree_map(lambda a: np.asarray(a)[None], T._fit_linear(1e-3)(data, None))
     cfg = {"model": "toylin", "objective": "toyquad", "optimizer": "toygreedy", "toylin:ridge": 1e-3,
            "toyquad:q1": 10.0, "toyquad:q2": 1.0, "toyquad:r": 0.1, "toygreedy:candidates": 7,
            "toygreedy:scale": 1.0}
-    (r,) = Evaluator(tu._spec("end-to-end", data, data, sur, params)).evaluate([cfg])
+    (r,) = Evaluator(tu._spec("end-to-end", data, data, (sur, params))).evaluate([cfg])
     # per-task scores by hand: one task at a time, worst over tasks x initial states
-    singles = [Evaluator(AutoMPC(T.SYSTEM, [t], data, **base)._spec("end-to-end", data, data, sur, params))
+    singles = [Evaluator(AutoMPC(T.SYSTEM, [t], data, **base)._spec("end-to-end", data, data, (sur, params)))
                .evaluate([cfg])[0].score for t in tasks]
     assert r.status == "success" and r.score == max(singles)
     lo = r.score + 1
-    spec = tu._spec("end-to-end", data, data, sur, params)._replace(plausible=(lo, lo + 10))
+    spec = tu._spec("end-to-end", data, data, (sur, params))._replace(plausible=(lo, lo + 10))
     (bad,) = Evaluator(spec).evaluate([cfg])
-    assert bad.status == "implausible" and bad.cost == tu.crash_cost
+    assert bad.status == "implausible" and bad.cost == tu.scoring.crash_cost

@@ -12,11 +12,15 @@ import numpy as np
 import pytest
 
 import tune_toys as T
-from jmpc.tune import AutoMPC, Evaluator, aggregate, load_controller
+from jmpc.tune import AutoMPC, Evaluator, Execution, Scoring, SearchSpace, aggregate, load_controller
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-KW = dict(models=["toylin"], objectives=["toyquad"], optimizers=["toygreedy"], surrogate=("toylin", None),
-          ensemble=3, aggregate="mean", plant=T.PLANT, seed=1, batch=2, imports=["tune_toys"])
+KW = dict(space=SearchSpace(["toylin"], ["toyquad"], ["toygreedy"]), scoring=Scoring("toylin", ensemble=3, aggregate="mean"),
+          plant=T.PLANT, seed=1)
+
+
+def _ex(backend, **kw):
+    return Execution(backend, batch=2, imports=["tune_toys"], **kw)
 ITERS = 4
 
 
@@ -28,7 +32,7 @@ def data():
 @pytest.fixture(scope="module")
 def run_a(data, tmp_path_factory):
     out = str(tmp_path_factory.mktemp("a"))
-    return AutoMPC(T.SYSTEM, T.TASK, data, backend="inprocess", out=out, **KW).tune(ITERS)
+    return AutoMPC(T.SYSTEM, T.TASK, data, execution=_ex("inprocess"), out=out, **KW).tune(ITERS)
 
 
 def _summary(res):
@@ -36,14 +40,14 @@ def _summary(res):
 
 
 def test_same_seed_same_result(run_a, data):
-    b = AutoMPC(T.SYSTEM, T.TASK, data, backend="inprocess", **KW).tune(ITERS)
+    b = AutoMPC(T.SYSTEM, T.TASK, data, execution=_ex("inprocess"), **KW).tune(ITERS)
     assert _summary(b) == _summary(run_a)
     assert b.best_config == run_a.best_config
 
 
 def test_dask_local_cluster_matches_inprocess(run_a, data):
     pytest.importorskip("distributed")
-    d = AutoMPC(T.SYSTEM, T.TASK, data, backend="dask", workers=2, **KW).tune(ITERS)
+    d = AutoMPC(T.SYSTEM, T.TASK, data, execution=_ex("dask", workers=2), **KW).tune(ITERS)
     got, ref = _summary(d), _summary(run_a)
     assert [g[0] for g in got] == [r[0] for r in ref]
     np.testing.assert_allclose([g[2] for g in got], [r[2] for r in ref], rtol=1e-12)
@@ -84,16 +88,16 @@ def test_lexicographic_score_keeps_J_order(run_a):
 
 
 def test_numeric_only_configs_do_not_recompile(run_a, data):
-    ev = Evaluator(AutoMPC(T.SYSTEM, T.TASK, data, backend="inprocess", **KW)._spec(
-        "end-to-end", data, data, ("toylin", {"ridge": 1e-3}),
-        jax.tree_util.tree_map(lambda a: np.asarray(a)[None], T._fit_linear(1e-3)(data, None))))
+    ev = Evaluator(AutoMPC(T.SYSTEM, T.TASK, data, execution=_ex("inprocess"), **KW)._spec(
+        "end-to-end", data, data, (("toylin", {"ridge": 1e-3}),
+                                   jax.tree_util.tree_map(lambda a: np.asarray(a)[None], T._fit_linear(1e-3)(data, None)))))
     cfg = dict(run_a.best_config)
     other = {k: (v * 1.5 if isinstance(v, float) and k != "toygreedy:scale" else v) for k, v in cfg.items()}
     r1 = ev.evaluate([cfg])
     r2 = ev.evaluate([other, cfg])     # two configurations of one structure: one vmapped call
-    assert ev.compiled_count() == 1
-    (fn,) = ev._cache.values()
-    assert fn._cache_size() == 2       # batch sizes 1 and 2; new numbers never retrace
+    assert len(ev._programs) == 1      # one structure, one scorer
+    assert ev.programs_compiled() == 2  # batch sizes 1 and 2; new numbers never retrace
     ev.evaluate([other])
-    assert fn._cache_size() == 2
-    assert r2[1] == r2[1]._replace(seconds=r2[1].seconds) and r2[1].cost == pytest.approx(r1[0].cost, rel=1e-12)
+    assert ev.programs_compiled() == 2
+    assert r1[0].compiles == 1 and r2[0].compiles == 1 and r2[1].compiles == 0
+    assert r2[1].cost == pytest.approx(r1[0].cost, rel=1e-12)

@@ -4,11 +4,10 @@ from ConfigSpace import Configuration
 from ConfigSpace.exceptions import ForbiddenValueError
 
 import tune_toys as T
-from jmpc import components
 from jmpc.errors import JmpcError
 from jmpc.optim.base import Requirements
 from jmpc.sysid.base import ModelTraits
-from jmpc.tune import compatible, config_space, split_config
+from jmpc.tune import compatible, config_space, names, split_config
 
 
 def test_forbids_pairs_the_traits_exclude():
@@ -39,14 +38,13 @@ def test_compatibility_rules():
     assert not compatible("model", nondiff, "optimizer", ilqr_like)
 
 
-def test_registered_components_lqr_needs_linear_model():
-    names = components.names("optimizer")
-    if "lqr" not in names or "mlp" not in components.names("model") or "arx" not in components.names("model"):
-        pytest.skip("lqr/mlp/arx not registered yet")
-    cs = config_space(T.SYSTEM, models=["arx", "mlp"], objectives=["quad"], optimizers=["lqr", "ilqr"])
-    pairs = {(c["model"], c["optimizer"]) for c in cs.sample_configuration(300)}
-    assert ("mlp", "lqr") not in pairs
-    assert {("arx", "lqr"), ("mlp", "ilqr")} <= pairs
+def test_catalog_qp_needs_linear_model_lqr_a_differentiable_one():
+    assert {"lqr", "qp", "ilqr"} <= set(names("optimizer")) and {"arx", "mlp"} <= set(names("model"))
+    cs = config_space(T.SYSTEM, models=["arx", "mlp"], objectives=["quad"], optimizers=["lqr", "qp", "ilqr"])
+    pairs = {(c["model"], c["optimizer"]) for c in cs.sample_configuration(400)}
+    assert ("mlp", "qp") not in pairs            # QP-MPC needs a model linear in (z, u)
+    # LQR linearises at the goal: any differentiable model (thesis Table 5.2 pairs it with SINDy)
+    assert {("arx", "qp"), ("arx", "lqr"), ("mlp", "lqr"), ("mlp", "ilqr")} <= pairs
 
 
 def test_fix_bound_freeze():
@@ -67,8 +65,6 @@ def test_fix_bound_freeze():
 
 
 def test_fixing_a_parent_resolves_its_conditions():
-    if "mlp" not in components.names("model"):
-        pytest.skip("mlp not registered yet")
     cs = config_space(T.SYSTEM, models=["mlp"], objectives=["toyquad"], optimizers=["toygreedy"],
                       fixed={"mlp:numhiddenlayers": 2})
     for c in cs.sample_configuration(30):

@@ -16,12 +16,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jmpc.components import Component, register
 from jmpc.costs.base import Cost, CostTraits, TaskTransformer
 from jmpc.optim.base import Requirements, Solver
 from jmpc.sysid.base import ModelTraits, markov_model
 from jmpc.tasks import make_task, threshold_metric
-from jmpc.types import Plant, System
+from jmpc.tune import register
+from jmpc.types import Component, Plant, System
 
 SYSTEM = System(("pos", "vel"), ("u",), 0.1)
 
@@ -192,7 +192,8 @@ def _build_greedy(config, system):
     return _GREEDY[G], {"scale": jnp.asarray(float(config["scale"]))}
 
 
-register(Component("optimizer", "toygreedy", _greedy_space, _build_greedy, Requirements(differentiable_model=True)))
+register(Component("optimizer", "toygreedy", _greedy_space, _build_greedy, Requirements(differentiable_model=True),
+                   static=("candidates",)))
 
 
 def _build_linonly(config, system):
@@ -200,7 +201,8 @@ def _build_linonly(config, system):
         {"scale": jnp.asarray(float(config["scale"]))}
 
 
-register(Component("optimizer", "toylinonly", _greedy_space, _build_linonly, Requirements(linear_model=True)))
+register(Component("optimizer", "toylinonly", _greedy_space, _build_linonly, Requirements(linear_model=True),
+                   static=("candidates",)))
 
 
 def _benchmark():

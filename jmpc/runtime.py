@@ -1,4 +1,14 @@
-"""CPU cores as XLA host devices, decided before JAX starts (this module imports no JAX).
+"""Process-wide JAX/XLA settings, chosen before JAX starts (this module imports no JAX).
+
+``import jmpc`` changes no global state. The ``jmpc`` command line calls
+:func:`configure` (``command_line=True``) before it imports JAX; a script or notebook that wants the
+same calls it itself, first::
+
+    import jmpc.runtime
+    jmpc.runtime.configure(host_devices="auto")     # before `import jax`
+    import jax
+
+CPU cores as XLA host devices:
 
 XLA on CPU runs each small batched matmul of a vmapped MLP fit or closed loop on one thread, so a
 2-core machine does batch work at one core's speed. Exposing the cores as XLA host devices
@@ -6,12 +16,9 @@ XLA on CPU runs each small batched matmul of a vmapped MLP fit or closed loop on
 batch axis (surrogate members, lanes) over them: the 40-member surrogate fit of the Table 6.1
 workload goes from 2.7 s to 1.8 s per epoch on 2 cores (docs/results/speed.md).
 
-Policy, applied once when ``jmpc`` is imported and only if JAX is not imported yet and
-``XLA_FLAGS`` does not already set the count:
-
-- ``JMPC_HOST_DEVICES=N`` (N >= 1) or ``auto`` (= usable cores): use that many;
-- unset: ``auto`` for the ``jmpc`` command line and the benchmark scripts, one device otherwise
-  (importing the library in a notebook changes nothing unless asked).
+Policy of :func:`configure`, acting only if JAX is not imported yet and ``XLA_FLAGS`` does not
+already set the count: ``JMPC_HOST_DEVICES=N`` (N >= 1) or ``auto`` (= usable cores) wins over the
+argument; the command line's default is ``auto``.
 
 The ``jmpc`` command line also keeps JAX's persistent compilation cache (:func:`use_compile_cache`),
 so a second tuning run of the same structures loads its executables instead of compiling them, and
@@ -47,17 +54,10 @@ def use_host_devices(default: str = "1") -> int | None:
         n = 0
     if n < 1:
         msg = f"JMPC_HOST_DEVICES must be a positive integer or 'auto', got {want!r}"
-        if _is_command_line():
-            print(f"jmpc: error: {msg}", file=sys.stderr)
-            raise SystemExit(2)
         raise ValueError(msg)
     if n > 1:
         os.environ["XLA_FLAGS"] = f"{flags} {FLAG}={n}".strip()
     return n
-
-
-def _is_command_line() -> bool:
-    return os.path.basename(sys.argv[0] if sys.argv else "") == "jmpc"
 
 
 CACHE_ENV = "JAX_COMPILATION_CACHE_DIR"
@@ -116,3 +116,22 @@ def use_xla_defaults(default_on: bool) -> list[str]:
     if added:
         os.environ["XLA_FLAGS"] = " ".join([flags, *added]).strip()
     return added
+
+
+def configure(host_devices: str | int | None = None, compile_cache: bool = False, xla_defaults: bool = False,
+              command_line: bool = False) -> None:
+    """Apply jmpc's process settings before JAX starts (a no-op once JAX is imported).
+
+    Args:
+      host_devices: XLA host device count (``"auto"`` = usable cores); None: ``"auto"`` for the
+        command line, else one device. ``JMPC_HOST_DEVICES`` overrides it.
+      compile_cache: keep JAX's persistent compilation cache (:func:`use_compile_cache`).
+      xla_defaults: add :data:`XLA_DEFAULTS` (:func:`use_xla_defaults`).
+      command_line: the ``jmpc`` entry point's defaults: all three on.
+    Raises:
+      ValueError: a bad ``JMPC_HOST_DEVICES``.
+    """
+    default = str(host_devices) if host_devices is not None else ("auto" if command_line else "1")
+    use_host_devices(default)
+    use_compile_cache(default_on=compile_cache or command_line)
+    use_xla_defaults(default_on=xla_defaults or command_line)

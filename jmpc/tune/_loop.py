@@ -1,0 +1,188 @@
+"""The one SMAC3 ask/tell loop (outside jit), shared by every tuning mode and phase.
+
+Each finished trial is appended to ``history.jsonl`` at once (flushed and fsynced). Resuming
+replays the run: SMAC is asked again with the same seed and every recorded trial is told its
+recorded result instead of being evaluated, so a killed run continues where it stopped without
+losing or repeating trials. The incumbent's fitted model is kept (``incumbent_model.npz``), never
+refitted.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+from typing import Any, NamedTuple, Sequence
+
+import numpy as np
+
+from jmpc._smac import ask
+from jmpc.errors import JmpcError
+from jmpc.tune._backends import Execution, make_backend
+from jmpc.tune._evaluate import STATUS_OK, ProblemSpec, TrialResult
+from jmpc.tune._pipeline import structure_key
+
+HISTORY = "history.jsonl"
+INCUMBENT_MODEL = "incumbent_model.npz"
+_log = logging.getLogger("jmpc.tune")
+
+
+class Phase(NamedTuple):
+    """One SMAC run over ``space`` scoring with ``spec`` (mode ``sysid``, ``end-to-end`` or ``control``)."""
+
+    name: str
+    space: Any                  # ConfigSpace.ConfigurationSpace
+    spec: ProblemSpec
+    trials: int
+    offset: int = 0             # index of its first trial in the run's history
+
+
+class PhaseResult(NamedTuple):
+    history: list               # trial records (dicts) in index order
+    best: dict | None           # the incumbent's record
+    model_params: Any           # the incumbent's fitted model (NumPy pytree), kept from its trial
+
+
+def read_history(path: str) -> list:
+    if not os.path.exists(path):
+        return []
+    out = []
+    with open(path) as fh:
+        for line in fh:
+            line = line.strip()
+            if not line:
+                continue
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                break   # a line cut by a kill: dropped, that trial re-runs
+    return out
+
+
+def best_record(history: Sequence[dict]) -> dict | None:
+    ok = [r for r in history if r["status"] == STATUS_OK]
+    return min(ok, key=lambda r: (r["cost"], r["index"])) if ok else None
+
+
+def _record(index: int, phase: str, config: dict, tr: TrialResult) -> dict:
+    return {"index": int(index), "phase": phase, "config": config, "status": tr.status, "cost": float(tr.cost),
+            "score": tr.score, "shaped": tr.shaped, "true_score": tr.true_score,
+            "band": list(tr.band) if tr.band is not None else None, "seconds": float(tr.seconds),
+            "message": tr.message, "compiles": int(tr.compiles)}
+
+
+def _space_size(space) -> int | None:
+    """Number of configurations of a finite space (integers and categoricals only), else None."""
+    from ConfigSpace import CategoricalHyperparameter, Constant, UniformIntegerHyperparameter
+
+    size = 1
+    for hp in space.values():
+        if isinstance(hp, UniformIntegerHyperparameter):
+            size *= hp.upper - hp.lower + 1
+        elif isinstance(hp, CategoricalHyperparameter):
+            size *= len(hp.choices)
+        elif not isinstance(hp, Constant):
+            return None
+    return size if not space.conditions and not space.forbidden_clauses else None
+
+
+def _py(v):
+    return v.item() if isinstance(v, np.generic) else v
+
+
+def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial: Sequence[dict] = (),
+              out: str | None = None) -> PhaseResult:
+    """SMAC ask/tell for ``phase.trials`` trials (fewer if the space is smaller); replays recorded trials."""
+    from ConfigSpace import Configuration
+    from smac import HyperparameterOptimizationFacade as HPO, Scenario
+    from smac.runhistory import StatusType, TrialInfo, TrialValue
+
+    cs = phase.space
+    size = _space_size(cs)
+    n_trials = min(phase.trials, size) if size else phase.trials
+    smac_dir = os.path.join(out or os.path.join(os.getcwd(), ".jmpc_smac"), "smac", phase.name)
+    scenario = Scenario(cs, deterministic=True, n_trials=n_trials + 1, seed=seed, crash_cost=crash_cost,
+                        output_directory=smac_dir)
+    try:
+        extra = [Configuration(cs, values={k: v for k, v in c.items() if k in cs}) for c in initial]
+    except Exception as e:  # noqa: BLE001 - ConfigSpace's own error names the value
+        raise JmpcError(f"initial configuration is not in the space: {e}") from None
+    design = (HPO.get_initial_design(scenario, n_configs=0, additional_configs=extra) if extra
+              else HPO.get_initial_design(scenario, n_configs=min(5, n_trials) if size else None))
+    smac = HPO(scenario, target_function=lambda config, seed=0: 0.0, overwrite=True, logging_level=40,
+               intensifier=HPO.get_intensifier(scenario, max_config_calls=1), initial_design=design)
+    hist_path = os.path.join(out, HISTORY) if out else None
+    recorded = {r["index"]: r for r in (read_history(hist_path) if hist_path else []) if r.get("phase") == phase.name}
+    status_map = {STATUS_OK: StatusType.SUCCESS, "timeout": StatusType.TIMEOUT}
+    history: list = []
+    kept = {"best": None, "params": None}
+    model_path = os.path.join(out, phase.name + "_" + INCUMBENT_MODEL) if out else None
+    if model_path and os.path.exists(model_path) and recorded:
+        from jmpc.tune._store import load_pytree
+        saved = load_pytree(model_path)
+        kept = {"best": recorded.get(int(saved["index"])), "params": saved["params"]}
+    backend, bar = None, None
+    if ex.progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n_trials, initial=min(len(recorded), n_trials), desc=f"tune[{phase.name}]", unit="trial",
+                   dynamic_ncols=True)
+
+    def keep(rec, tr: TrialResult):
+        best = kept["best"]
+        if rec["status"] == STATUS_OK and (best is None or (rec["cost"], rec["index"]) < (best["cost"], best["index"])):
+            kept.update(best=rec, params=tr.model_params)
+            if model_path and tr.model_params is not None:
+                from jmpc.tune._store import save_pytree
+                save_pytree(model_path, {"index": np.asarray(rec["index"]), "params": tr.model_params})
+
+    try:
+        i = 0
+        while i < n_trials:
+            B = min(ex.batch, n_trials - i)
+            infos = [ask(smac) for _ in range(B)]
+            configs = [{k: _py(v) for k, v in dict(info.config).items()} for info in infos]
+            results: dict = {}
+            for b in range(B):
+                r = recorded.get(phase.offset + i + b)
+                if r is not None:
+                    if r["config"] != configs[b]:
+                        _log.warning("resume: trial %d differs from the replayed ask; using the record", phase.offset + i + b)
+                        infos[b] = TrialInfo(Configuration(cs, values=r["config"]), seed=infos[b].seed)
+                        configs[b] = r["config"]
+                    results[b] = r
+            todo = [b for b in range(B) if b not in results]
+            if todo:
+                backend = backend or make_backend(phase.spec, ex)
+                groups: dict = {}
+                for b in todo:
+                    groups.setdefault(structure_key(configs[b]), []).append(b)
+                jobs = list(groups.values()) if backend.name != "inprocess" else [sum(groups.values(), [])]
+
+                def on_result(j, p, tr: TrialResult, jobs=jobs):
+                    b = jobs[j][p]
+                    rec = results[b] = _record(phase.offset + i + b, phase.name, configs[b], tr)
+                    if hist_path:
+                        with open(hist_path, "a") as fh:
+                            fh.write(json.dumps(rec) + "\n")
+                            fh.flush()
+                            os.fsync(fh.fileno())
+                    keep(rec, tr)
+                    if bar is not None:
+                        bar.set_postfix(best=None if kept["best"] is None else round(kept["best"]["score"], 3))
+                        bar.update(1)
+
+                backend.run([[configs[b] for b in job] for job in jobs], on_result)
+            for b in range(B):
+                r = results[b]
+                smac.tell(infos[b], TrialValue(cost=float(r["cost"]), time=float(r["seconds"]),
+                                               status=status_map.get(r["status"], StatusType.CRASHED)))
+                history.append(r)
+            i += B
+    finally:
+        if backend is not None:
+            backend.close()
+        if bar is not None:
+            bar.close()
+    best = best_record(history)
+    params = kept["params"] if (best is not None and kept["best"] is not None
+                                and kept["best"]["index"] == best["index"]) else None
+    return PhaseResult(history, best, params)

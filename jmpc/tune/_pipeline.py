@@ -1,0 +1,116 @@
+"""Configuration -> controller: the one place a flat configuration becomes (model, cost, solver, params).
+
+Used by the tuner's evaluator, :func:`jmpc.load_controller`, ``jmpc control`` and ``jmpc evaluate``.
+A :class:`Pipeline` holds the static parts (functions; :attr:`Pipeline.key` identifies the compiled
+program) and builds the traced :class:`~jmpc.optim.base.ProblemParams` of a task from fitted model
+parameters (:meth:`Pipeline.params`).
+
+Example::
+
+    pipe = build_pipeline({"model": "mlp", "mlp:...": ..., "objective": "quad", ..., "optimizer": "ilqr",
+                           "ilqr:horizon": 20}, bm.system)
+    mp = pipe.model.fit(train, keys.fit)
+    ro = jmpc.sim.closed_loop(bm.plant.step, bm.plant.params, pipe.controller, pipe.params(mp, bm.task), x0, 200, k)
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping, NamedTuple, Sequence
+
+import jax
+
+from jmpc.control import mpc, mpc_params
+from jmpc.costs.base import TaskTransformer
+from jmpc.errors import JmpcError
+from jmpc.optim.base import ProblemParams, Solver
+from jmpc.sysid.base import Model
+from jmpc.tune import _catalog
+from jmpc.tune._space import CLASS_KEYS, check_compatible, config_space, split_config
+from jmpc.types import Controller, PRNGKey, System, Task
+
+
+class KeySchedule(NamedTuple):
+    """The tuner's PRNG keys, each derived from the seed once (``fold_in(key(seed), i)``)."""
+
+    split: PRNGKey       # D_I / D_H split of the dataset (i = 0)
+    fit: PRNGKey         # every configuration's SysID fit (1)
+    rollout: PRNGKey     # closed-loop evaluation: stochastic solvers, per member / x0 (2)
+    surrogate: PRNGKey   # the surrogate (ensemble) fit (3)
+
+
+def key_schedule(seed: int) -> KeySchedule:
+    """The :class:`KeySchedule` of a tuner seed."""
+    base = jax.random.key(int(seed))
+    return KeySchedule(*(jax.random.fold_in(base, i) for i in range(4)))
+
+
+def build_model(name: str, config: Mapping, system: System) -> Model:
+    """The catalog's model ``name`` built from its own (unprefixed) hyperparameters."""
+    return _catalog.get("model", name).build(dict(config), system)
+
+
+class Pipeline(NamedTuple):
+    """One configuration, built: static functions and the solver's traced numbers."""
+
+    model: Model
+    transformer: TaskTransformer
+    solver: Solver
+    solver_params: Any
+    controller: Controller
+
+    @property
+    def key(self) -> tuple:
+        """Identifies the compiled closed loop: equal keys share one program (functions compare by identity)."""
+        return self.model._replace(fit=None), self.transformer.cost, self.solver
+
+    def params(self, model_params, task: Task, stats=None) -> ProblemParams:
+        """The traced controller parameters for ``task`` (``stats``: ``Dataset.statistics()``)."""
+        return mpc_params(model_params, self.transformer.params(task, stats), task, self.solver_params)
+
+
+def build_pipeline(config: Mapping, system: System, model: Model | None = None) -> Pipeline:
+    """Build the controller of a flat configuration (thesis Alg. 4.1 lines 7-9), without fitting.
+
+    Args:
+      config: flat configuration (``model``/``objective``/``optimizer`` classes and their prefixed
+        hyperparameters).
+      system: the System.
+      model: a fixed model (decoupled tuning's phase 2, a known plant): the configuration's model
+        part is then ignored.
+    Raises:
+      JmpcError: an unknown class, or a model/objective the optimizer cannot use.
+    """
+    parts = split_config(config)
+    for kind in CLASS_KEYS[1:] if model is not None else CLASS_KEYS:
+        if kind not in parts:
+            raise JmpcError(f"configuration has no {kind!r} class")
+    if model is None:
+        model = build_model(*parts["model"], system)
+    oname, ocfg = parts["objective"]
+    transformer = _catalog.get("objective", oname).build(ocfg, system)
+    sname, scfg = parts["optimizer"]
+    solver, solver_params = _catalog.get("optimizer", sname).build(scfg, system)
+    check_compatible(model.traits, transformer.cost.traits, solver.requirements, model.name, sname)
+    return Pipeline(model, transformer, solver, solver_params, mpc(model, transformer.cost, solver))
+
+
+def structure_key(config: Mapping) -> tuple:
+    """The static structure a configuration declares: classes and their ``Component.static`` values.
+
+    Configurations with equal keys build the same functions (the component contract), so the
+    backends send them to one worker as one job and the evaluator compiles them once.
+    """
+    out = []
+    for kind, (name, cfg) in sorted(split_config(config).items()):
+        static = _catalog.get(kind, name).static
+        out.append((kind, name, tuple((h, cfg.get(h)) for h in static)))
+    return tuple(out)
+
+
+def default_config(system: System, models: Sequence[str] | None, objectives: Sequence[str],
+                   optimizers: Sequence[str], values: Mapping | None = None) -> dict:
+    """The joint space's default configuration for the given classes, with ``values`` (flat,
+    prefixed names) applied where they belong to a chosen class (e.g. a benchmark's hand-set weights)."""
+    cs = config_space(system, models, objectives, optimizers, kinds=CLASS_KEYS if models else CLASS_KEYS[1:])
+    cfg = dict(cs.get_default_configuration())
+    cfg.update({k: v for k, v in (values or {}).items() if k in cs})
+    return {k: (v.item() if hasattr(v, "item") else v) for k, v in cfg.items()}
