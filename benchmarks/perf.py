@@ -32,9 +32,9 @@ import sys
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-os.environ.setdefault("JMPC_HOST_DEVICES", "auto")
-os.environ.setdefault("JMPC_XLA_DEFAULTS", "1")   # jmpc's XLA flag defaults, as on the command line
-import jmpc  # noqa: E402,F401  (sets the host device count before JAX starts)
+import jmpc.runtime  # noqa: E402  (imports no JAX)
+
+jmpc.runtime.configure(host_devices="auto", xla_defaults=True)   # as the command line does, before JAX starts
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402

@@ -67,16 +67,21 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
     fit_times, fit_compile, fit_flops = [], [], []
     orig_build = ev_mod.build_pipeline
 
-    def timed_build(config, system, train, key, fixed_model=None):
-        ts, cs0 = time.perf_counter(), csec()
-        pipe = orig_build(config, system, train, key, fixed_model)
-        jax.block_until_ready(pipe.model_params)
-        fit_compile.append(csec() - cs0)
-        fit_times.append(time.perf_counter() - ts - fit_compile[-1])
-        layers = pipe.model_params.layers
-        sizes = [layers[0][0].shape[0]] + [W.shape[1] for W, _ in layers]
-        fit_flops.append(mlp_train_flops(sizes, int(d_i.lengths.sum()), 30))
-        return pipe
+    def timed_build(config, system, model=None):   # times each configuration's SysID fit
+        pipe = orig_build(config, system, model)
+        fit = pipe.model.fit
+
+        def timed_fit(dataset, key):
+            ts, cs0 = time.perf_counter(), csec()
+            params = jax.block_until_ready(fit(dataset, key))
+            fit_compile.append(csec() - cs0)
+            fit_times.append(time.perf_counter() - ts - fit_compile[-1])
+            layers = params.layers
+            sizes = [layers[0][0].shape[0]] + [W.shape[1] for W, _ in layers]
+            fit_flops.append(mlp_train_flops(sizes, int(d_i.lengths.sum()), 30))
+            return params
+
+        return pipe._replace(model=pipe.model._replace(fit=timed_fit))
 
     ev_mod.build_pipeline = timed_build
     smac_s, eval_s, compile_s, scores, trues = 0.0, [], [], [], []

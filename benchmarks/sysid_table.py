@@ -39,16 +39,16 @@ def main(argv=None):
 
     import jax
 
-    from jmpc import benchmarks, components
-    import importlib
-    gp_mod, mlp_mod = (importlib.import_module(f"jmpc.sysid.{m}") for m in ("gp", "mlp"))
-    from jmpc.sysid.tuning import tune_model
+    from jmpc import benchmarks
+    from jmpc.sysid import gp as gp_mod, mlp as mlp_mod
+    from jmpc.tune import register, tune_model
 
     iters = 6 if args.quick and args.iters == 20 else args.iters
     ntraj = args.trajectories or (200 if args.quick else 500)
     epochs, gp_steps = (20, 600) if args.quick else (50, 1500)
-    override = {"mlp": components.get("model", "mlp")._replace(build=mlp_mod.builder(epochs=epochs, batch_size=256)),
-                "gp": components.get("model", "gp")._replace(build=gp_mod.builder(steps=gp_steps, batch_size=256))}
+    # this table's training budgets replace the catalog's MLP and GP (in this process; tune_model runs in-process)
+    register(mlp_mod.COMPONENT._replace(build=mlp_mod.builder(epochs=epochs, batch_size=256)))
+    register(gp_mod.COMPONENT._replace(build=gp_mod.builder(steps=gp_steps, batch_size=256)))
     rows = []
     t_all = time.perf_counter()
     for bname in args.benchmarks.split(","):
@@ -56,10 +56,10 @@ def main(argv=None):
         ds = bm.generate(jax.random.key(args.seed + 100), ntraj, 200)
         for mname in args.models.split(","):
             t0 = time.perf_counter()
-            res = tune_model(mname, ds, bm.system, iters=iters, seed=args.seed, component=override.get(mname))
+            res = tune_model(mname, ds, bm.system, iters=iters, seed=args.seed)
             dt = time.perf_counter() - t0
-            row = dict(benchmark=bname, model=mname, rmse_1s=res.test_rmse, rmse_1step=res.test_rmse_1step,
-                       val_rmse=res.val_rmse, trials=len(res.history), seconds=dt, config=res.config,
+            row = dict(benchmark=bname, model=mname, rmse_1s=res.test["rmse"], rmse_1step=res.test["rmse_1step"],
+                       val_rmse=res.surrogate_score, trials=len(res.history), seconds=dt, config=res.best_config,
                        thesis=THESIS[bname][mname])
             rows.append(row)
             print(json.dumps(row, default=str), flush=True)

@@ -22,7 +22,7 @@ import jax
 import numpy as np
 
 from jmpc import benchmarks
-from jmpc.tune import AutoMPC
+from jmpc.tune import AutoMPC, Execution, Scoring, SearchSpace
 from jmpc.tune._results import incumbent_curve
 
 TARGET = {"cartpole": 21.0, "pendulum": 31.0}
@@ -49,7 +49,7 @@ def main():
     bm = benchmarks.get(args.benchmark)
     fixed = {"mlp:numhiddenlayers": 2, "mlp:hiddensize1": args.hidden, "mlp:hiddensize2": args.hidden,
              "mlp:activation": "tanh", "ilqr:horizon": args.horizon}
-    surrogate = ("mlp", None)
+    surrogate_cfg = None
     if args.surrogate_lr is not None or args.affine:
         from jmpc.sysid.mlp import config_space as mlp_space
 
@@ -59,17 +59,17 @@ def main():
         if args.affine:
             cfg["controlaffine"] = "yes"
             fixed["mlp:controlaffine"] = "yes"
-        surrogate = ("mlp", cfg)
+        surrogate_cfg = cfg
     rows = []
     for seed in args.seeds:
         out = os.path.join(args.out, args.benchmark, f"seed{seed}")
         resume = os.path.exists(os.path.join(out, "history.jsonl"))
         data = bm.generate(jax.random.key(1000 + seed), args.trajectories, 200)
         t0 = time.perf_counter()
-        res = AutoMPC(bm.system, bm.task, data, models=["mlp"], objectives=["quad"], optimizers=["ilqr"],
-                      fixed=fixed, surrogate=surrogate, plant=bm.plant, seed=seed, backend=args.backend, out=out,
-                      ensemble=args.ensemble, aggregate=args.aggregate,
-                      progress=True).tune(args.iters, resume=resume)
+        res = AutoMPC(bm.system, bm.task, data, space=SearchSpace(["mlp"], ["quad"], ["ilqr"], fixed=fixed),
+                      scoring=Scoring("mlp", surrogate_cfg, ensemble=args.ensemble, aggregate=args.aggregate),
+                      execution=Execution(args.backend, progress=True), plant=bm.plant, seed=seed,
+                      out=out).tune(args.iters, resume=resume)
         wall = time.perf_counter() - t0
         curve = incumbent_curve(res.history)
         first = res.history[0]["seconds"] if res.history else None

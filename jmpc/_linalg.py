@@ -1,27 +1,44 @@
-"""Small dense Cholesky and triangular solves in plain JAX (no LAPACK custom calls).
+"""Small dense linear algebra in plain JAX (no LAPACK custom calls): Cholesky, triangular and
+general solves, an SPD inverse, a symmetric eigendecomposition, a PSD projection, least squares.
 
-Why: on CPU, jaxlib 0.10's LAPACK kernels split a batched call (``vmap`` of ``cholesky`` or
-``solve_triangular``) over XLA's intra-op thread pool and block the calling pool thread until the
-pieces finish. When the thunk executor runs two such calls at once, e.g. the independent
-triangular solves of a vmapped GP ELBO gradient, every pool thread of a 2-core machine waits on
-work that no free thread can run: the program hangs with all threads idle (seen here: the sparse
-GP's default fit on cart-pole data never returned; native stacks in
-``jax::ParallelBatchMap``/``BlockingCounter::Wait``). These versions are scans of vector
-operations, so XLA compiles them into the program itself; they vmap, differentiate and run on
-every backend. Cost: ``M`` sequential steps for an ``M x M`` factor, fine for the inducing-point
-and KKT sizes of MPC and SysID (tens to a few hundred).
+Why: on CPU, jaxlib 0.10's LAPACK kernels split a batched call (``vmap`` of ``cholesky``,
+``solve_triangular``, ``cho_factor``, ``lu``, ``eigh``, ...) over XLA's intra-op thread pool and
+block the calling pool thread until the pieces finish. When the thunk executor runs two such calls
+at once (independent triangular solves of a vmapped GP ELBO gradient; the vmapped KKT
+``cho_factor`` of direct transcription on two host devices), every pool thread of a 2-core machine
+waits on work that no free thread can run: the program hangs with all threads idle (native stacks
+in ``lapack_spotrf_ffi`` -> ``jax::ParallelBatchMap`` -> ``BlockingCounter::Wait``). These versions
+are scans of vector operations, so XLA compiles them into the program itself; they vmap,
+differentiate and run on every backend. Cost: about ``M`` sequential steps for an ``M x M``
+factor (a few sweeps of ``M`` steps for the eigendecomposition), fine for the sizes of MPC and
+SysID (tens to a few hundred); scans of at most :data:`UNROLL_MAX` steps are unrolled
+(straight-line code for the control-sized systems of iLQR and LQR).
+
+Gradients: :func:`cholesky`, the triangular solves and :func:`spd_solve` differentiate through
+their scans; :func:`solve` by implicit differentiation (``lax.custom_linear_solve``);
+:func:`spd_inverse`, :func:`eigh`, :func:`psd_project` and :func:`lstsq` have closed-form JVPs.
 """
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
+import numpy as np
+
+UNROLL_MAX = 8   # scans up to this length are fully unrolled
+
+
+def _unroll(n: int) -> int:
+    return n if n <= UNROLL_MAX else 1
 
 
 def cholesky(A: jax.Array) -> jax.Array:
     """Lower Cholesky factor L of a symmetric positive definite ``A`` (M, M): A = L L^T.
 
     Column by column (left-looking): column j is ``(A[:, j] - L L[j]^T) / L[j, j]`` below the
-    diagonal, using only the columns before j. Use ``jax.vmap`` for batches.
+    diagonal, using only the columns before j. Reads the lower triangle of ``A``. Use
+    ``jax.vmap`` for batches.
     """
     M = A.shape[-1]
     idx = jnp.arange(M)
@@ -32,20 +49,22 @@ def cholesky(A: jax.Array) -> jax.Array:
         c = jnp.where(idx > j, s / d, jnp.where(idx == j, d, 0.0))
         return L.at[:, j].set(c), None
 
-    L, _ = jax.lax.scan(col, jnp.zeros_like(A), idx)
+    L, _ = jax.lax.scan(col, jnp.zeros_like(A), idx, unroll=_unroll(M))
     return L
 
 
-def _substitute(T: jax.Array, B: jax.Array, rows: jax.Array) -> jax.Array:
+def _substitute(T: jax.Array, B: jax.Array, rows: jax.Array, unit: bool = False) -> jax.Array:
     """X with T X = B for triangular T, solving row by row in the order ``rows`` (each row uses
-    only rows already solved: the others of X are still zero)."""
+    only rows already solved: the others of X are still zero). ``unit``: T has a unit diagonal
+    (whatever is stored there is ignored)."""
     vec = B.ndim == 1
     B2 = B[:, None] if vec else B
 
     def row(X, i):
-        return X.at[i].set((B2[i] - T[i] @ X) / T[i, i]), None
+        r = B2[i] - T[i] @ X
+        return X.at[i].set(r if unit else r / T[i, i]), None
 
-    X, _ = jax.lax.scan(row, jnp.zeros_like(B2), rows)
+    X, _ = jax.lax.scan(row, jnp.zeros_like(B2), rows, unroll=_unroll(rows.shape[0]))
     return X[:, 0] if vec else X
 
 
@@ -67,3 +86,271 @@ def cho_solve(L: jax.Array, B: jax.Array) -> jax.Array:
 def spd_solve(A: jax.Array, B: jax.Array) -> jax.Array:
     """X with A X = B for symmetric positive definite A, by :func:`cholesky` and :func:`cho_solve`."""
     return cho_solve(cholesky(A), B)
+
+
+@jax.custom_jvp
+def spd_inverse(A: jax.Array) -> jax.Array:
+    """A^{-1} for a symmetric positive definite ``A`` (M, M): ``X^T X`` with ``X = L^{-1}``.
+
+    For many right-hand sides against one matrix (the fixed-step ADMM of direct transcription
+    applies it every iteration): one O(M^3) factorisation, then each solve is one matrix-vector
+    product instead of 2 M sequential substitution steps. Accuracy is that of a Cholesky solve
+    (relative error ~ cond(A) * eps). Reads the lower triangle of ``A``. JVP: d(A^{-1}) =
+    -A^{-1} dA A^{-1}.
+    """
+    Li = solve_lower(cholesky(A), jnp.eye(A.shape[-1], dtype=A.dtype))
+    return Li.T @ Li
+
+
+@spd_inverse.defjvp
+def _spd_inverse_jvp(primals, tangents):
+    (A,), (dA,) = primals, tangents
+    X = spd_inverse(A)
+    return X, -X @ dA @ X
+
+
+# ----------------------------------------------------------------------------------------------
+# General square systems: LU with partial pivoting.
+
+def lu_factor(A: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """LU factorisation with partial pivoting (Gaussian elimination, one ``lax.scan`` over columns).
+
+    Returns ``(LU (M, M), perm (M,) int32)`` with ``A[perm] = L U``: U is the upper triangle of
+    ``LU``, L the strict lower triangle plus a unit diagonal (the layout of LAPACK ``getrf``, with
+    the row permutation as an index vector instead of swaps). At step k the row with the largest
+    ``|LU[i, k]|``, i >= k, is swapped up; a zero pivot column is left as is (a singular A then
+    gives inf/NaN in :func:`lu_solve`, as with LAPACK).
+    """
+    M = A.shape[-1]
+    idx = jnp.arange(M)
+
+    def step(carry, k):
+        LU, perm = carry
+        piv = jnp.argmax(jnp.where(idx >= k, jnp.abs(LU[:, k]), -1.0))
+        swap = jnp.where(idx == k, piv, jnp.where(idx == piv, k, idx))
+        LU, perm = LU[swap], perm[swap]
+        d = LU[k, k]
+        below = idx > k
+        l = jnp.where(below & (d != 0), LU[:, k] / jnp.where(d != 0, d, 1.0), 0.0)
+        LU = LU - l[:, None] * jnp.where(idx > k, LU[k], 0.0)[None, :]
+        LU = LU.at[:, k].set(jnp.where(below, l, LU[:, k]))
+        return (LU, perm), None
+
+    (LU, perm), _ = jax.lax.scan(step, (A, idx.astype(jnp.int32)), idx, unroll=_unroll(M))
+    return LU, perm
+
+
+def lu_solve(LU: jax.Array, perm: jax.Array, B: jax.Array, trans: bool = False) -> jax.Array:
+    """X with A X = B (``trans``: A^T X = B) from ``(LU, perm) = lu_factor(A)``; B (M,) or (M, K)."""
+    M = LU.shape[-1]
+    fwd, bwd = jnp.arange(M), jnp.arange(M - 1, -1, -1)
+    if not trans:            # L U X = B[perm]
+        return _substitute(LU, _substitute(LU, B[perm], fwd, unit=True), bwd)
+    # A^T = U^T L^T P: U^T Y = B, L^T Z = Y, X[perm] = Z
+    Z = _substitute(LU.T, _substitute(LU.T, B, fwd), bwd, unit=True)
+    return jnp.zeros_like(Z).at[perm].set(Z)
+
+
+def solve(A: jax.Array, B: jax.Array) -> jax.Array:
+    """X with A X = B for a general nonsingular ``A`` (M, M), B (M,) or (M, K) (like ``jnp.linalg.solve``).
+
+    Gaussian elimination with partial pivoting (:func:`lu_factor`); gradients by implicit
+    differentiation (``lax.custom_linear_solve``: dX = A^{-1} (dB - dA X)), as ``jnp.linalg.solve``.
+    """
+    LU, perm = jax.lax.stop_gradient(lu_factor(A))
+    return jax.lax.custom_linear_solve(lambda x: A @ x, B,
+                                       solve=lambda _, b: lu_solve(LU, perm, b),
+                                       transpose_solve=lambda _, b: lu_solve(LU, perm, b, trans=True))
+
+
+# ----------------------------------------------------------------------------------------------
+# Symmetric eigendecomposition: cyclic Jacobi, all disjoint rotations of a round at once.
+
+@functools.lru_cache(maxsize=None)
+def _rounds(p: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Round-robin ordering of the index pairs of an even ``p``: (p-1, p/2) arrays ``P < Q`` and
+    (p-1, p) inverse permutations, so every pair meets once per sweep and the p/2 pairs of one
+    round are disjoint."""
+    players, Ps, Qs, invs = list(range(p)), [], [], []
+    for _ in range(p - 1):
+        pairs = [tuple(sorted((players[i], players[p - 1 - i]))) for i in range(p // 2)]
+        P = np.array([a for a, _ in pairs])
+        Q = np.array([b for _, b in pairs])
+        Ps.append(P), Qs.append(Q), invs.append(np.argsort(np.concatenate([P, Q])))
+        players = [players[0], players[-1]] + players[1:-1]
+    return np.stack(Ps), np.stack(Qs), np.stack(invs)
+
+
+def _rotate_rows(A, P, Q, inv, c, s):
+    """J^T A for the disjoint plane rotations (P_i, Q_i) with [[c, s], [-s, c]] in (P_i, Q_i)."""
+    Ap, Aq = A[P], A[Q]
+    return jnp.concatenate([c[:, None] * Ap - s[:, None] * Aq, s[:, None] * Ap + c[:, None] * Aq])[inv]
+
+
+def _jacobi_angles(app, aqq, apq, eps):
+    """(c, s) of the rotation that zeroes the (p, q) entry of [[app, apq], [apq, aqq]]
+    (Golub & Van Loan, Alg. 8.5.1); none (c=1, s=0) where |apq| is negligible."""
+    skip = jnp.abs(apq) <= eps * jnp.sqrt(jnp.abs(app * aqq))
+    skip = skip | (apq == 0)
+    tau = (aqq - app) / (2.0 * jnp.where(skip, 1.0, apq))
+    t = jnp.where(tau >= 0, 1.0, -1.0) / (jnp.abs(tau) + jnp.hypot(1.0, tau))
+    t = jnp.where(skip, 0.0, t)
+    c = 1.0 / jnp.sqrt(1.0 + t * t)
+    return c, t * c
+
+
+def _pad_even(A):
+    p = A.shape[-1]
+    return (jnp.pad(A, ((0, 1), (0, 1))), p) if p % 2 else (A, p)
+
+
+def _sweeps(p: int, sweeps: int | None) -> int:
+    """Jacobi sweeps: ``sweeps`` or, by default, ceil(log2 p) + 4 (at least 6): measured on random
+    symmetric matrices, float64 rounding is reached after 4 (p = 5), 6 (20), 8 (50), 10 (100)."""
+    return int(sweeps) if sweeps is not None else max(6, int(np.ceil(np.log2(max(p, 2)))) + 4)
+
+
+def _eigh_jacobi(A, sweeps):
+    S, p = _pad_even(0.5 * (A + A.T))
+    sweeps = _sweeps(p, sweeps)
+    P, Q, inv = (jnp.asarray(a) for a in _rounds(S.shape[-1]))
+    eps = jnp.finfo(S.dtype).eps
+    V = jnp.eye(S.shape[-1], dtype=S.dtype)
+
+    def rnd(c, r):
+        S, V = c
+        Pr, Qr, ir = P[r], Q[r], inv[r]
+        cs, sn = _jacobi_angles(S[Pr, Pr], S[Qr, Qr], S[Pr, Qr], eps)
+        S = _rotate_rows(S, Pr, Qr, ir, cs, sn)
+        S = _rotate_rows(S.T, Pr, Qr, ir, cs, sn).T
+        V = _rotate_rows(V.T, Pr, Qr, ir, cs, sn).T
+        return (S, V), None
+
+    rs = jnp.tile(jnp.arange(P.shape[0]), sweeps)
+    (S, V), _ = jax.lax.scan(rnd, (S, V), rs)
+    w, V = jnp.diagonal(S)[:p], V[:p, :p]    # the padding index never rotates (zero row/column)
+    order = jnp.argsort(w)
+    return w[order], V[:, order]
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(1,))
+def eigh(A: jax.Array, sweeps: int | None = None) -> tuple[jax.Array, jax.Array]:
+    """Eigenvalues (ascending) and eigenvectors of a symmetric ``A`` (p, p): ``A = V diag(w) V^T``.
+
+    Cyclic Jacobi (Golub & Van Loan, Sec. 8.5): each rotation zeroes one off-diagonal pair; the
+    round-robin ordering groups the p(p-1)/2 pairs into p-1 rounds of p/2 disjoint rotations,
+    applied at once, so one sweep is p-1 scan steps of O(p^2) work. Convergence is quadratic;
+    ``sweeps`` (static) defaults to ceil(log2 p) + 4, at least 6 (float64 rounding was reached
+    after 4 sweeps for p = 5, 10 for p = 100). Uses ``(A + A^T) / 2``.
+    JVP as ``jnp.linalg.eigh`` (dw = diag(V^T dA V); eigenvector tangents are undefined for
+    repeated eigenvalues there as here).
+    """
+    return _eigh_jacobi(A, sweeps)
+
+
+@eigh.defjvp
+def _eigh_jvp(sweeps, primals, tangents):
+    (A,), (dA,) = primals, tangents
+    w, V = eigh(A, sweeps)
+    vdv = V.T @ (0.5 * (dA + dA.T)) @ V
+    eye = jnp.eye(w.shape[0], dtype=w.dtype)
+    F = 1.0 / (eye + w[None, :] - w[:, None]) - eye          # 1 / (w_j - w_i) off the diagonal
+    return (w, V), (jnp.diagonal(vdv), V @ (F * vdv))
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
+def psd_project(A: jax.Array, floor, sweeps: int | None = None) -> jax.Array:
+    """``V diag(max(w, floor)) V^T`` for ``(A + A^T)/2 = V diag(w) V^T`` (p, p): eigenvalues raised to ``floor``.
+
+    The nearest (Frobenius) symmetric matrix with eigenvalues >= ``floor``; used to convexify cost
+    Hessian blocks in SQP. Eigenvectors from :func:`eigh` (Jacobi, no LAPACK). JVP by the
+    Daleckii-Krein formula, ``V (D o (V^T dA V)) V^T`` with divided differences
+    ``D_ij = (g(w_i) - g(w_j)) / (w_i - w_j)``, g = max(., floor) (its slope where w_i ~ w_j), so
+    repeated eigenvalues (diagonal Hessians, equal weights) give finite gradients.
+    """
+    w, V = eigh(A, sweeps)
+    return (V * jnp.maximum(w, floor)[None, :]) @ V.T
+
+
+@psd_project.defjvp
+def _psd_project_jvp(sweeps, primals, tangents):
+    (A, floor), (dA, dfloor) = primals, tangents
+    w, V = eigh(A, sweeps)
+    floor = jnp.asarray(floor, w.dtype)
+    g = jnp.maximum(w, floor)
+    up = (w > floor).astype(w.dtype)
+    dw = w[:, None] - w[None, :]
+    tol = jnp.sqrt(jnp.finfo(w.dtype).eps) * (1.0 + jnp.max(jnp.abs(w)))
+    close = jnp.abs(dw) <= tol
+    D = jnp.where(close, 0.5 * (up[:, None] + up[None, :]),
+                  (g[:, None] - g[None, :]) / jnp.where(close, 1.0, dw))
+    out = (V * g[None, :]) @ V.T
+    dS = 0.5 * (dA + dA.T)
+    tan = V @ (D * (V.T @ dS @ V)) @ V.T + (V * ((1.0 - up) * jnp.asarray(dfloor, w.dtype))[None, :]) @ V.T
+    return out, tan
+
+
+# ----------------------------------------------------------------------------------------------
+# Least squares.
+
+def _lstsq_parts(A, rcond):
+    """Column scales d (N,), Gram eigenvectors V (N, N) and the inverse-eigenvalue mask (N,)
+    of the column-equilibrated A diag(d)."""
+    M, N = A.shape
+    eps = jnp.finfo(A.dtype).eps
+    nrm = jnp.sqrt(jnp.sum(A * A, axis=0))
+    d = jnp.where(nrm > 0, 1.0 / jnp.where(nrm > 0, nrm, 1.0), 1.0)
+    As = A * d[None, :]
+    w, V = eigh(As.T @ As)
+    rc = eps * max(M, N) if rcond is None else rcond
+    cut = jnp.maximum(jnp.asarray(rc, A.dtype) ** 2, 10.0 * N * eps) * jnp.max(w)
+    keep = w > cut
+    winv = jnp.where(keep, 1.0 / jnp.where(keep, w, 1.0), 0.0)
+    return d, As, V, winv, keep
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
+def lstsq(A: jax.Array, B: jax.Array, rcond: float | None = None) -> jax.Array:
+    """Minimum-norm least-squares solution X of ``min ||A X - B||`` for A (M, N), B (M,) or (M, K).
+
+    By the normal equations of the column-equilibrated ``A_s = A diag(d)`` (unit column norms;
+    zero columns keep d = 1): ``X = diag(d) V diag(1/w) V^T A_s^T B`` with ``A_s^T A_s = V diag(w) V^T``
+    from :func:`eigh` (Jacobi). Eigenvalues below ``max(rcond^2, 10 N eps) * max(w)`` are dropped
+    (a truncated SVD of A_s: singular values below ``rcond * s_max``, at least ``sqrt(10 N eps) * s_max``
+    are cut; ``rcond`` defaults to ``eps * max(M, N)`` as in ``jnp.linalg.lstsq``). So:
+
+    - full-column-rank A with cond(A_s) << 1/sqrt(eps): the LS solution, equal to
+      ``jnp.linalg.lstsq`` to about cond(A_s)^2 * eps relative (the normal equations square the
+      condition number; the equilibration removes the column-scale part of it);
+    - zero columns get exactly zero coefficients; exactly collinear columns share the weight
+      (min-norm in the equilibrated variables, which is the min-norm solution where the
+      collinear columns have equal norms).
+
+    One pass over A (the Gram matrix, a matmul), then O(N^3) small work: cheap for the tall,
+    narrow regressions of ARX and Koopman fits. JVP from the pseudo-inverse derivative (Golub &
+    Pereyra 1973), in the equilibrated variables with d held fixed.
+    """
+    vec = B.ndim == 1
+    B2 = B[:, None] if vec else B
+    d, As, V, winv, _ = _lstsq_parts(A, rcond)
+    X = d[:, None] * (V @ (winv[:, None] * (V.T @ (As.T @ B2))))
+    return X[:, 0] if vec else X
+
+
+@lstsq.defjvp
+def _lstsq_jvp(rcond, primals, tangents):
+    (A, B), (dA, dB) = primals, tangents
+    vec = B.ndim == 1
+    B2, dB2 = (B[:, None], dB[:, None]) if vec else (B, dB)
+    d, As, V, winv, keep = _lstsq_parts(A, rcond)
+    d = jax.lax.stop_gradient(d)
+    Gp = lambda Y: V @ (winv[:, None] * (V.T @ Y))           # (A_s^T A_s)^+
+    Ys = Gp(As.T @ B2)                                        # solution in scaled variables
+    X = d[:, None] * Ys
+    dAs = dA * d[None, :]
+    r = B2 - As @ Ys
+    dYs = Gp(As.T @ (dB2 - dAs @ Ys) + dAs.T @ r)
+    t = dAs.T @ (As @ Gp(Ys))                                  # (I - P_row) dA_s^T A_s^{+T} Y_s
+    dYs = dYs + t - V @ (keep[:, None] * (V.T @ t))
+    dX = d[:, None] * dYs
+    return (X[:, 0], dX[:, 0]) if vec else (X, dX)

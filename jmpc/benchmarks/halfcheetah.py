@@ -166,7 +166,7 @@ def _plant() -> Plant:
 
 def benchmark():
     """The registry entry ``"halfcheetah"``."""
-    from jmpc.benchmarks import Benchmark
+    from jmpc.benchmarks._base import Benchmark
 
     task = make_task_default()
     plant = _plant()

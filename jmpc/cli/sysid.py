@@ -55,8 +55,7 @@ def run(args):
         system = System(tuple(f"x{i}" for i in range(ds.n)), tuple(f"u{i}" for i in range(ds.m)), args.dt)
     res = tune_model(args.model, ds, system, iters=args.tune_iters, seed=args.seed)
     t = res.test
-    out = {"model": args.model, "rmse_1s": t["rmse"], "rmse_1step": t["rmse_1step"], "fit_seconds": t["fit_seconds"],
-           "config": res.best_config}
+    out = {"model": args.model, "rmse_1s": t["rmse"], "rmse_1step": t["rmse_1step"], "fit_seconds": t["fit_seconds"]}
     if args.json:
         print(json.dumps(out))
     else:

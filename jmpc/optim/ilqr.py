@@ -26,6 +26,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jmpc import _linalg as _la
 from jmpc.optim._common import clip_u, finite_or_inf, flatten, rollout_cost
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
 from jmpc.types import Array, Component, PRNGKey
@@ -50,7 +51,12 @@ def _mv_elementwise(a, v):
 
 
 def _solve_box(Quu, Qu, Qux, u, lo, hi):
-    """One projected-Newton step of the box QP; returns (k (m,), K (m, nz))."""
+    """One projected-Newton step of the box QP; returns (k (m,), K (m, nz)).
+
+    ``Quu`` is SPD (regularised by the caller), and so is the free-dimension matrix ``Hf``, so both
+    solves are Cholesky solves in plain JAX (:func:`jmpc._linalg.spd_solve`, unrolled for m <= 8),
+    not LAPACK calls (batched LAPACK kernels can deadlock jaxlib 0.10's CPU thread pool).
+    """
     m = Qu.shape[0]
     if m == 1:
         k_free = -Qu / Quu[0, 0]
@@ -58,14 +64,14 @@ def _solve_box(Quu, Qu, Qux, u, lo, hi):
         free = (u + k_free > lo) & (u + k_free < hi)
         K = jnp.where(free[:, None], -Qux / Quu[0, 0], 0.0)
         return k, K
-    k_free = -jnp.linalg.solve(Quu, Qu)
+    k_free = -_la.spd_solve(Quu, Qu)
     k_c = jnp.clip(u + k_free, lo, hi) - u
     free = (u + k_free > lo) & (u + k_free < hi)
     ff = free[:, None] & free[None, :]
     Hf = jnp.where(ff, Quu, 0.0) + jnp.diag(jnp.where(free, 0.0, 1.0))
     gf = jnp.where(free, Qu + Quu @ jnp.where(free, 0.0, k_c), 0.0)
     rhs = jnp.concatenate([gf[:, None], jnp.where(free[:, None], Qux, 0.0)], axis=1)
-    sol = -jnp.linalg.solve(Hf, rhs)
+    sol = -_la.spd_solve(Hf, rhs)
     k = jnp.where(free, sol[:, 0], k_c)
     K = jnp.where(free[:, None], sol[:, 1:], 0.0)
     return k, K

@@ -12,7 +12,9 @@ expanded to second order there (exact for quadratic costs): l = l0 + q^T dz + r^
   and u = u_s + K (dz - dz_s).
 
 The plan is clipped to the control bounds (LQR does not handle constraints). Differentiable by
-unrolling (the doubling iterations included). Reads the goal from ``params.cost["goal"]``.
+unrolling (the doubling iterations included). Linear solves are plain JAX (:mod:`jmpc._linalg`:
+Cholesky for the SPD control Hessians, pivoted Gaussian elimination for the doubling step and the
+KKT system), not LAPACK calls, whose batched CPU kernels can deadlock jaxlib 0.10's thread pool. Reads the goal from ``params.cost["goal"]``.
 Reference: thesis Sec. 4.2.3.
 """
 from __future__ import annotations
@@ -23,6 +25,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jmpc import _linalg as _la
 from jmpc.errors import JmpcError
 from jmpc.optim._common import clip_u, flatten
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
@@ -51,17 +54,17 @@ def dare(A, B, Q, R, N=None, iterations: int = 40):
     """
     n = A.shape[0]
     if N is not None:
-        RiN = jnp.linalg.solve(R, N.T)
+        RiN = _la.spd_solve(R, N.T)
         A = A - B @ RiN
         Q = Q - N @ RiN
-    G = B @ jnp.linalg.solve(R, B.T)
+    G = B @ _la.spd_solve(R, B.T)
     I = jnp.eye(n, dtype=A.dtype)
 
     def body(c, _):
         Ak, Gk, Hk = c
         W = I + Gk @ Hk
-        V1 = jnp.linalg.solve(W, Ak)
-        V2 = jnp.linalg.solve(W, Gk)
+        V12 = _la.solve(W, jnp.concatenate([Ak, Gk], axis=1))
+        V1, V2 = V12[:, :n], V12[:, n:]
         Gn = Gk + Ak @ V2 @ Ak.T
         Hn = Hk + V1.T @ Hk @ Ak
         return (Ak @ V1, 0.5 * (Gn + Gn.T), 0.5 * (Hn + Hn.T)), None
@@ -96,7 +99,7 @@ def lq_backward(A, B, c, q, r, Qm, N, Rm, qT, QT, H: int):
         pc = p + P @ c
         Qz, Qu = q + A.T @ pc, r + B.T @ pc
         Qzz, Quu, Qux = Qm + A.T @ P @ A, Rm + B.T @ P @ B, N.T + B.T @ P @ A
-        sol = -jnp.linalg.solve(Quu, jnp.concatenate([Qu[:, None], Qux], axis=1))
+        sol = -_la.spd_solve(0.5 * (Quu + Quu.T), jnp.concatenate([Qu[:, None], Qux], axis=1))
         k, K = sol[:, 0], sol[:, 1:]
         Pn = Qzz + K.T @ Quu @ K + K.T @ Qux + Qux.T @ K
         pn = Qz + K.T @ Quu @ k + K.T @ Qu + Qux.T @ k
@@ -133,14 +136,15 @@ def lqr(horizon: int = 20, ishorizonfinite: bool = True, dare_iterations: int = 
             dz0, dus_off = z0f - zg, None
         else:
             P = dare(A, B, Qm, Rm, N, dare_iterations)
-            Kinf = -jnp.linalg.solve(Rm + B.T @ P @ B, B.T @ P @ A + N.T)
+            S = Rm + B.T @ P @ B
+            Kinf = -_la.spd_solve(0.5 * (S + S.T), B.T @ P @ A + N.T)
             nz, m = B.shape
             E = jnp.concatenate([A - jnp.eye(nz, dtype=A.dtype), B], axis=1)
             Hs = jnp.block([[Qm, N], [N.T, Rm]])
             eps = 1e-9 * (1.0 + jnp.max(jnp.abs(Hs)))
             KKT = jnp.block([[Hs + eps * jnp.eye(nz + m, dtype=A.dtype), E.T],
                              [E, -eps * jnp.eye(nz, dtype=A.dtype)]])
-            w = jnp.linalg.solve(KKT, jnp.concatenate([-jnp.concatenate([q, r]), -c]))
+            w = _la.solve(KKT, jnp.concatenate([-jnp.concatenate([q, r]), -c]))
             dzs, dus = w[:nz], w[nz:nz + m]
             K = jnp.broadcast_to(Kinf, (H,) + Kinf.shape)
             k = jnp.broadcast_to(dus - Kinf @ dzs, (H, m))

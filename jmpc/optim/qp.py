@@ -32,6 +32,7 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from jmpc import _jaxopt
+from jmpc import _linalg as _la
 from jmpc.costs.base import Cost, CostTraits
 from jmpc.errors import JmpcError
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
@@ -90,8 +91,11 @@ def plan_cost(problem: Problem, params: ProblemParams, zf0: Array, Z: Array, U: 
 
 
 def _psd(Hm: Array, floor: float) -> Array:
-    lam, V = jnp.linalg.eigh(0.5 * (Hm + jnp.swapaxes(Hm, -1, -2)))
-    return (V * jnp.maximum(lam, floor)[..., None, :]) @ jnp.swapaxes(V, -1, -2)
+    """Symmetric blocks Hm (p, p) or (H, p, p) with eigenvalues raised to ``floor``
+    (:func:`jmpc._linalg.psd_project`: Jacobi eigenvectors, no LAPACK ``eigh``)."""
+    if Hm.ndim == 3:
+        return jax.vmap(_la.psd_project, in_axes=(0, None))(Hm, floor)
+    return _la.psd_project(Hm, floor)
 
 
 def horizon_qp(problem: Problem, params: ProblemParams, zf0: Array, Z: Array, U: Array, f, obs,

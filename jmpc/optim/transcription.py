@@ -25,6 +25,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jmpc import _linalg as _la
 from jmpc.errors import JmpcError
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
 from jmpc.optim.qp import (QPState, _init_state, flat_problem, horizon_qp, plan_cost, solve_horizon_qp,
@@ -38,8 +39,11 @@ def admm_qp(P: Array, q: Array, G: Array, l: Array, h: Array, w0: Array, y0: Arr
     """Fixed-iteration OSQP-style ADMM for ``min 1/2 w'Pw + q'w s.t. l <= G w <= h`` (one ``lax.scan``).
 
     Step sizes are fixed (``rho``, times ``rho_eq_scale`` on rows with ``l == h``, as OSQP does), so
-    the KKT matrix ``P + sigma I + G' diag(rho) G`` is Cholesky-factored once per call. Gradients
-    flow by unrolling the iterations.
+    the (SPD) KKT matrix ``K = P + sigma I + G' diag(rho) G`` is inverted once per call
+    (:func:`jmpc._linalg.spd_inverse`: a plain-JAX Cholesky, no LAPACK call, which deadlocked
+    jaxlib 0.10's CPU thread pool when vmapped on two host devices) and each iteration applies
+    ``K^{-1}`` as one matrix-vector product. Gradients flow by unrolling the iterations (the
+    inverse has the closed-form derivative -K^{-1} dK K^{-1}).
 
     Args:
       P: (N, N), q: (N,), G: (M, N), l, h: (M,); w0 (N,), y0 (M,) warm start; iters static.
@@ -51,12 +55,12 @@ def admm_qp(P: Array, q: Array, G: Array, l: Array, h: Array, w0: Array, y0: Arr
     dt = q.dtype
     r = jnp.where(l == h, rho * rho_eq_scale, rho).astype(dt)
     K = P + sigma * jnp.eye(P.shape[0], dtype=dt) + (G.T * r) @ G
-    cf = jax.scipy.linalg.cho_factor(K)
+    Kinv = _la.spd_inverse(0.5 * (K + K.T))
     s0 = jnp.clip(G @ w0, l, h)
 
     def body(c, _):
         w, s, y = c
-        wt = jax.scipy.linalg.cho_solve(cf, sigma * w - q + G.T @ (r * s - y))
+        wt = Kinv @ (sigma * w - q + G.T @ (r * s - y))
         st = G @ wt
         w = alpha * wt + (1 - alpha) * w
         sr = alpha * st + (1 - alpha) * s

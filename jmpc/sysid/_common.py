@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from jmpc import _linalg as _la
+
 
 def transitions(dataset):
     """All padded transitions with a validity weight, jittable.
@@ -19,6 +21,13 @@ def transitions(dataset):
 
 
 def weighted_lstsq(F, Y, w):
-    """argmin_W sum_i w_i ||F_i W - Y_i||^2 for 0/1 weights, by ``jnp.linalg.lstsq``; (p, k)."""
+    """argmin_W sum_i w_i ||F_i W - Y_i||^2 for 0/1 weights; (p, k), minimum-norm where F is rank deficient.
+
+    By :func:`jmpc._linalg.lstsq` (normal equations of the column-equilibrated rows, Jacobi
+    eigendecomposition, truncated like an SVD), not ``jnp.linalg.lstsq``: fits are vmapped over
+    bootstrap keys and sharded over host devices, and jaxlib 0.10's batched LAPACK kernels
+    (``gesdd``) can deadlock the CPU thread pool there. Zero columns (ARX's padded orders) get
+    zero coefficients.
+    """
     sw = w[:, None]
-    return jnp.linalg.lstsq(F * sw, Y * sw)[0]
+    return _la.lstsq(F * sw, Y * sw)

@@ -377,6 +377,7 @@ class DaskBackend:
                                                f"{type(err).__name__}: {err}"))
                 elif limit(v) is not None and time.monotonic() >= limit(v):
                     del inflight[f]
+                    secs = time.monotonic() - t0
                     workers = [w for w, keys in self.client.processing().items() if f.key in keys]
                     f.cancel()
                     if workers:
@@ -388,8 +389,7 @@ class DaskBackend:
                             pass
                         suspect.update(inflight)
                     for p in range(len(cfgs)):
-                        on_result(j, p, failed(self.spec.crash_cost, "timeout", time.monotonic() - t0,
-                                               _limit_message(self.timeout)))
+                        on_result(j, p, failed(self.spec.crash_cost, "timeout", secs, _limit_message(self.timeout)))
 
     def close(self):
         try:
