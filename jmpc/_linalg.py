@@ -40,6 +40,7 @@ def cholesky(A: jax.Array) -> jax.Array:
     diagonal, using only the columns before j. Reads the lower triangle of ``A``. Use
     ``jax.vmap`` for batches.
     """
+    A = jnp.asarray(A)
     M = A.shape[-1]
     idx = jnp.arange(M)
 
@@ -57,6 +58,7 @@ def _substitute(T: jax.Array, B: jax.Array, rows: jax.Array, unit: bool = False)
     """X with T X = B for triangular T, solving row by row in the order ``rows`` (each row uses
     only rows already solved: the others of X are still zero). ``unit``: T has a unit diagonal
     (whatever is stored there is ignored)."""
+    T, B = jnp.asarray(T), jnp.asarray(B)
     vec = B.ndim == 1
     B2 = B[:, None] if vec else B
 
@@ -98,6 +100,7 @@ def spd_inverse(A: jax.Array) -> jax.Array:
     (relative error ~ cond(A) * eps). Reads the lower triangle of ``A``. JVP: d(A^{-1}) =
     -A^{-1} dA A^{-1}.
     """
+    A = jnp.asarray(A)
     Li = solve_lower(cholesky(A), jnp.eye(A.shape[-1], dtype=A.dtype))
     return Li.T @ Li
 
@@ -121,6 +124,7 @@ def lu_factor(A: jax.Array) -> tuple[jax.Array, jax.Array]:
     ``|LU[i, k]|``, i >= k, is swapped up; a zero pivot column is left as is (a singular A then
     gives inf/NaN in :func:`lu_solve`, as with LAPACK).
     """
+    A = jnp.asarray(A)
     M = A.shape[-1]
     idx = jnp.arange(M)
 
@@ -157,6 +161,7 @@ def solve(A: jax.Array, B: jax.Array) -> jax.Array:
     Gaussian elimination with partial pivoting (:func:`lu_factor`); gradients by implicit
     differentiation (``lax.custom_linear_solve``: dX = A^{-1} (dB - dA X)), as ``jnp.linalg.solve``.
     """
+    A, B = jnp.asarray(A), jnp.asarray(B)
     LU, perm = jax.lax.stop_gradient(lu_factor(A))
     return jax.lax.custom_linear_solve(lambda x: A @ x, B,
                                        solve=lambda _, b: lu_solve(LU, perm, b),
@@ -200,6 +205,7 @@ def _jacobi_angles(app, aqq, apq, eps):
 
 
 def _pad_even(A):
+    """A (p, p) padded with a zero row and column to an even size, and p."""
     p = A.shape[-1]
     return (jnp.pad(A, ((0, 1), (0, 1))), p) if p % 2 else (A, p)
 
@@ -211,6 +217,7 @@ def _sweeps(p: int, sweeps: int | None) -> int:
 
 
 def _eigh_jacobi(A, sweeps):
+    A = jnp.asarray(A)
     S, p = _pad_even(0.5 * (A + A.T))
     sweeps = _sweeps(p, sweeps)
     P, Q, inv = (jnp.asarray(a) for a in _rounds(S.shape[-1]))
@@ -268,7 +275,7 @@ def psd_project(A: jax.Array, floor, sweeps: int | None = None) -> jax.Array:
     ``D_ij = (g(w_i) - g(w_j)) / (w_i - w_j)``, g = max(., floor) (its slope where w_i ~ w_j), so
     repeated eigenvalues (diagonal Hessians, equal weights) give finite gradients.
     """
-    w, V = eigh(A, sweeps)
+    w, V = eigh(jnp.asarray(A), sweeps)
     return (V * jnp.maximum(w, floor)[None, :]) @ V.T
 
 
@@ -291,66 +298,109 @@ def _psd_project_jvp(sweeps, primals, tangents):
 
 
 # ----------------------------------------------------------------------------------------------
-# Least squares.
+# Least squares: Householder QR over row chunks, then a one-sided Jacobi SVD of R.
 
-def _lstsq_parts(A, rcond):
-    """Column scales d (N,), Gram eigenvectors V (N, N) and the inverse-eigenvalue mask (N,)
-    of the column-equilibrated A diag(d)."""
+def _qr_reduce(A, B, chunk):
+    """(R (N, N) upper triangular, Q^T B (N, K)) of A (M, N) = Q R, B (M, K), by Householder
+    reflections (Golub & Van Loan, Sec. 5.2) applied to row chunks in turn: each chunk of ``chunk``
+    rows is reduced against the R of the chunks before it ([R; chunk] -> R), so a reflection only
+    touches row k of R and the chunk. Zero columns are left alone (zero row and column in R)."""
+    M, N = A.shape
+    K = B.shape[1]
+    nc = -(-M // chunk)
+    AB = jnp.concatenate([A, B], axis=1)
+    AB = jnp.pad(AB, ((0, nc * chunk - M), (0, 0))).reshape(nc, chunk, N + K)  # zero rows: no-ops
+
+    def column(carry, k):
+        T, C = carry
+        x0, xc = T[k, k], C[:, k]
+        sc = jnp.sum(xc * xc)
+        nrm = jnp.sqrt(x0 * x0 + sc)
+        sgn = jnp.where(x0 >= 0, 1.0, -1.0)
+        v0 = x0 + sgn * nrm
+        beta = jnp.where(sc > 0, 1.0 / jnp.where(sc > 0, nrm * (nrm + jnp.abs(x0)), 1.0), 0.0)
+        w = v0 * T[k] + xc @ C                         # (N+K,): v^T [T[k]; C]
+        T = T.at[k].add(-beta * v0 * w)
+        C = C - beta * xc[:, None] * w[None, :]
+        return (T, C), None
+
+    def one_chunk(T, C):
+        (T, _), _ = jax.lax.scan(column, (T, C), jnp.arange(N), unroll=_unroll(N))
+        return T, None
+
+    T, _ = jax.lax.scan(one_chunk, jnp.zeros((N, N + K), A.dtype), AB)
+    return jnp.triu(T[:, :N]), T[:, N:]
+
+
+def _svd_jacobi(R, sweeps):
+    """One-sided (Hestenes) Jacobi on the columns of R (N, N): R V = W with orthogonal columns,
+    so R = U diag(s) V^T with s = column norms of W. The rotation of each column pair is that of
+    the symmetric Jacobi step on its 2 x 2 Gram matrix; pairs in round-robin rounds as in :func:`eigh`."""
+    W, N = _pad_even(R)
+    n2 = W.shape[-1]
+    sweeps = _sweeps(N, sweeps)
+    P, Q, inv = (jnp.asarray(a) for a in _rounds(n2))
+    eps = jnp.finfo(R.dtype).eps
+    V = jnp.eye(n2, dtype=R.dtype)
+
+    def rnd(c, r):
+        W, V = c
+        Pr, Qr, ir = P[r], Q[r], inv[r]
+        Wp, Wq = W[:, Pr], W[:, Qr]
+        cs, sn = _jacobi_angles(jnp.sum(Wp * Wp, 0), jnp.sum(Wq * Wq, 0), jnp.sum(Wp * Wq, 0), eps)
+        return (_rotate_rows(W.T, Pr, Qr, ir, cs, sn).T, _rotate_rows(V.T, Pr, Qr, ir, cs, sn).T), None
+
+    (W, V), _ = jax.lax.scan(rnd, (W, V), jnp.tile(jnp.arange(P.shape[0]), sweeps))
+    return W[:N, :N], V[:N, :N]
+
+
+def _lstsq_sizes(A, rcond, chunk):
+    """(row chunk, rcond) of :func:`lstsq` for A (M, N)."""
     M, N = A.shape
     eps = jnp.finfo(A.dtype).eps
-    nrm = jnp.sqrt(jnp.sum(A * A, axis=0))
-    d = jnp.where(nrm > 0, 1.0 / jnp.where(nrm > 0, nrm, 1.0), 1.0)
-    As = A * d[None, :]
-    w, V = eigh(As.T @ As)
-    rc = eps * max(M, N) if rcond is None else rcond
-    cut = jnp.maximum(jnp.asarray(rc, A.dtype) ** 2, 10.0 * N * eps) * jnp.max(w)
-    keep = w > cut
-    winv = jnp.where(keep, 1.0 / jnp.where(keep, w, 1.0), 0.0)
-    return d, As, V, winv, keep
+    c = chunk if chunk is not None else int(min(1024, max(64, -(-M // 64))))
+    return c, eps * max(M, N) if rcond is None else rcond
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
-def lstsq(A: jax.Array, B: jax.Array, rcond: float | None = None) -> jax.Array:
-    """Minimum-norm least-squares solution X of ``min ||A X - B||`` for A (M, N), B (M,) or (M, K).
+def _lstsq_solve(A, B2, rcond, chunk):
+    c, rc = _lstsq_sizes(A, rcond, chunk)
+    R, QtB = _qr_reduce(A, B2, c)
+    W, V = _svd_jacobi(R, None)
+    s = jnp.sqrt(jnp.sum(W * W, axis=0))
+    keep = (s > 0) & (s >= jnp.asarray(rc, A.dtype) * jnp.max(s))
+    s2inv = jnp.where(keep, 1.0 / jnp.where(keep, s * s, 1.0), 0.0)
+    X = V @ (s2inv[:, None] * (W.T @ QtB))        # V diag(1/s) U^T Q^T B
+    return X, V, s2inv, keep
 
-    By the normal equations of the column-equilibrated ``A_s = A diag(d)`` (unit column norms;
-    zero columns keep d = 1): ``X = diag(d) V diag(1/w) V^T A_s^T B`` with ``A_s^T A_s = V diag(w) V^T``
-    from :func:`eigh` (Jacobi). Eigenvalues below ``max(rcond^2, 10 N eps) * max(w)`` are dropped
-    (a truncated SVD of A_s: singular values below ``rcond * s_max``, at least ``sqrt(10 N eps) * s_max``
-    are cut; ``rcond`` defaults to ``eps * max(M, N)`` as in ``jnp.linalg.lstsq``). So:
 
-    - full-column-rank A with cond(A_s) << 1/sqrt(eps): the LS solution, equal to
-      ``jnp.linalg.lstsq`` to about cond(A_s)^2 * eps relative (the normal equations square the
-      condition number; the equilibration removes the column-scale part of it);
-    - zero columns get exactly zero coefficients; exactly collinear columns share the weight
-      (min-norm in the equilibrated variables, which is the min-norm solution where the
-      collinear columns have equal norms).
+@functools.partial(jax.custom_jvp, nondiff_argnums=(2, 3))
+def lstsq(A: jax.Array, B: jax.Array, rcond: float | None = None, chunk: int | None = None) -> jax.Array:
+    """Minimum-norm least-squares solution X of ``min ||A X - B||`` for A (M, N), B (M,) or (M, K),
+    like ``jnp.linalg.lstsq(A, B, rcond)[0]``.
 
-    One pass over A (the Gram matrix, a matmul), then O(N^3) small work: cheap for the tall,
-    narrow regressions of ARX and Koopman fits. JVP from the pseudo-inverse derivative (Golub &
-    Pereyra 1973), in the equilibrated variables with d held fixed.
+    Householder QR ``A = Q R`` over row chunks of ``chunk`` rows (static; default M/64 clipped
+    to 64..1024): about M/chunk * N scan steps, each touching one chunk, and Q^T B on the way;
+    then a one-sided Jacobi SVD of the N x N factor, ``R = U diag(s) V^T`` (no normal equations:
+    the accuracy is that of an SVD solve, ~ cond(A) * eps). Singular values below ``rcond * max(s)``
+    are dropped, ``rcond`` defaulting to ``eps * max(M, N)`` as in ``jnp.linalg.lstsq``; zero
+    columns of A get exactly zero coefficients. JVP from the pseudo-inverse derivative (Golub &
+    Pereyra 1973) with ``(A^T A)^+ = V diag(1/s^2) V^T``.
     """
+    A, B = jnp.asarray(A), jnp.asarray(B)
     vec = B.ndim == 1
-    B2 = B[:, None] if vec else B
-    d, As, V, winv, _ = _lstsq_parts(A, rcond)
-    X = d[:, None] * (V @ (winv[:, None] * (V.T @ (As.T @ B2))))
+    X = _lstsq_solve(A, B[:, None] if vec else B, rcond, chunk)[0]
     return X[:, 0] if vec else X
 
 
 @lstsq.defjvp
-def _lstsq_jvp(rcond, primals, tangents):
+def _lstsq_jvp(rcond, chunk, primals, tangents):
     (A, B), (dA, dB) = primals, tangents
     vec = B.ndim == 1
     B2, dB2 = (B[:, None], dB[:, None]) if vec else (B, dB)
-    d, As, V, winv, keep = _lstsq_parts(A, rcond)
-    d = jax.lax.stop_gradient(d)
-    Gp = lambda Y: V @ (winv[:, None] * (V.T @ Y))           # (A_s^T A_s)^+
-    Ys = Gp(As.T @ B2)                                        # solution in scaled variables
-    X = d[:, None] * Ys
-    dAs = dA * d[None, :]
-    r = B2 - As @ Ys
-    dYs = Gp(As.T @ (dB2 - dAs @ Ys) + dAs.T @ r)
-    t = dAs.T @ (As @ Gp(Ys))                                  # (I - P_row) dA_s^T A_s^{+T} Y_s
-    dYs = dYs + t - V @ (keep[:, None] * (V.T @ t))
-    dX = d[:, None] * dYs
+    X, V, s2inv, keep = _lstsq_solve(A, B2, rcond, chunk)
+    Gp = lambda Y: V @ (s2inv[:, None] * (V.T @ Y))          # (A^T A)^+
+    r = B2 - A @ X
+    dX = Gp(A.T @ (dB2 - dA @ X) + dA.T @ r)
+    t = dA.T @ (A @ Gp(X))                                    # (I - A^+ A) dA^T A^{+T} X
+    dX = dX + t - V @ (keep[:, None] * (V.T @ t))
     return (X[:, 0], dX[:, 0]) if vec else (X, dX)

@@ -104,6 +104,17 @@ def external_cluster(tmp_path):
             p.wait(30)
 
 
-def test_external_scheduler_is_joined_and_survives_a_timeout(external_cluster, tmp_path):
+def test_external_scheduler_is_joined_from_the_cli(external_cluster, tmp_path):
     pytest.importorskip("distributed")
-    _dask_timeout_run(1, tmp_path, scheduler=external_cluster)
+    env = dict(os.environ, PYTHONPATH=HERE + os.pathsep + os.environ.get("PYTHONPATH", ""), JAX_ENABLE_X64="1")
+    out = str(tmp_path / "run")
+    r = subprocess.run([sys.executable, "-m", "jmpc", "tune", "--benchmark", "toy-di", "--import", "tune_toys",
+                        "--model", "toylin", "--objective", "toyquad", "--optimizer", "toygreedy", "--surrogate",
+                        "toylin", "--trajectories", "20", "--length", "30", "--scheduler", external_cluster,
+                        "--iters", "3", "--out", out, "--json"], env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert json.loads(r.stdout.strip().splitlines()[-1])["iterations"] == 3
+    hist = [json.loads(l) for l in open(os.path.join(out, "history.jsonl"))]
+    assert [h["status"] for h in hist] == ["success"] * 3
+    # one worker: one compile per structure (the grid size is the toy optimizer's static hyperparameter)
+    assert sum(h["compiles"] for h in hist) == len({h["config"]["toygreedy:candidates"] for h in hist})

@@ -1,0 +1,90 @@
+"""A new user's first tries on every built-in benchmark, through the command line.
+
+``jmpc control --model true`` swings cart-pole and pendulum up with every optimizer that can
+(J <= 40 of 201); ``jmpc tune`` runs on pendulum, cart-pole, its multi-task set and half-cheetah
+through the default (process) backend, is killed mid-run (SIGKILL) and resumed to the full count.
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from jmpc.cli import main
+
+
+@pytest.fixture(autouse=True)
+def _no_reexec(monkeypatch):
+    monkeypatch.setenv("JMPC_NO_REEXEC", "1")
+
+
+def _control(capsys, *argv):
+    rc = main(["control", *argv, "--json"])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+@pytest.mark.parametrize("benchmark", ["cartpole", "pendulum"])
+@pytest.mark.parametrize("optimizer", ["ilqr", "mppi", "dt"])
+def test_control_true_model_swings_up(benchmark, optimizer, capsys):
+    rc, out, err = _control(capsys, "--benchmark", benchmark, "--optimizer", optimizer)
+    assert rc == 0, err
+    res = json.loads(out.strip().splitlines()[-1])
+    assert res["finite"] and res["score"] <= 40, res
+
+
+@pytest.mark.parametrize("benchmark", ["cartpole", "pendulum"])
+def test_control_lqr_runs_and_qp_refuses_a_nonlinear_model(benchmark, capsys):
+    rc, out, err = _control(capsys, "--benchmark", benchmark, "--optimizer", "lqr")
+    assert rc == 0, err
+    assert json.loads(out.strip().splitlines()[-1])["finite"]
+    rc, out, err = _control(capsys, "--benchmark", benchmark, "--optimizer", "qp")
+    assert rc == 2 and "needs a linear model" in err and len(err.strip().splitlines()) == 1
+
+
+def _history(out):
+    path = os.path.join(out, "history.jsonl")
+    return [json.loads(l) for l in open(path)] if os.path.exists(path) else []
+
+
+def kill_and_resume(benchmark, tmp_path, iters=3, extra=(), first_timeout=600):
+    """Start ``jmpc tune``, SIGKILL it once a trial is recorded, resume it; returns the final JSON."""
+    out = str(tmp_path / benchmark)
+    env = {k: v for k, v in os.environ.items() if k not in ("JMPC_NO_REEXEC", "XLA_FLAGS")}
+    args = [sys.executable, "-m", "jmpc", "tune", "--benchmark", benchmark, "--model", "mlp", "--objective", "quad",
+            "--optimizer", "ilqr", "--fix", "mlp:hiddensize1=32", "--fix", "mlp:hiddensize2=32",
+            "--fix", "mlp:numhiddenlayers=2", "--fix", "ilqr:horizon=10", "--iters", str(iters),
+            "--out", out, "--json", *extra]
+    p = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < first_timeout and p.poll() is None and not _history(out):
+        time.sleep(0.05)
+    assert p.poll() is None, f"the run ended before it could be killed: {p.stderr.read().decode()[-2000:]}"
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    before = len(_history(out))
+    assert 1 <= before < iters
+    r = subprocess.run([sys.executable, "-m", "jmpc", "tune", "--out", out, "--resume", "--json"], env=env,
+                       capture_output=True, text=True, timeout=first_timeout)
+    assert r.returncode == 0, r.stderr[-3000:]
+    final = json.loads(r.stdout.strip().splitlines()[-1])
+    hist = _history(out)
+    assert final["iterations"] == iters and sorted(h["index"] for h in hist) == list(range(iters))
+    assert all(h["status"] in ("success", "nonfinite") for h in hist), [(h["status"], h["message"]) for h in hist]
+    assert final["true_score"] is not None
+    for f in ("controller/controller.json", "tuning_curve.png", "trajectory.png"):
+        assert os.path.getsize(os.path.join(out, f)) > 0
+    return final
+
+
+@pytest.mark.parametrize("benchmark", ["pendulum", "cartpole", "cartpole-multitask"])
+def test_tune_every_benchmark_killed_and_resumed(benchmark, tmp_path):
+    kill_and_resume(benchmark, tmp_path, extra=("--trajectories", "16", "--length", "60"))
+
+
+@pytest.mark.slow   # MJX data generation and the half-cheetah closed loop compile for minutes on 2 cores
+def test_tune_halfcheetah_killed_and_resumed(tmp_path):
+    kill_and_resume("halfcheetah", tmp_path, extra=("--trajectories", "8", "--length", "40"), first_timeout=1500)
