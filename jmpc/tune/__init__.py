@@ -18,11 +18,13 @@ Example::
 """
 from jmpc.tune._backends import Execution
 from jmpc.tune._catalog import get, names, register
-from jmpc.tune._evaluate import Evaluator, ProblemSpec, TrialResult, aggregate, fit_surrogates, shaped_distance
+from jmpc.io import load_pytree, save_pytree
+from jmpc.tasks import aggregate, shaped_distance
+from jmpc.tune._evaluate import Evaluator, ProblemSpec, TrialResult, fit_surrogates
 from jmpc.tune._pipeline import (KeySchedule, Pipeline, build_model, build_pipeline, default_config, key_schedule,
                                  structure_key)
 from jmpc.tune._space import check_compatible, compatible, config_space, split_config
-from jmpc.tune._store import LoadedController, load_controller, load_pytree, save_pytree
+from jmpc.tune._store import LoadedController, load_controller
 from jmpc.tune._tuner import AutoMPC, Scoring, SearchSpace, TuneResult, tune_model
 
 __all__ = [

@@ -21,84 +21,12 @@ from jmpc.data import Dataset
 from jmpc.errors import JmpcError
 from jmpc.sim import batched_closed_loop
 from jmpc.sysid.metrics import rollout_rmse
-from jmpc.tasks import task_from_dict
+from jmpc.tasks import aggregate, integer_valued, shaped_distance, task_from_dict
 from jmpc.tune._pipeline import build_model, build_pipeline, key_schedule
 from jmpc.tune._space import split_config
 from jmpc.types import Plant, System
 
 STATUS_OK = "success"
-
-
-# ----------------------------------------------------------------------------------------------
-# scores
-
-def shaped_distance(spec: dict):
-    """A smooth distance-to-goal s(xs, goal) in [0, 1), the tie-breaking secondary score.
-
-    threshold metric (delta, dims, norm): d_t = ||x_t[dims] - goal[dims]|| / delta and
-    s = mean_t d_t / (1 + d_t); goal_region: the distance to the box in box widths, same map.
-    s is 0 only at the goal, grows monotonically with distance, and is < 1, so
-    ``J + eps * s`` with eps below J's resolution orders configurations by J first.
-    Returns None for metrics without such a distance (no tie-breaking).
-    """
-    kind = spec.get("kind")
-    if kind not in ("threshold", "goal_region"):
-        return None
-    idx = np.asarray(spec["dims"], dtype=np.int64)
-    if kind == "threshold":
-        delta, norm = float(spec["delta"]), spec.get("norm", "inf")
-
-        def dist(xs, goal):
-            e = (xs[:, idx] - goal[idx]) / delta
-            return jnp.max(jnp.abs(e), -1) if norm == "inf" else jnp.sqrt(jnp.sum(e * e, -1))
-    else:
-        lo, hi = np.asarray(spec["low"], float), np.asarray(spec["high"], float)
-        w = np.maximum(hi - lo, 1e-12)
-
-        def dist(xs, goal):
-            v = xs[:, idx]
-            return jnp.max(jnp.maximum(jnp.maximum(lo - v, v - hi), 0.0) / w, -1)
-
-    def fn(xs, goal):
-        d = dist(xs, goal)
-        return jnp.mean(d / (1.0 + d))
-
-    return fn
-
-
-def integer_valued(spec: dict) -> bool:
-    return spec.get("kind") in ("threshold", "goal_region")
-
-
-def check_aggregate(how: str) -> str:
-    """``how`` if it names an aggregate (mean, median, worst, pXX with 0 <= XX <= 100), else a JmpcError."""
-    if how in ("mean", "median", "worst"):
-        return how
-    if how.startswith("p"):
-        try:
-            q = float(how[1:])
-        except ValueError:
-            q = -1
-        if 0 <= q <= 100:
-            return how
-    raise JmpcError(f"unknown aggregate {how!r}; use mean, median, worst or pXX with 0 <= XX <= 100")
-
-
-def aggregate(values: np.ndarray, how: str) -> float:
-    """Aggregate scores over surrogate members x tasks x initial states (thesis 6.1-6.2).
-
-    ``how``: ``mean``, ``median``, ``worst`` (max) or ``pXX`` (the XX-th percentile, nearest
-    rank, so integer-valued metrics stay on their lattice).
-    """
-    v = np.asarray(values, dtype=float).reshape(-1)
-    how = check_aggregate(how)
-    if how == "mean":
-        return float(v.mean())
-    if how == "median":
-        return float(np.median(v))
-    if how == "worst":
-        return float(v.max())
-    return float(np.percentile(v, float(how[1:]), method="nearest"))
 
 
 # ----------------------------------------------------------------------------------------------

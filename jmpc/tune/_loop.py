@@ -117,7 +117,7 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
     kept = {"best": None, "params": None}
     model_path = os.path.join(out, phase.name + "_" + INCUMBENT_MODEL) if out else None
     if model_path and os.path.exists(model_path) and recorded:
-        from jmpc.tune._store import load_pytree
+        from jmpc.io import load_pytree
         saved = load_pytree(model_path)
         kept = {"best": recorded.get(int(saved["index"])), "params": saved["params"]}
     backend, bar = None, None
@@ -131,7 +131,7 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
         if rec["status"] == STATUS_OK and (best is None or (rec["cost"], rec["index"]) < (best["cost"], best["index"])):
             kept.update(best=rec, params=tr.model_params)
             if model_path and tr.model_params is not None:
-                from jmpc.tune._store import save_pytree
+                from jmpc.io import save_pytree
                 save_pytree(model_path, {"index": np.asarray(rec["index"]), "params": tr.model_params})
 
     try:

@@ -71,7 +71,8 @@ def plot_trajectory(out: str, plant, task) -> str | None:
     import matplotlib.pyplot as plt
 
     from jmpc.sim import closed_loop
-    from jmpc.tune._store import load_controller, load_pytree
+    from jmpc.io import load_pytree
+    from jmpc.tune._store import load_controller
 
     ctrl = load_controller(out)
     if plant is not None:

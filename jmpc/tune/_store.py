@@ -1,5 +1,5 @@
-"""Saving pytrees (npz of the flattened leaves + a JSON description of the structure) and the
-saved controller: ``save_controller(dir, ...)`` / ``load_controller(dir)``.
+"""The saved controller: ``save_controller(dir, ...)`` / ``load_controller(dir)`` (pytrees in
+:mod:`jmpc.io` files).
 
 The saved controller is config JSON + model params + tasks; ``load_controller`` rebuilds it through the
 one configuration-to-controller path (:func:`jmpc.tune._pipeline.build_pipeline`), so a robot loop needs only NumPy::
@@ -20,65 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jmpc.errors import JmpcError
+from jmpc.io import load_pytree, save_pytree
 from jmpc.types import System
-
-
-# ----------------------------------------------------------------------------------------------
-# pytrees
-
-def _encode(tree, leaves):
-    if tree is None:
-        return {"none": True}
-    if isinstance(tree, dict):
-        return {"dict": {str(k): _encode(v, leaves) for k, v in tree.items()}}
-    if isinstance(tree, tuple) and hasattr(tree, "_fields"):
-        cls = type(tree)
-        return {"namedtuple": f"{cls.__module__}:{cls.__qualname__}",
-                "fields": {f: _encode(getattr(tree, f), leaves) for f in tree._fields}}
-    if isinstance(tree, (list, tuple)):
-        return {"list" if isinstance(tree, list) else "tuple": [_encode(v, leaves) for v in tree]}
-    if jax.dtypes.issubdtype(getattr(tree, "dtype", np.float64), jax.dtypes.prng_key):
-        leaves.append(np.asarray(jax.random.key_data(tree)))
-        return {"key": len(leaves) - 1}
-    leaves.append(np.asarray(tree))
-    return {"leaf": len(leaves) - 1}
-
-
-def _decode(d, leaves):
-    if "none" in d:
-        return None
-    if "dict" in d:
-        return {k: _decode(v, leaves) for k, v in d["dict"].items()}
-    if "namedtuple" in d:
-        mod, name = d["namedtuple"].split(":")
-        cls = importlib.import_module(mod)
-        for part in name.split("."):
-            cls = getattr(cls, part)
-        return cls(**{f: _decode(v, leaves) for f, v in d["fields"].items()})
-    if "list" in d:
-        return [_decode(v, leaves) for v in d["list"]]
-    if "tuple" in d:
-        return tuple(_decode(v, leaves) for v in d["tuple"])
-    if "key" in d:
-        return jax.random.wrap_key_data(jnp.asarray(leaves[d["key"]]))
-    return leaves[d["leaf"]]
-
-
-def save_pytree(path: str, tree: Any) -> None:
-    """Write ``tree`` to ``path`` (.npz with leaves ``leaf_i`` and the structure as JSON)."""
-    leaves: list = []
-    struct = _encode(tree, leaves)
-    np.savez(path, __structure__=np.frombuffer(json.dumps(struct).encode(), dtype=np.uint8),
-             **{f"leaf_{i}": a for i, a in enumerate(leaves)})
-
-
-def load_pytree(path: str) -> Any:
-    """Read a pytree written by :func:`save_pytree` (leaves as NumPy arrays)."""
-    with np.load(path, allow_pickle=False) as f:
-        struct = json.loads(bytes(f["__structure__"]).decode())
-        n = sum(1 for k in f.files if k.startswith("leaf_"))
-        leaves = [f[f"leaf_{i}"] for i in range(n)]
-    return _decode(struct, leaves)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -21,14 +21,15 @@ import numpy as np
 
 from jmpc.data import Dataset
 from jmpc.errors import JmpcError
-from jmpc.tasks import task_to_dict
 from jmpc.tune import _results
 from jmpc.tune._backends import Execution, check_execution
-from jmpc.tune._evaluate import ProblemSpec, check_aggregate, fit_surrogates, integer_valued, new_token
+from jmpc.io import load_pytree, save_pytree
+from jmpc.tasks import check_aggregate, integer_valued, task_to_dict
+from jmpc.tune._evaluate import ProblemSpec, fit_surrogates, new_token
 from jmpc.tune._loop import HISTORY, Phase, PhaseResult, read_history, run_phase
 from jmpc.tune._pipeline import KeySchedule, build_model, key_schedule
 from jmpc.tune._space import CLASS_KEYS, config_space, split_config
-from jmpc.tune._store import load_pytree, save_controller, save_pytree
+from jmpc.tune._store import save_controller
 from jmpc.types import Plant, System, Task
 
 MODES = ("end-to-end", "sysid", "decoupled")
