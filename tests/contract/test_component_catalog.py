@@ -1,0 +1,44 @@
+"""The component contract, for every component in the catalog: its declared ``static``
+hyperparameters exist, and configurations equal on them build the same functions (so they share
+one compiled program, :attr:`jmpc.tune.Pipeline.key`) whatever their other numbers are."""
+import pytest
+
+from jmpc import benchmarks
+from jmpc.tune import get, names
+from jmpc.tune._pipeline import build_pipeline
+
+SYSTEM = benchmarks.get("cartpole").system
+ALL = [(kind, name) for kind in ("model", "objective", "optimizer") for name in names(kind)]
+
+
+def _static_part(kind, built):
+    if kind == "model":
+        return built._replace(fit=None)
+    if kind == "objective":
+        return built.cost
+    return built[0]
+
+
+@pytest.mark.parametrize("kind, name", ALL)
+def test_declared_static_names_fix_the_structure(kind, name):
+    comp = get(kind, name)
+    space = comp.space(SYSTEM)
+    space.seed(0)
+    assert set(comp.static) <= set(space.keys()), f"{name} declares static names its space lacks"
+    for a, b in zip(space.sample_configuration(6), space.sample_configuration(6)):
+        a, b = dict(a), dict(b)
+        mixed = {**a, **{k: v for k, v in b.items() if k in a and k not in comp.static}}
+        one, two = comp.build(a, SYSTEM), comp.build(mixed, SYSTEM)
+        assert _static_part(kind, one) == _static_part(kind, two), (a, mixed)
+
+
+def test_pipeline_key_is_shared_by_numeric_variants():
+    cfg = {"model": "mlp", "mlp:numhiddenlayers": 1, "mlp:hiddensize1": 16, "mlp:activation": "tanh",
+           "mlp:learnrate": 1e-2, "mlp:controlaffine": "no", "objective": "quad", "optimizer": "mppi",
+           "mppi:horizon": 10, "mppi:numtrajs": 64, "mppi:maxiter": 1, "mppi:noisemagn": 0.2, "mppi:costscale": 1.0,
+           "mppi:noisecorr": 0.0, "mppi:noisedecay": 1.0,
+           **{f"quad:{p}{i}": 1.0 for p, k in (("qdiagvals", 4), ("fdiagvals", 4), ("rdiagvals", 1))
+              for i in range(1, k + 1)}}
+    other = {**cfg, "mlp:learnrate": 3e-3, "mppi:noisemagn": 0.5, "quad:qdiagvals1": 50.0}
+    assert build_pipeline(cfg, SYSTEM).key == build_pipeline(other, SYSTEM).key
+    assert build_pipeline(cfg, SYSTEM).key != build_pipeline({**cfg, "mppi:horizon": 12}, SYSTEM).key
