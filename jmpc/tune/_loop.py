@@ -15,6 +15,7 @@ from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
+from jmpc._configspace import space_size
 from jmpc._smac import ask
 from jmpc.errors import JmpcError
 from jmpc.tune._backends import Execution, make_backend
@@ -70,21 +71,6 @@ def _record(index: int, phase: str, config: dict, tr: TrialResult) -> dict:
             "message": tr.message, "compiles": int(tr.compiles)}
 
 
-def _space_size(space) -> int | None:
-    """Number of configurations of a finite space (integers and categoricals only), else None."""
-    from ConfigSpace import CategoricalHyperparameter, Constant, UniformIntegerHyperparameter
-
-    size = 1
-    for hp in space.values():
-        if isinstance(hp, UniformIntegerHyperparameter):
-            size *= hp.upper - hp.lower + 1
-        elif isinstance(hp, CategoricalHyperparameter):
-            size *= len(hp.choices)
-        elif not isinstance(hp, Constant):
-            return None
-    return size if not space.conditions and not space.forbidden_clauses else None
-
-
 def _py(v):
     return v.item() if isinstance(v, np.generic) else v
 
@@ -97,7 +83,7 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
     from smac.runhistory import StatusType, TrialInfo, TrialValue
 
     cs = phase.space
-    size = _space_size(cs)
+    size = space_size(cs)
     n_trials = min(phase.trials, size) if size else phase.trials
     smac_dir = os.path.join(out or os.path.join(os.getcwd(), ".jmpc_smac"), "smac", phase.name)
     scenario = Scenario(cs, deterministic=True, n_trials=n_trials + 1, seed=seed, crash_cost=crash_cost,

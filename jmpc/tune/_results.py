@@ -66,43 +66,24 @@ def plot_trajectory(out: str, plant, task) -> str | None:
     on the true plant when known, else on surrogate member 0."""
     import jax
     import jax.numpy as jnp
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    from jmpc.sim import closed_loop
     from jmpc.io import load_pytree
+    from jmpc.plots import plot_rollout
+    from jmpc.sim import closed_loop
+    from jmpc.tune._pipeline import build_model
     from jmpc.tune._store import load_controller
 
     ctrl = load_controller(out)
     if plant is not None:
-        step, pp, where = plant.step, plant.params, "true plant"
+        dyn, pp, where = plant.step, plant.params, "true plant"
     else:
         meta = json.load(open(os.path.join(out, "controller", "controller.json")))
-        sp = load_pytree(os.path.join(out, "surrogate.npz"))
-        from jmpc.tune._pipeline import build_model
-        sur = build_model(*meta["surrogate"], task.system) if meta.get("surrogate") else None
-        if sur is None:
+        if not meta.get("surrogate"):
             return None
-        step, pp, where = sur.step, jax.tree_util.tree_map(lambda a: jnp.asarray(a[0]), sp), "surrogate"
-    f = jax.jit(lambda x0: closed_loop(step, pp, ctrl.controller, ctrl.params, x0, task.steps, jax.random.key(0)))
+        dyn, where = build_model(*meta["surrogate"], task.system), "surrogate"
+        pp = jax.tree_util.tree_map(lambda a: jnp.asarray(a[0]), load_pytree(os.path.join(out, "surrogate.npz")))
+    f = jax.jit(lambda x0: closed_loop(dyn, pp, ctrl.controller, ctrl.params, x0, task.steps, jax.random.key(0)))
     ro = f(jnp.asarray(task.init_states[0]))
-    xs, us = np.asarray(ro.xs), np.asarray(ro.us)
-    J = float(task.score(jnp.asarray(xs), jnp.asarray(us)))
-    t = np.arange(xs.shape[0]) * task.system.dt
-    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
-    for k, name in enumerate(task.system.state_names):
-        axes[0].plot(t, xs[:, k], label=name)
-    axes[0].set_ylabel("state")
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[0].set_title(f"incumbent closed loop on the {where}: J = {J:g}")
-    for k, name in enumerate(task.system.control_names):
-        axes[1].step(t[:-1], us[:, k], where="post", label=name)
-    axes[1].set_ylabel("control")
-    axes[1].set_xlabel("time [s]")
-    axes[1].legend(loc="upper right", fontsize=8)
-    path = os.path.join(out, "trajectory.png")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    J = float(task.score(ro.xs, ro.us))
+    return plot_rollout(ro.xs, ro.us, task.system, f"incumbent closed loop on the {where}: J = {J:g}",
+                        os.path.join(out, "trajectory.png"))

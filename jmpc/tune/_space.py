@@ -10,11 +10,9 @@ from __future__ import annotations
 
 from typing import Any, Mapping, Sequence
 
-import ConfigSpace as CS
-from ConfigSpace import (Categorical, ConfigurationSpace, Constant, ForbiddenAndConjunction,
-                         ForbiddenEqualsClause)
-from ConfigSpace.hyperparameters import (CategoricalHyperparameter, OrdinalHyperparameter,
-                                         UniformFloatHyperparameter, UniformIntegerHyperparameter)
+from ConfigSpace import Categorical, ConfigurationSpace, ForbiddenAndConjunction, ForbiddenEqualsClause
+
+from jmpc._configspace import restrict
 
 from jmpc.tune import _catalog
 from jmpc.errors import JmpcError
@@ -57,77 +55,6 @@ def check_compatible(model_meta: Any, cost_meta: Any, requirements: Any, model_n
         raise JmpcError(f"optimizer {solver_name!r} needs a quadratic, twice differentiable objective")
 
 
-def _override(space: ConfigurationSpace, prefix: str, fixed: Mapping, bounds: Mapping) -> ConfigurationSpace:
-    """A copy of one component's ``space`` with hyperparameters fixed or re-bounded.
-
-    ``fixed``/``bounds`` are keyed by the full name ``prefix:hp``. A fixed hyperparameter that
-    parents a condition is resolved statically (its children become unconditional or vanish).
-    """
-    fix = {k.split(DELIM, 1)[1]: v for k, v in fixed.items() if k.startswith(prefix + DELIM)}
-    bnd = {k.split(DELIM, 1)[1]: v for k, v in bounds.items() if k.startswith(prefix + DELIM)}
-    for k in list(fix) + list(bnd):
-        if k not in space:
-            raise JmpcError(f"unknown hyperparameter {prefix}{DELIM}{k}; {prefix} has {', '.join(space.keys())}")
-    if not fix and not bnd:
-        return space
-    removed, unconditional = set(), set()
-    for cond in space.conditions:
-        if not isinstance(cond, CS.conditions.Condition):
-            if any(p.name in fix for p in cond.parents):
-                raise JmpcError(f"cannot fix {prefix}{DELIM}{cond.parents[0].name}: it parents a compound condition")
-            continue
-        if cond.parent.name in fix:
-            if cond.satisfied_by_value({cond.parent.name: fix[cond.parent.name]}):
-                unconditional.add(cond.child.name)
-            else:
-                removed.add(cond.child.name)
-    new = ConfigurationSpace()
-    hps = {}
-    for hp in space.values():
-        name = hp.name
-        if name in removed:
-            continue
-        if name in fix:
-            v = fix[name]
-            try:
-                hp_legal = hp.legal_value(v)
-            except Exception:
-                hp_legal = False
-            if not hp_legal:
-                raise JmpcError(f"value {v!r} is not legal for {prefix}{DELIM}{name}")
-            hps[name] = Constant(name, v)
-        elif name in bnd:
-            lo, hi = bnd[name]
-            if isinstance(hp, UniformFloatHyperparameter):
-                if not (hp.lower <= lo < hi <= hp.upper):
-                    raise JmpcError(f"bounds {lo, hi} for {prefix}{DELIM}{name} must lie inside [{hp.lower}, {hp.upper}]")
-                d = min(max(hp.default_value, lo), hi)
-                hps[name] = UniformFloatHyperparameter(name, lo, hi, default_value=d, log=hp.log)
-            elif isinstance(hp, UniformIntegerHyperparameter):
-                if not (hp.lower <= lo < hi <= hp.upper):
-                    raise JmpcError(f"bounds {lo, hi} for {prefix}{DELIM}{name} must lie inside [{hp.lower}, {hp.upper}]")
-                d = min(max(hp.default_value, lo), hi)
-                hps[name] = UniformIntegerHyperparameter(name, int(lo), int(hi), default_value=int(d), log=hp.log)
-            elif isinstance(hp, (CategoricalHyperparameter, OrdinalHyperparameter)):
-                choices = list(bnd[name])
-                old = list(hp.choices if hasattr(hp, "choices") else hp.sequence)
-                if not choices or any(c not in old for c in choices):
-                    raise JmpcError(f"choices {choices} for {prefix}{DELIM}{name} must be a subset of {old}")
-                hps[name] = Categorical(name, choices, default=hp.default_value if hp.default_value in choices else choices[0])
-            else:
-                raise JmpcError(f"cannot bound {prefix}{DELIM}{name} ({type(hp).__name__})")
-        else:
-            hps[name] = hp
-    new.add(list(hps.values()))
-    conds = [c for c in space.conditions
-             if not (isinstance(c, CS.conditions.Condition) and (c.parent.name in fix or c.child.name in removed))]
-    conds = [c for c in conds if not (getattr(c, "child", None) is not None and c.child.name in unconditional)]
-    new.add(ConfigurationSpace.substitute_hyperparameters_in_conditions(conds, new))
-    forb = ConfigurationSpace.substitute_hyperparameters_in_forbiddens(space.forbidden_clauses, new)
-    new.add(forb)
-    return new
-
-
 def config_space(system: System, models: Sequence[str] | None = None, objectives: Sequence[str] | None = None,
                  optimizers: Sequence[str] | None = None, fixed: Mapping | None = None,
                  bounds: Mapping | None = None, freeze: Sequence[str] = (), seed: int = 0,
@@ -156,97 +83,60 @@ def config_space(system: System, models: Sequence[str] | None = None, objectives
     for k in CLASS_KEYS:
         if k in fixed:
             chosen[k] = [fixed.pop(k)]
-    cs = ConfigurationSpace(seed=seed)
-    class_hps, metas = {}, {}
-    comps_by_kind = {}
-    for kind in kinds:
-        names = list(chosen[kind]) if chosen[kind] else _catalog.names(kind)
-        if not names:
-            raise JmpcError(f"no {kind} components are registered")
-        comps = [_catalog.get(kind, n) for n in names]
-        comps_by_kind[kind] = comps
-        metas[kind] = {c.name: c.meta for c in comps}
+    comps = {kind: [_catalog.get(kind, n) for n in (chosen[kind] or _catalog.names(kind))] for kind in kinds}
+    metas = {kind: {c.name: c.meta for c in cc} for kind, cc in comps.items()}
     defaults = _legal_defaults(metas)
-    for kind in kinds:
-        names = names_of(comps_by_kind[kind])
-        hp = Categorical(kind, names, default=defaults[kind])
-        class_hps[kind] = hp
-        cs.add(hp)
-    # freeze = fix at the default of the component's own space
-    for kind, comps in comps_by_kind.items():
-        for c in comps:
+    cs = ConfigurationSpace(seed=seed)
+    class_hps = {kind: Categorical(kind, list(metas[kind]), default=defaults[kind]) for kind in kinds}
+    cs.add(list(class_hps.values()))
+    for kind, cc in comps.items():
+        for c in cc:
             sub = c.space(system)
-            for name in freeze:
+            for name in freeze:   # freeze = fix at the default of the component's own space
                 if name.startswith(c.name + DELIM):
-                    hp = name.split(DELIM, 1)[1]
-                    if hp not in sub:
+                    if name.split(DELIM, 1)[1] not in sub:
                         raise JmpcError(f"unknown hyperparameter {name}")
-                    fixed.setdefault(name, sub[hp].default_value)
-            sub = _override(sub, c.name, fixed, bounds)
-            if len(sub) == 0:
-                continue
-            if len(names_of(comps)) == 1:
-                cs.add_configuration_space(c.name, sub, delimiter=DELIM)
-            else:
-                cs.add_configuration_space(c.name, sub, delimiter=DELIM,
-                                           parent_hyperparameter={"parent": class_hps[kind], "value": c.name})
-    known = {k for k in cs.keys()}
+                    fixed.setdefault(name, sub[name.split(DELIM, 1)[1]].default_value)
+            sub = restrict(sub, c.name, fixed, bounds, DELIM)
+            if len(sub):
+                parent = {"parent": class_hps[kind], "value": c.name} if len(cc) > 1 else None
+                cs.add_configuration_space(c.name, sub, delimiter=DELIM, parent_hyperparameter=parent)
+    prefixes = {c.name for cc in comps.values() for c in cc}
     for k in list(fixed) + list(bounds):
-        if k not in known and k.split(DELIM, 1)[0] not in {c.name for cc in comps_by_kind.values() for c in cc}:
+        if k not in cs and k.split(DELIM, 1)[0] not in prefixes:
             raise JmpcError(f"unknown hyperparameter {k}")
     if "optimizer" in class_hps:
-        opt = class_hps["optimizer"]
-        forbidden = []
         for kind in ("model", "objective"):
             if kind not in class_hps:
                 continue
-            for a, ma in metas[kind].items():
-                for o, mo in metas["optimizer"].items():
-                    if not compatible(kind, ma, "optimizer", mo):
-                        forbidden.append(ForbiddenAndConjunction(ForbiddenEqualsClause(class_hps[kind], a),
-                                                                 ForbiddenEqualsClause(opt, o)))
-        for kind in ("model", "objective"):
-            if kind in class_hps and not any(compatible(kind, metas[kind][a], "optimizer", metas["optimizer"][o])
-                                             for a in metas[kind] for o in metas["optimizer"]):
+            bad = [(a, o) for a, ma in metas[kind].items() for o, mo in metas["optimizer"].items()
+                   if not compatible(kind, ma, "optimizer", mo)]
+            if len(bad) == len(metas[kind]) * len(metas["optimizer"]):
                 raise JmpcError(f"no allowed {kind} is compatible with any allowed optimizer")
-        if forbidden:
-            cs.add(forbidden)
-        _fix_default(cs, metas, class_hps)
+            cs.add([ForbiddenAndConjunction(ForbiddenEqualsClause(class_hps[kind], a),
+                                            ForbiddenEqualsClause(class_hps["optimizer"], o)) for a, o in bad])
+        try:
+            cs.get_default_configuration()
+        except Exception:  # noqa: BLE001 - ConfigSpace needs a legal default
+            raise JmpcError("the default configuration is forbidden; list a compatible model/optimizer first "
+                            f"(models {list(metas.get('model', {}))}, optimizers {list(metas['optimizer'])})") from None
     return cs
 
 
 def _legal_defaults(metas):
     """Default classes: the first listed ones that form a compatible (model, objective, optimizer)."""
     out = {k: next(iter(v)) for k, v in metas.items()}
-    if "optimizer" not in metas:
-        return out
-    for o, mo in metas["optimizer"].items():
+    for o, mo in metas.get("optimizer", {}).items():
         pick = {"optimizer": o}
         for kind in ("model", "objective"):
-            if kind in metas:
-                ok = [a for a, ma in metas[kind].items() if compatible(kind, ma, "optimizer", mo)]
-                if not ok:
-                    break
+            ok = [a for a, ma in metas.get(kind, {}).items() if compatible(kind, ma, "optimizer", mo)]
+            if kind in metas and not ok:
+                break
+            if ok:
                 pick[kind] = ok[0]
         else:
             return pick
     return out
-
-
-def names_of(comps):
-    return [c.name for c in comps]
-
-
-def _fix_default(cs, metas, class_hps):
-    """ConfigSpace requires a legal default: if the default pair is forbidden, pick a legal one."""
-    try:
-        cs.get_default_configuration()
-    except Exception:
-        pass
-    else:
-        return
-    raise JmpcError("the default configuration is forbidden; list a compatible model/optimizer first "
-                    f"(models {list(metas.get('model', {}))}, optimizers {list(metas['optimizer'])})")
 
 
 def split_config(config: Mapping) -> dict:

@@ -1,0 +1,97 @@
+"""ConfigSpace manipulation the tuner needs and ConfigSpace lacks: restrict one component's space
+(fix or re-bound hyperparameters, resolving the conditions a fixed parent decides) and count a
+finite space. Kept apart like :mod:`jmpc._smac` and :mod:`jmpc._jaxopt`: third-party API details live here."""
+from __future__ import annotations
+
+from typing import Mapping
+
+import ConfigSpace as CS
+from ConfigSpace import Categorical, ConfigurationSpace, Constant
+from ConfigSpace.hyperparameters import (CategoricalHyperparameter, OrdinalHyperparameter,
+                                         UniformFloatHyperparameter, UniformIntegerHyperparameter)
+
+from jmpc.errors import JmpcError
+
+
+def restrict(space: ConfigurationSpace, prefix: str, fixed: Mapping, bounds: Mapping, delim: str = ":") -> ConfigurationSpace:
+    """A copy of one component's ``space`` with hyperparameters fixed or re-bounded.
+
+    ``fixed``/``bounds`` are keyed by the full name ``prefix:hp``. A fixed hyperparameter that
+    parents a condition is resolved statically (its children become unconditional or vanish).
+    """
+    fix = {k.split(delim, 1)[1]: v for k, v in fixed.items() if k.startswith(prefix + delim)}
+    bnd = {k.split(delim, 1)[1]: v for k, v in bounds.items() if k.startswith(prefix + delim)}
+    for k in list(fix) + list(bnd):
+        if k not in space:
+            raise JmpcError(f"unknown hyperparameter {prefix}{delim}{k}; {prefix} has {', '.join(space.keys())}")
+    if not fix and not bnd:
+        return space
+    removed, unconditional = set(), set()
+    for cond in space.conditions:
+        if not isinstance(cond, CS.conditions.Condition):
+            if any(p.name in fix for p in cond.parents):
+                raise JmpcError(f"cannot fix {prefix}{delim}{cond.parents[0].name}: it parents a compound condition")
+            continue
+        if cond.parent.name in fix:
+            if cond.satisfied_by_value({cond.parent.name: fix[cond.parent.name]}):
+                unconditional.add(cond.child.name)
+            else:
+                removed.add(cond.child.name)
+    new = ConfigurationSpace()
+    hps = {}
+    for hp in space.values():
+        name = hp.name
+        if name in removed:
+            continue
+        if name in fix:
+            v = fix[name]
+            try:
+                hp_legal = hp.legal_value(v)
+            except Exception:
+                hp_legal = False
+            if not hp_legal:
+                raise JmpcError(f"value {v!r} is not legal for {prefix}{delim}{name}")
+            hps[name] = Constant(name, v)
+        elif name in bnd:
+            lo, hi = bnd[name]
+            if isinstance(hp, UniformFloatHyperparameter):
+                if not (hp.lower <= lo < hi <= hp.upper):
+                    raise JmpcError(f"bounds {lo, hi} for {prefix}{delim}{name} must lie inside [{hp.lower}, {hp.upper}]")
+                d = min(max(hp.default_value, lo), hi)
+                hps[name] = UniformFloatHyperparameter(name, lo, hi, default_value=d, log=hp.log)
+            elif isinstance(hp, UniformIntegerHyperparameter):
+                if not (hp.lower <= lo < hi <= hp.upper):
+                    raise JmpcError(f"bounds {lo, hi} for {prefix}{delim}{name} must lie inside [{hp.lower}, {hp.upper}]")
+                d = min(max(hp.default_value, lo), hi)
+                hps[name] = UniformIntegerHyperparameter(name, int(lo), int(hi), default_value=int(d), log=hp.log)
+            elif isinstance(hp, (CategoricalHyperparameter, OrdinalHyperparameter)):
+                choices = list(bnd[name])
+                old = list(hp.choices if hasattr(hp, "choices") else hp.sequence)
+                if not choices or any(c not in old for c in choices):
+                    raise JmpcError(f"choices {choices} for {prefix}{delim}{name} must be a subset of {old}")
+                hps[name] = Categorical(name, choices, default=hp.default_value if hp.default_value in choices else choices[0])
+            else:
+                raise JmpcError(f"cannot bound {prefix}{delim}{name} ({type(hp).__name__})")
+        else:
+            hps[name] = hp
+    new.add(list(hps.values()))
+    conds = [c for c in space.conditions
+             if not (isinstance(c, CS.conditions.Condition) and (c.parent.name in fix or c.child.name in removed))]
+    conds = [c for c in conds if not (getattr(c, "child", None) is not None and c.child.name in unconditional)]
+    new.add(ConfigurationSpace.substitute_hyperparameters_in_conditions(conds, new))
+    forb = ConfigurationSpace.substitute_hyperparameters_in_forbiddens(space.forbidden_clauses, new)
+    new.add(forb)
+    return new
+
+
+def space_size(space) -> int | None:
+    """Number of configurations of a finite space (integers and categoricals only), else None."""
+    size = 1
+    for hp in space.values():
+        if isinstance(hp, UniformIntegerHyperparameter):
+            size *= hp.upper - hp.lower + 1
+        elif isinstance(hp, CategoricalHyperparameter):
+            size *= len(hp.choices)
+        elif not isinstance(hp, Constant):
+            return None
+    return size if not space.conditions and not space.forbidden_clauses else None
