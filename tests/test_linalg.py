@@ -1,4 +1,4 @@
-"""jmpc._linalg (Cholesky and triangular solves without LAPACK custom calls) against SciPy."""
+"""jmpc._linalg (plain-JAX factorisations and solves, no LAPACK custom calls) against NumPy/SciPy."""
 import os
 import subprocess
 import sys
@@ -10,6 +10,11 @@ import pytest
 import scipy.linalg
 
 from jmpc import _linalg as la
+
+
+def vjit(f, in_axes=0):
+    """jit of vmap (eager vmap of scans dispatches and compiles piece by piece: slow)."""
+    return jax.jit(jax.vmap(f, in_axes))
 
 
 def _spd(rng, M):
@@ -41,8 +46,8 @@ def test_vmap_and_gradient_match_lapack_versions():
     f_ours = lambda T: jnp.sum(la.spd_solve(A(T), b) ** 2) + jnp.sum(jnp.log(jnp.diagonal(la.cholesky(A(T)))))
     f_ref = lambda T: (jnp.sum(jnp.linalg.solve(A(T), b) ** 2)
                        + jnp.sum(jnp.log(jnp.diagonal(jnp.linalg.cholesky(A(T))))))
-    np.testing.assert_allclose(np.asarray(jax.vmap(f_ours)(Ts)), np.asarray(jax.vmap(f_ref)(Ts)), rtol=1e-10)
-    np.testing.assert_allclose(np.asarray(jax.vmap(jax.grad(f_ours))(Ts)), np.asarray(jax.vmap(jax.grad(f_ref))(Ts)),
+    np.testing.assert_allclose(np.asarray(vjit(f_ours)(Ts)), np.asarray(vjit(f_ref)(Ts)), rtol=1e-10)
+    np.testing.assert_allclose(np.asarray(vjit(jax.grad(f_ours))(Ts)), np.asarray(vjit(jax.grad(f_ref))(Ts)),
                                rtol=1e-8, atol=1e-12)
 
 
@@ -66,3 +71,179 @@ def test_sparse_gp_default_fit_finishes_on_two_host_devices():
     code = "import jmpc\n" + GP_FIT
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=240)
     assert r.returncode == 0 and "done" in r.stdout, r.stderr[-500:]
+
+
+# ---------------------------------------------------------------------------------------------
+# The LAPACK-free solver kernels (SPD inverse, pivoted LU solve, Jacobi eigh, PSD projection,
+# least squares) against NumPy/SciPy: values, vmap, gradients, and no LAPACK call when compiled.
+
+def _lapack_calls(fn, *args):
+    """The LAPACK custom-call targets in the compiled CPU program of ``fn``."""
+    import re
+
+    hlo = jax.jit(fn).lower(*args).compile().as_text()
+    return sorted({t for t in re.findall(r'custom_call_target="([^"]+)"', hlo) if "lapack" in t.lower()})
+
+
+def test_spd_inverse_values_vmap_gradient():
+    rng = np.random.default_rng(1)
+    As = np.stack([_spd(rng, 7) for _ in range(3)])
+    np.testing.assert_allclose(np.asarray(vjit(la.spd_inverse)(jnp.asarray(As))), np.linalg.inv(As), rtol=1e-11, atol=1e-13)
+    b = jnp.asarray(rng.standard_normal(7))
+    f_ours = lambda A: jnp.sum((la.spd_inverse(A) @ b) ** 2)
+    f_ref = lambda A: jnp.sum((jnp.linalg.inv(A) @ b) ** 2)
+    np.testing.assert_allclose(np.asarray(vjit(jax.grad(f_ours))(jnp.asarray(As))),
+                               np.asarray(vjit(jax.grad(f_ref))(jnp.asarray(As))), rtol=1e-9, atol=1e-13)
+    assert _lapack_calls(jax.vmap(jax.grad(f_ours)), jnp.asarray(As)) == []
+
+
+@pytest.mark.parametrize("M", [1, 2, 5, 12])
+def test_solve_with_pivoting_against_scipy(M):
+    rng = np.random.default_rng(M)
+    A = rng.standard_normal((M, M))
+    if M > 1:
+        A[0, 0] = 0.0                                     # needs a row swap
+    B = rng.standard_normal((M, 3))
+    np.testing.assert_allclose(np.asarray(la.solve(jnp.asarray(A), jnp.asarray(B))), scipy.linalg.solve(A, B), rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(np.asarray(la.solve(jnp.asarray(A), jnp.asarray(B[:, 0]))), scipy.linalg.solve(A, B[:, 0]), rtol=1e-9, atol=1e-11)
+    LU, perm = la.lu_factor(jnp.asarray(A))
+    P = np.eye(M)[np.asarray(perm)]
+    L, U = np.tril(np.asarray(LU), -1) + np.eye(M), np.triu(np.asarray(LU))
+    np.testing.assert_allclose(P @ A, L @ U, atol=1e-12)
+    assert np.all(np.abs(L) <= 1.0 + 1e-15)              # partial pivoting: |multipliers| <= 1
+    np.testing.assert_allclose(np.asarray(la.lu_solve(LU, perm, jnp.asarray(B), trans=True)), scipy.linalg.solve(A.T, B),
+                               rtol=1e-9, atol=1e-11)
+
+
+def test_solve_vmap_and_gradient_match_jnp():
+    rng = np.random.default_rng(3)
+    As = jnp.asarray(rng.standard_normal((4, 6, 6)) + 3 * np.eye(6))
+    Bs = jnp.asarray(rng.standard_normal((4, 6, 2)))
+    f_ours = lambda A, B: jnp.sum(jnp.sin(la.solve(A, B)))
+    f_ref = lambda A, B: jnp.sum(jnp.sin(jnp.linalg.solve(A, B)))
+    np.testing.assert_allclose(np.asarray(vjit(f_ours)(As, Bs)), np.asarray(vjit(f_ref)(As, Bs)), rtol=1e-11)
+    g_ours = vjit(jax.grad(f_ours, argnums=(0, 1)))(As, Bs)
+    g_ref = vjit(jax.grad(f_ref, argnums=(0, 1)))(As, Bs)
+    for a, b in zip(g_ours, g_ref):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-9, atol=1e-12)
+    assert _lapack_calls(jax.vmap(jax.grad(f_ours, argnums=(0, 1))), As, Bs) == []
+
+
+@pytest.mark.parametrize("p", [1, 2, 5, 8, 33])
+def test_eigh_against_numpy(p):
+    rng = np.random.default_rng(p)
+    X = rng.standard_normal((p, p))
+    A = X + X.T
+    w, V = (np.asarray(a) for a in la.eigh(jnp.asarray(A)))
+    np.testing.assert_allclose(w, np.linalg.eigvalsh(A), rtol=1e-12, atol=1e-12 * np.abs(A).max())
+    np.testing.assert_allclose(V.T @ V, np.eye(p), atol=1e-13)
+    np.testing.assert_allclose((V * w) @ V.T, A, atol=1e-12 * np.abs(A).max())
+    # repeated eigenvalues (a diagonal matrix with equal entries) and float32
+    D = np.diag(np.r_[np.full(p // 2, 2.0), np.arange(p - p // 2, dtype=float)])
+    wd, Vd = (np.asarray(a) for a in la.eigh(jnp.asarray(D)))
+    np.testing.assert_allclose(wd, np.sort(np.diag(D)))
+    np.testing.assert_allclose((Vd * wd) @ Vd.T, D, atol=1e-14)
+    w32, V32 = la.eigh(jnp.asarray(A, jnp.float32))
+    assert w32.dtype == jnp.float32
+    np.testing.assert_allclose(np.asarray(w32), np.linalg.eigvalsh(A), rtol=1e-5, atol=2e-5 * np.abs(A).max())
+
+
+def test_eigh_vmap_and_eigenvalue_gradient_match_jnp():
+    rng = np.random.default_rng(4)
+    Xs = jnp.asarray(rng.standard_normal((3, 6, 6)))
+    sym = lambda X: X + X.T
+    f_ours = lambda X: jnp.sum(jnp.sin(la.eigh(sym(X))[0]))
+    f_ref = lambda X: jnp.sum(jnp.sin(jnp.linalg.eigh(sym(X))[0]))
+    np.testing.assert_allclose(np.asarray(vjit(f_ours)(Xs)), np.asarray(vjit(f_ref)(Xs)), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(vjit(jax.grad(f_ours))(Xs)), np.asarray(vjit(jax.grad(f_ref))(Xs)),
+                               rtol=1e-9, atol=1e-12)
+    # eigenvector tangents too (distinct eigenvalues): a sign-invariant function of V
+    g_vec = lambda f: jax.grad(lambda X: jnp.sum(f(sym(X))[1][:, 0] ** 2 * jnp.arange(6.0)))
+    np.testing.assert_allclose(np.asarray(g_vec(la.eigh)(Xs[0])), np.asarray(g_vec(jnp.linalg.eigh)(Xs[0])), rtol=1e-8, atol=1e-11)
+    assert _lapack_calls(jax.vmap(jax.grad(f_ours)), Xs) == []
+
+
+def _psd_ref(A, floor):
+    w, V = np.linalg.eigh(0.5 * (A + A.T))
+    return (V * np.maximum(w, floor)) @ V.T
+
+
+@pytest.mark.parametrize("p", [2, 5, 9])
+def test_psd_project_against_numpy_and_finite_differences(p):
+    rng = np.random.default_rng(10 + p)
+    X = rng.standard_normal((p, p))
+    A = X + X.T
+    np.testing.assert_allclose(np.asarray(la.psd_project(jnp.asarray(A), 0.3)), _psd_ref(A, 0.3), atol=1e-12 * np.abs(A).max())
+    np.testing.assert_allclose(np.asarray(la.psd_project(jnp.asarray(A), -100.0)), A, atol=1e-12 * np.abs(A).max())
+    C = jnp.asarray(rng.standard_normal((p, p)))
+    f = lambda A: jnp.sum(C * la.psd_project(A, 0.3))
+    f_np = lambda A: np.sum(np.asarray(C) * _psd_ref(A, 0.3))
+    E = rng.standard_normal((p, p))
+    E = E + E.T
+    e = 1e-6
+    fd = (f_np(A + e * E) - f_np(A - e * E)) / (2 * e)
+    np.testing.assert_allclose(float(jnp.sum(jax.grad(f)(jnp.asarray(A)) * E)), fd, rtol=1e-6, atol=1e-8)
+    # repeated eigenvalues (an equal-weight diagonal Hessian, half below the floor): finite and equal
+    # to finite differences (the map is smooth there), where jnp.linalg.eigh's gradient is not finite
+    D = jnp.asarray(np.diag(np.r_[np.full(p // 2, 1e-3), np.full(p - p // 2, 2.0)]))
+    gD = jax.grad(f)(D)
+    assert np.all(np.isfinite(np.asarray(gD)))
+    fdD = (f_np(np.asarray(D) + e * E) - f_np(np.asarray(D) - e * E)) / (2 * e)
+    np.testing.assert_allclose(float(jnp.sum(gD * E)), fdD, rtol=1e-5, atol=1e-8)
+
+
+def test_psd_project_vmap_matches_eigh_version():
+    rng = np.random.default_rng(5)
+    X = rng.standard_normal((4, 5, 5))
+    As = jnp.asarray(X + np.swapaxes(X, 1, 2))
+    ref = lambda A: (lambda w, V: (V * jnp.maximum(w, 0.1)) @ V.T)(*jnp.linalg.eigh(A))
+    np.testing.assert_allclose(np.asarray(vjit(la.psd_project, (0, None))(As, 0.1)), np.asarray(vjit(ref)(As)), atol=1e-12)
+    f_ours = lambda A: jnp.sum(jnp.sin(la.psd_project(A, 0.1)))
+    f_ref = lambda A: jnp.sum(jnp.sin(ref(0.5 * (A + A.T))))
+    np.testing.assert_allclose(np.asarray(vjit(jax.grad(f_ours))(As)), np.asarray(vjit(jax.grad(f_ref))(As)),
+                               rtol=1e-8, atol=1e-11)
+    assert _lapack_calls(jax.vmap(jax.grad(f_ours)), As) == []
+
+
+@pytest.mark.parametrize("case", ["tall", "zero-column", "duplicate-column", "collinear-lags", "wide", "chunk-remainder"])
+def test_lstsq_against_numpy(case):
+    rng = np.random.default_rng(7)
+    M, N, chunk = (6, 9, None) if case == "wide" else (301, 8, 64 if case == "chunk-remainder" else None)
+    A = rng.standard_normal((M, N))
+    if case == "zero-column":
+        A[:, 3] = 0.0
+    if case == "duplicate-column":
+        A[:, 5] = A[:, 1]
+    if case == "collinear-lags":                        # ARX-like: lagged samples of a smooth signal
+        s = np.cumsum(rng.standard_normal(M + N)) * 0.05
+        A = np.stack([np.sin(s[N - j: N - j + M]) for j in range(N)], 1)
+    B = rng.standard_normal((M, 3))
+    ref = np.linalg.lstsq(A, B, rcond=None)[0]
+    got = np.asarray(la.lstsq(jnp.asarray(A), jnp.asarray(B), None, chunk))
+    np.testing.assert_allclose(got, ref, rtol=1e-8, atol=1e-10 * np.abs(ref).max())
+    np.testing.assert_allclose(np.asarray(la.lstsq(jnp.asarray(A), jnp.asarray(B[:, 0]))), ref[:, 0], rtol=1e-8,
+                               atol=1e-10 * np.abs(ref).max())
+    if case == "zero-column":
+        assert np.all(got[3] == 0.0)
+
+
+def test_lstsq_vmap_and_gradient():
+    rng = np.random.default_rng(8)
+    As = jnp.asarray(rng.standard_normal((3, 40, 5)))
+    Bs = jnp.asarray(rng.standard_normal((3, 40, 2)))
+    f_ours = lambda A, B: jnp.sum(jnp.sin(la.lstsq(A, B)))
+    f_ref = lambda A, B: jnp.sum(jnp.sin(jnp.linalg.lstsq(A, B)[0]))
+    np.testing.assert_allclose(np.asarray(vjit(f_ours)(As, Bs)), np.asarray(vjit(f_ref)(As, Bs)), rtol=1e-11)
+    for a, b in zip(vjit(jax.grad(f_ours, (0, 1)))(As, Bs), vjit(jax.grad(f_ref, (0, 1)))(As, Bs)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-8, atol=1e-11)
+    # rank deficient (a zero column): finite differences along directions that keep the rank
+    A0 = np.asarray(As[0]).copy()
+    A0[:, 2] = 0.0
+    E = rng.standard_normal(A0.shape)
+    E[:, 2] = 0.0
+    f_np = lambda A: np.sum(np.sin(np.linalg.lstsq(A, np.asarray(Bs[0]), rcond=None)[0]))
+    e = 1e-6
+    fd = (f_np(A0 + e * E) - f_np(A0 - e * E)) / (2 * e)
+    g = jax.grad(f_ours)(jnp.asarray(A0), Bs[0])
+    np.testing.assert_allclose(float(jnp.sum(g * E)), fd, rtol=1e-6, atol=1e-9)
+    assert _lapack_calls(jax.vmap(jax.grad(f_ours, (0, 1))), As, Bs) == []
