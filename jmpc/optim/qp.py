@@ -337,7 +337,9 @@ class QPState(NamedTuple):
     solved: Array
 
 
-def _init_state(problem: Problem, params: ProblemParams, z0, key, m: int, H: int):
+def init_qp_state(problem: Problem, params: ProblemParams, z0, key, m: int, H: int) -> QPState:
+    """The first :class:`QPState` (QP-MPC and direct transcription): zero controls clipped to the
+    bounds (U (H, m)), the states Z (H, nz) they roll out to from z0, zero multipliers, ``solved`` False."""
     f, obs, zf0, _ = flat_problem(problem, z0)
     dt = zf0.dtype
     U = jnp.clip(jnp.zeros((H, m), dt), params.u_min, params.u_max).astype(dt)
@@ -378,7 +380,7 @@ def qp(horizon: int = 10, backend: str = "jax", maxiter: int = 4000, tol: float 
         raise JmpcError(f"qp horizon must be >= 1, got {horizon}")
 
     def init(problem: Problem, params: ProblemParams, z0, key):
-        return _init_state(problem, params, z0, key, jnp.shape(params.u_min)[0], int(horizon))
+        return init_qp_state(problem, params, z0, key, jnp.shape(params.u_min)[0], int(horizon))
 
     def solve(problem: Problem, params: ProblemParams, state: QPState, z0):
         f, obs, zf0, _ = flat_problem(problem, z0)

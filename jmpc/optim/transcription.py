@@ -7,15 +7,27 @@ constraints (multiple shooting), control and observed-state bounds inequality co
     s.t. z_{t+1} = f(z_t, u_t),  u_min <= u_t <= u_max,  x_min <= x_t <= x_max.
 
 Each of ``maxiter`` SQP iterations (one ``lax.scan``, fixed budget: vmapped lanes never wait for
-each other) linearises f and observe, takes the exact cost Hessian projected on PSD blocks
-(Gauss-Newton in the dynamics), solves the QP subproblem (:func:`jmpc.optim.qp.horizon_qp`) with
-BoxOSQP (:mod:`jmpc._jaxopt`, ``qp_maxiter`` ADMM iterations warm-started from the last
-multipliers) and takes the best of a parallel line search on the l1 merit
-``L + nu * (||defects||_1 + ||state-bound violation||_1)``. The original AutoMPC used IPOPT;
-this is a JAX-native replacement.
+each other; a converged lane stops moving):
 
-Gradients through ``solve`` are unrolled through the SQP iterations and the line search, with
-implicit differentiation of each QP subproblem (jaxopt's KKT implicit diff).
+1. builds the QP in the step (dZ, dU) at the current plan (:func:`jmpc.optim.qp.horizon_qp`):
+   f and observe linearised (Jacobians by ``jacfwd``), the exact Hessian of the stage and
+   terminal costs with each block's eigenvalues raised to ``reg`` (:func:`jmpc._linalg.psd_project`),
+   plus ``reg * I``; no second derivatives of the dynamics (Gauss-Newton in the constraints);
+2. solves it with :func:`admm_qp`, this module's own OSQP-style ADMM: ``qp_maxiter`` iterations
+   exactly (no stopping test), fixed step sizes, the KKT matrix inverted once per SQP iteration
+   in plain JAX (no LAPACK), the primal started at 0 and the multipliers warm-started from the
+   previous iteration (and, across MPC steps, from the shifted previous solve);
+3. takes the best step length of a parallel line search (all ``line_search`` lengths at once,
+   0.0 included so the merit never rises) on the l1 merit
+   ``L + nu * (||defects||_1 + ||state-bound violation||_1)``, nu = max(merit_weight, 2 max|y|);
+   a non-finite QP step is rejected (the plan is kept, result NONFINITE if it never recovers).
+
+Converged (``info["converged"]``): the full step and the largest dynamics defect below ``tol``.
+The original AutoMPC used IPOPT; this is a JAX-native replacement.
+
+Gradients through ``solve`` come from unrolling: through the SQP iterations, the selected
+line-search step (the selection itself is piecewise constant) and every ADMM iteration (the KKT
+inverse with its closed-form derivative); no implicit differentiation.
 """
 from __future__ import annotations
 
@@ -28,8 +40,8 @@ import jax.numpy as jnp
 from jmpc import _linalg as _la
 from jmpc.errors import JmpcError
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
-from jmpc.optim.qp import (QPState, _init_state, flat_problem, horizon_qp, plan_cost, solve_horizon_qp,
-                           split_duals, split_step, warm_plan)
+from jmpc.optim.qp import (QPState, flat_problem, horizon_qp, init_qp_state, plan_cost, split_duals, split_step,
+                           warm_plan)
 from jmpc.types import Array, Component
 
 DTState = QPState  # same fields: U, U_solved, Z, y_dyn, y_u, y_x, key, solved (see jmpc.optim.qp.QPState)
@@ -86,7 +98,7 @@ def transcription(horizon: int = 10, maxiter: int = 10, qp_maxiter: int = 100, t
     Args:
       horizon: H (static; Table 4.1 ``horizon``).
       maxiter: SQP iterations per solve (static, fixed budget).
-      qp_maxiter: ADMM iterations bound per QP subproblem (static).
+      qp_maxiter: ADMM iterations per QP subproblem (static; all of them run, no stopping test).
       tol: convergence tolerance on the step and the dynamics defects (inf-norm).
       line_search: step lengths tried in parallel (static); 0.0 keeps the merit monotone.
       reg: Hessian eigenvalue floor / proximal term.
@@ -112,7 +124,7 @@ def transcription(horizon: int = 10, maxiter: int = 10, qp_maxiter: int = 100, t
         raise JmpcError("transcription line_search must list at least one step length")
 
     def init(problem: Problem, params: ProblemParams, z0, key):
-        return _init_state(problem, params, z0, key, jnp.shape(params.u_min)[0], int(horizon))
+        return init_qp_state(problem, params, z0, key, jnp.shape(params.u_min)[0], int(horizon))
 
     def solve(problem: Problem, params: ProblemParams, state: DTState, z0):
         f, obs, zf0, _ = flat_problem(problem, z0)

@@ -6,10 +6,10 @@ import osqp
 import pytest
 import scipy.sparse as sp
 
-from jmpc import components
 from jmpc.costs import quadratic, quadratic_params
 from jmpc.errors import JmpcError
 from jmpc.optim import qp, tracking_cost
+from jmpc.optim.qp import COMPONENT
 from jmpc.optim.base import RESULT, Problem, ProblemParams
 
 H, N, M = 8, 3, 2
@@ -241,7 +241,8 @@ def test_bad_arguments_and_registry():
         qp(10, backend="cvxpy")
     with pytest.raises(JmpcError):
         qp(0)
-    comp = components.get("optimizer", "qp")
+    comp = COMPONENT
+    assert comp.kind == "optimizer" and comp.name == "qp" and comp.static == ("horizon",)
     assert comp.meta.linear_model and comp.meta.quadratic_cost
     cs = comp.space(None)
     solver, sp_ = comp.build(cs.get_default_configuration(), None)

@@ -156,10 +156,10 @@ def test_dt_float32_no_nan_and_result_codes():
 
 
 def test_dt_registry_and_bad_arguments():
-    from jmpc import components
     from jmpc.errors import JmpcError
+    from jmpc.optim.transcription import COMPONENT as comp
 
-    comp = components.get("optimizer", "dt")
+    assert comp.kind == "optimizer" and comp.name == "dt"
     assert comp.meta.differentiable_model and comp.meta.twice_differentiable_cost
     cs = comp.space(None)
     solver, sp_ = comp.build(cs.get_default_configuration(), None)
