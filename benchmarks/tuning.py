@@ -90,7 +90,7 @@ def main():
         rows = sorted([r for r in old if r["seed"] not in mine] + rows, key=lambda r: r["seed"])
     trues = [r["true_score"] for r in rows if r["true_score"] is not None]
     summary = {"benchmark": args.benchmark, "iters": args.iters, "trajectories": args.trajectories,
-               "fixed": fixed, "surrogate": surrogate, "ensemble": args.ensemble, "aggregate": args.aggregate, "median_true_score": float(np.median(trues)) if trues else None,
+               "fixed": fixed, "surrogate": ["mlp", surrogate_cfg], "ensemble": args.ensemble, "aggregate": args.aggregate, "median_true_score": float(np.median(trues)) if trues else None,
                "target": TARGET.get(args.benchmark), "runs": rows}
     os.makedirs(os.path.join(args.out, args.benchmark), exist_ok=True)
     with open(path, "w") as fh:
