@@ -11,8 +11,9 @@ in ``lapack_spotrf_ffi`` -> ``jax::ParallelBatchMap`` -> ``BlockingCounter::Wait
 are scans of vector operations, so XLA compiles them into the program itself; they vmap,
 differentiate and run on every backend. Cost: about ``M`` sequential steps for an ``M x M``
 factor (a few sweeps of ``M`` steps for the eigendecomposition), fine for the sizes of MPC and
-SysID (tens to a few hundred); scans of at most :data:`UNROLL_MAX` steps are unrolled
-(straight-line code for the control-sized systems of iLQR and LQR).
+SysID (tens to a few hundred); the Cholesky scans of at most :data:`UNROLL_MAX` steps are
+unrolled (straight-line code for the control-sized systems of iLQR and LQR: 30 % faster iLQR
+with m = 2), the pivoted LU is not (unrolled, it doubled LQR's compile time).
 
 Gradients: :func:`cholesky`, the triangular solves and :func:`spd_solve` differentiate through
 their scans; :func:`solve` by implicit differentiation (``lax.custom_linear_solve``);
@@ -54,10 +55,11 @@ def cholesky(A: jax.Array) -> jax.Array:
     return L
 
 
-def _substitute(T: jax.Array, B: jax.Array, rows: jax.Array, unit: bool = False) -> jax.Array:
+def _substitute(T: jax.Array, B: jax.Array, rows: jax.Array, unit: bool = False, unroll: int | None = None) -> jax.Array:
     """X with T X = B for triangular T, solving row by row in the order ``rows`` (each row uses
     only rows already solved: the others of X are still zero). ``unit``: T has a unit diagonal
-    (whatever is stored there is ignored)."""
+    (whatever is stored there is ignored). ``unroll``: of the scan (default: all of it up to
+    :data:`UNROLL_MAX` rows)."""
     T, B = jnp.asarray(T), jnp.asarray(B)
     vec = B.ndim == 1
     B2 = B[:, None] if vec else B
@@ -66,7 +68,7 @@ def _substitute(T: jax.Array, B: jax.Array, rows: jax.Array, unit: bool = False)
         r = B2[i] - T[i] @ X
         return X.at[i].set(r if unit else r / T[i, i]), None
 
-    X, _ = jax.lax.scan(row, jnp.zeros_like(B2), rows, unroll=_unroll(rows.shape[0]))
+    X, _ = jax.lax.scan(row, jnp.zeros_like(B2), rows, unroll=_unroll(rows.shape[0]) if unroll is None else unroll)
     return X[:, 0] if vec else X
 
 
@@ -140,7 +142,7 @@ def lu_factor(A: jax.Array) -> tuple[jax.Array, jax.Array]:
         LU = LU.at[:, k].set(jnp.where(below, l, LU[:, k]))
         return (LU, perm), None
 
-    (LU, perm), _ = jax.lax.scan(step, (A, idx.astype(jnp.int32)), idx, unroll=_unroll(M))
+    (LU, perm), _ = jax.lax.scan(step, (A, idx.astype(jnp.int32)), idx)   # not unrolled: compiles 2x faster
     return LU, perm
 
 
@@ -149,9 +151,9 @@ def lu_solve(LU: jax.Array, perm: jax.Array, B: jax.Array, trans: bool = False) 
     M = LU.shape[-1]
     fwd, bwd = jnp.arange(M), jnp.arange(M - 1, -1, -1)
     if not trans:            # L U X = B[perm]
-        return _substitute(LU, _substitute(LU, B[perm], fwd, unit=True), bwd)
+        return _substitute(LU, _substitute(LU, B[perm], fwd, unit=True, unroll=1), bwd, unroll=1)
     # A^T = U^T L^T P: U^T Y = B, L^T Z = Y, X[perm] = Z
-    Z = _substitute(LU.T, _substitute(LU.T, B, fwd), bwd, unit=True)
+    Z = _substitute(LU.T, _substitute(LU.T, B, fwd, unroll=1), bwd, unit=True, unroll=1)
     return jnp.zeros_like(Z).at[perm].set(Z)
 
 
@@ -216,7 +218,7 @@ def _sweeps(p: int, sweeps: int | None) -> int:
     return int(sweeps) if sweeps is not None else max(6, int(np.ceil(np.log2(max(p, 2)))) + 4)
 
 
-def _eigh_jacobi(A, sweeps):
+def _eigh_jacobi(A, sweeps, sort=True):
     A = jnp.asarray(A)
     S, p = _pad_even(0.5 * (A + A.T))
     sweeps = _sweeps(p, sweeps)
@@ -236,6 +238,8 @@ def _eigh_jacobi(A, sweeps):
     rs = jnp.tile(jnp.arange(P.shape[0]), sweeps)
     (S, V), _ = jax.lax.scan(rnd, (S, V), rs)
     w, V = jnp.diagonal(S)[:p], V[:p, :p]    # the padding index never rotates (zero row/column)
+    if not sort:
+        return w, V
     order = jnp.argsort(w)
     return w[order], V[:, order]
 
@@ -275,14 +279,14 @@ def psd_project(A: jax.Array, floor, sweeps: int | None = None) -> jax.Array:
     ``D_ij = (g(w_i) - g(w_j)) / (w_i - w_j)``, g = max(., floor) (its slope where w_i ~ w_j), so
     repeated eigenvalues (diagonal Hessians, equal weights) give finite gradients.
     """
-    w, V = eigh(jnp.asarray(A), sweeps)
+    w, V = _eigh_jacobi(A, sweeps, sort=False)   # the order does not matter here
     return (V * jnp.maximum(w, floor)[None, :]) @ V.T
 
 
 @psd_project.defjvp
 def _psd_project_jvp(sweeps, primals, tangents):
     (A, floor), (dA, dfloor) = primals, tangents
-    w, V = eigh(A, sweeps)
+    w, V = _eigh_jacobi(A, sweeps, sort=False)
     floor = jnp.asarray(floor, w.dtype)
     g = jnp.maximum(w, floor)
     up = (w > floor).astype(w.dtype)

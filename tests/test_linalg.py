@@ -67,8 +67,9 @@ def test_sparse_gp_default_fit_finishes_on_two_host_devices():
     """Regression: with LAPACK kernels this fit hung forever (batched triangular solves of the
     ELBO gradient deadlocking jaxlib 0.10's CPU thread pool); now it must finish."""
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS",)}
-    env.update(JMPC_HOST_DEVICES="2")
-    code = "import jmpc\n" + GP_FIT
+    # two host devices set directly: `import jmpc` no longer applies JMPC_HOST_DEVICES (jmpc.runtime)
+    env.update(XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    code = "import jax\nassert jax.device_count() == 2\n" + GP_FIT
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=240)
     assert r.returncode == 0 and "done" in r.stdout, r.stderr[-500:]
 

@@ -129,8 +129,12 @@ def horizon_qp(problem: Problem, params: ProblemParams, zf0: Array, Z: Array, U:
     HT = jax.hessian(lambda z: terminal(params, z))(Z[-1])
     gT = jax.grad(lambda z: terminal(params, z))(Z[-1])
     if psd_floor is not None:
-        Hs = _psd(Hs, psd_floor)
-        HT = _psd(HT, psd_floor)
+        # one batched projection for all H + 1 blocks (one compiled eigen-solver, not two): HT is
+        # embedded as diag(HT, c I_m), c >= floor, whose projection is diag(proj(HT), c I_m)
+        c = max(1.0, float(psd_floor))
+        HT_pad = jnp.zeros((nz + m, nz + m), dt).at[:nz, :nz].set(HT).at[nz:, nz:].set(c * jnp.eye(m, dtype=dt))
+        blocks = _psd(jnp.concatenate([Hs, HT_pad[None]]), psd_floor)
+        Hs, HT = blocks[:-1], blocks[-1, :nz, :nz]
 
     # P over w = [dz_1..dz_H, du_0..du_{H-1}]; stage t couples z_t (t >= 1) with u_t.
     eyeH = jnp.eye(H, dtype=dt)

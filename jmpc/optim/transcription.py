@@ -90,13 +90,15 @@ REQUIREMENTS = Requirements(differentiable_model=True, twice_differentiable_cost
 
 
 @functools.lru_cache(maxsize=None)   # same arguments -> the same Solver object: jit caches hit
-def transcription(horizon: int = 10, maxiter: int = 10, qp_maxiter: int = 100, tol: float = 1e-5,
+def transcription(horizon: int = 20, maxiter: int = 10, qp_maxiter: int = 50, tol: float = 1e-5,
                   line_search: tuple = (1.0, 0.5, 0.25, 0.1, 0.025, 0.0), reg: float = 1e-6,
                   merit_weight: float = 10.0) -> Solver:
     """Direct transcription solved by SQP with a fixed iteration budget.
 
     Args:
-      horizon: H (static; Table 4.1 ``horizon``).
+      horizon: H (static; Table 4.1 ``horizon``). The defaults (20, ``maxiter`` 10, ``qp_maxiter``
+        50) swing up both true plants with the hand-set weights of ``jmpc control`` (cart-pole
+        J = 23, pendulum J = 27; horizon 10 left the cart-pole at J = 147).
       maxiter: SQP iterations per solve (static, fixed budget).
       qp_maxiter: ADMM iterations per QP subproblem (static; all of them run, no stopping test).
       tol: convergence tolerance on the step and the dynamics defects (inf-norm).
@@ -197,10 +199,10 @@ def transcription(horizon: int = 10, maxiter: int = 10, qp_maxiter: int = 100, t
 
 
 def _space(system=None):
-    """ConfigSpace (Table 4.1): horizon."""
+    """ConfigSpace (Table 4.1): horizon in 5..25, default 20 (10 was too short to swing up the cart-pole)."""
     from jmpc.optim._common import horizon_space
 
-    return horizon_space(5, 25, 10)
+    return horizon_space(5, 25, 20)
 
 
 def _build(config, system=None):
