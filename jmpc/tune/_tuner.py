@@ -114,7 +114,6 @@ class _Run(NamedTuple):
     keys: KeySchedule
     train: Dataset
     holdout: Dataset
-    resume: bool
 
 
 class AutoMPC:
@@ -248,7 +247,7 @@ class AutoMPC:
             d_i, d_h = self.dataset
         else:
             d_i, d_h = self.dataset.split((1.0 - self.scoring.holdout, self.scoring.holdout), keys.split)
-        run = _Run(keys, d_i, d_h, resume)
+        run = _Run(keys, d_i, d_h)
         mode = {"end-to-end": self._end_to_end, "sysid": self._sysid, "decoupled": self._decoupled}[self.mode]
         res = mode(iters, run)
         best, params = res.best, res.model_params
