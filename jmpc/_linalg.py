@@ -342,7 +342,9 @@ def _svd_jacobi(R, sweeps):
     the symmetric Jacobi step on its 2 x 2 Gram matrix; pairs in round-robin rounds as in :func:`eigh`."""
     W, N = _pad_even(R)
     n2 = W.shape[-1]
-    sweeps = _sweeps(N, sweeps)
+    # twice the eigh budget: an ill-conditioned R (an ARX(7) fit on 12 short pendulum trajectories)
+    # kept spurious small singular values after 9 sweeps and its fit diverged; 18 matched LAPACK
+    sweeps = 2 * _sweeps(N, None) if sweeps is None else int(sweeps)
     P, Q, inv = (jnp.asarray(a) for a in _rounds(n2))
     eps = jnp.finfo(R.dtype).eps
     V = jnp.eye(n2, dtype=R.dtype)
