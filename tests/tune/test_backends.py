@@ -29,7 +29,9 @@ def _tuner(execution, initial, out=None):
 
 
 def _variants(n, **over):
-    return [dict(HEALTHY, **{"toyfault:q1": 10.0 + i}, **over) for i in range(n)]
+    """n healthy configurations, all different from HEALTHY (SMAC drops a repeated initial
+    configuration and samples one of its own instead, which may carry a fault)."""
+    return [dict(HEALTHY, **{"toyfault:q1": 11.0 + i}, **over) for i in range(n)]
 
 
 def test_inprocess_refuses_a_time_limit(tmp_path, capsys, monkeypatch):
@@ -48,6 +50,7 @@ def test_process_watchdog_turns_a_hang_into_a_failed_trial(tmp_path):
     initial = [HEALTHY, dict(HEALTHY, **{"toyfault:fault": "sleep"}), *_variants(1)]
     ex = Execution("process", imports=["tune_toys"], stall_timeout=6.0)
     hist = _tuner(ex, initial, str(tmp_path)).tune(3).history
+    assert [r["config"] for r in hist] == initial
     assert [r["status"] for r in hist] == ["success", "hung", "success"]
     assert "no CPU progress" in hist[1]["message"] and hist[1]["cost"] == T.TASK.steps + 2
 
@@ -59,6 +62,7 @@ def _dask_timeout_run(workers, tmp_path, scheduler=None):
                    sys_path=[HERE])
     t0 = time.monotonic()
     hist = _tuner(ex, initial, str(tmp_path)).tune(5).history
+    assert [r["config"] for r in hist] == initial
     assert [r["status"] for r in hist] == ["success", "timeout", "success", "success", "success"], \
         [(r["status"], r["message"]) for r in hist]
     assert timeout <= hist[1]["seconds"] < timeout + 15 and time.monotonic() - t0 < 240
