@@ -6,7 +6,12 @@ The problem (OSQP form, dense matrices)::
 
     min_w  1/2 w^T P w + q^T w   s.t.  l <= G w <= h
 
-solved by jaxopt's ``BoxOSQP`` (ADMM, Stellato et al. 2020) with a direct (LU) inner solve.
+solved by jaxopt's ``BoxOSQP`` (ADMM, Stellato et al. 2020). Its inner linear system
+``(P + sigma I + rho G^T G) x = b`` is symmetric positive definite: it is inverted once per step
+size with :func:`jmpc._linalg.spd_inverse` (plain JAX), so each ADMM iteration is one
+matrix-vector product and no batched LAPACK call (which can deadlock two vmapped solves on a
+2-core CPU, see :mod:`jmpc._linalg`) is left in the program; the implicit-differentiation KKT
+system is solved with :func:`jmpc._linalg.lstsq` for the same reason.
 """
 from __future__ import annotations
 
@@ -17,7 +22,9 @@ import jax.numpy as jnp
 import jaxopt
 from jax.flatten_util import ravel_pytree
 from jaxopt import base as _jaxopt_base
+from jaxopt._src.osqp import OSQPLUSolver
 
+from jmpc import _linalg
 from jmpc.types import Array
 
 # BoxOSQP status codes, re-exported so callers need not import jaxopt.
@@ -51,7 +58,19 @@ def _dense_lstsq(matvec, b, **kwargs):
     """Solve the implicit-diff KKT system densely (least squares: it may be rank deficient)."""
     bf, unravel = ravel_pytree(b)
     A = jax.jacfwd(lambda x: ravel_pytree(matvec(unravel(x)))[0])(bf)
-    return unravel(jnp.linalg.lstsq(A, bf)[0])
+    return unravel(_linalg.lstsq(A, bf))
+
+
+class _SPDInverseSolver(OSQPLUSolver):
+    """BoxOSQP's direct inner solve with the LU factor replaced by an SPD inverse (plain JAX)."""
+
+    def _lu_factor_dense(self, Q, A, sigma, rho_bar):
+        # the dtype promotion of jaxopt's own LU (its step-size cond relies on it)
+        return _linalg.spd_inverse(Q + sigma * jnp.eye(Q.shape[0]) + rho_bar * A.T @ A)
+
+    def run(self, b, osqp_state):
+        _, inverses = osqp_state.solver_state
+        return jax.tree_util.tree_map(lambda b, K: K @ b, b, inverses), osqp_state.solver_state
 
 
 def ruiz_scaling(P: Array, G: Array, iters: int = 10) -> tuple[Array, Array]:
@@ -112,6 +131,7 @@ def box_qp(P: Array, q: Array, G: Array, l: Array, h: Array, init: Optional[tupl
                             check_primal_dual_infeasability=check_infeasibility,
                             implicit_diff=implicit_diff, unroll=not implicit_diff, jit=True,
                             implicit_diff_solve=_dense_lstsq)
+    solver._eq_qp_solve_impl = _SPDInverseSolver()   # set by __post_init__ for "lu"; same interface
     if init is None:
         init_params = None
     else:

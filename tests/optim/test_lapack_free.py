@@ -18,9 +18,9 @@ How the stress test was verified against the code before the change (``/work/bas
   with 1 CPU tick in 10 s.
 - ``arx`` (bootstrap members via ``jax.vmap`` over keys, sharded), batch 128: 5 calls passed,
   100 calls hung (``lapack_sgesdd_ffi`` in ``ParallelBatchMap``, 0 CPU ticks in 10 s).
-- ``qp`` (jax backend), batch 128: hung (``lapack_sgetrf_ffi`` in ``ParallelBatchMap``) — and it
-  still does: that LU is jaxopt BoxOSQP's ``eq_qp_solve="lu"`` in :mod:`jmpc._jaxopt`, outside
-  the solver files changed here (see the xfail markers below).
+- ``qp`` (jax backend), batch 128: hung (``lapack_sgetrf_ffi`` in ``ParallelBatchMap``): jaxopt
+  BoxOSQP's ``eq_qp_solve="lu"``; :mod:`jmpc._jaxopt` now inverts that SPD system in plain JAX
+  (its tests here were xfail until then, the static one strictly).
 - ``ilqr``, ``lqr``, ``lqr_inf``, ``koopman``: no hang seen on /work/base (batch 32 and 128, 100
   calls); they are run here as well since they also called batched LAPACK (getrf/trsm, gesdd).
 - This file's tests run against /work/base (a copy of the file, ``PYTHONPATH=/work/base``):
@@ -101,8 +101,6 @@ for name in names:
 '''
 
 ALL = ("dt", "ilqr", "lqr", "lqr_inf", "arx", "koopman")
-QP_LU = ("jmpc/_jaxopt.py runs jaxopt BoxOSQP with eq_qp_solve='lu' (batched LAPACK getrf; its implicit "
-         "gradient uses jnp.linalg.lstsq, gesdd): outside the solver files changed for this test")
 
 
 def _stress(names, batch, reps, timeout):
@@ -134,7 +132,6 @@ def test_solvers_and_fits_on_two_devices_do_not_hang_long():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason=QP_LU, strict=False)
 def test_qp_jax_backend_on_two_devices_does_not_hang():
     _stress(("qp",), batch=128, reps=20, timeout=120)
 
@@ -180,8 +177,7 @@ def _solver(name):
             "lqr_inf": lqr(5, ishorizonfinite=False), "qp": qp(5, maxiter=20)}[name]
 
 
-@pytest.mark.parametrize("name", ["dt", "ilqr", "lqr", "lqr_inf",
-                                  pytest.param("qp", marks=pytest.mark.xfail(reason=QP_LU, strict=True))])
+@pytest.mark.parametrize("name", ["dt", "ilqr", "lqr", "lqr_inf", "qp"])
 def test_compiled_vmapped_solve_has_no_lapack_call(name):
     import jax
     import jax.numpy as jnp
