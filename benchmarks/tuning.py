@@ -23,7 +23,7 @@ import numpy as np
 
 from jmpc import benchmarks
 from jmpc.tune import AutoMPC, Execution, Scoring, SearchSpace
-from jmpc.tune._results import incumbent_curve
+from jmpc.plots import incumbent_curve
 
 TARGET = {"cartpole": 21.0, "pendulum": 31.0}
 

@@ -79,7 +79,7 @@ def test_no_import_cycles_in_jmpc():
 
 
 LOWER = ("jmpc.types", "jmpc.data", "jmpc.tasks", "jmpc.sysid", "jmpc.costs", "jmpc.optim", "jmpc.control",
-         "jmpc.sim", "jmpc.benchmarks", "jmpc.parallel")
+         "jmpc.sim", "jmpc.benchmarks", "jmpc.parallel", "jmpc.workers", "jmpc.plots")
 
 
 @pytest.mark.parametrize("upper", ["jmpc.tune", "jmpc.cli"])

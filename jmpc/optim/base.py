@@ -39,10 +39,25 @@ class RESULT(enum.IntEnum):
 
 
 class Requirements(NamedTuple):
+    """What a solver needs of its model and cost; the tuner forbids the pairs it refuses."""
+
     linear_model: bool = False            # LQR, QP
     differentiable_model: bool = False    # iLQR, DT
     quadratic_cost: bool = False          # LQR, QP
     twice_differentiable_cost: bool = False  # iLQR, DT
+
+    def refusal(self, model: Any = None, cost: Any = None) -> str | None:
+        """Why a model with traits ``model`` (``ModelTraits``) or a cost with traits ``cost``
+        (``CostTraits``) cannot be used, e.g. ``"needs a linear model"``; None when they can
+        (missing traits: no constraint)."""
+        needs = [("linear model", self.linear_model, model, "linear", False),
+                 ("differentiable model", self.differentiable_model, model, "differentiable", True),
+                 ("quadratic objective", self.quadratic_cost, cost, "quadratic", True),
+                 ("twice differentiable objective", self.twice_differentiable_cost, cost, "twice_differentiable", True)]
+        for what, needed, traits, name, default in needs:
+            if needed and traits is not None and not getattr(traits, name, default):
+                return f"needs a {what}"
+        return None
 
 
 class Problem(NamedTuple):

@@ -21,6 +21,7 @@ from jmpc.errors import JmpcError
 from jmpc.tune._backends import Execution, make_backend
 from jmpc.tune._evaluate import STATUS_OK, ProblemSpec, TrialResult
 from jmpc.tune._pipeline import structure_key
+from jmpc.tune._space import plain
 
 HISTORY = "history.jsonl"
 INCUMBENT_MODEL = "incumbent_model.npz"
@@ -69,10 +70,6 @@ def _record(index: int, phase: str, config: dict, tr: TrialResult) -> dict:
             "score": tr.score, "shaped": tr.shaped, "true_score": tr.true_score,
             "band": list(tr.band) if tr.band is not None else None, "seconds": float(tr.seconds),
             "message": tr.message, "compiles": int(tr.compiles)}
-
-
-def _py(v):
-    return v.item() if isinstance(v, np.generic) else v
 
 
 def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial: Sequence[dict] = (),
@@ -125,7 +122,7 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
         while i < n_trials:
             B = min(ex.batch, n_trials - i)
             infos = [ask(smac) for _ in range(B)]
-            configs = [{k: _py(v) for k, v in dict(info.config).items()} for info in infos]
+            configs = [plain(info.config) for info in infos]
             results: dict = {}
             for b in range(B):
                 r = recorded.get(phase.offset + i + b)

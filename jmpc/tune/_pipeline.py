@@ -24,7 +24,7 @@ from jmpc.errors import JmpcError
 from jmpc.optim.base import ProblemParams, Solver
 from jmpc.sysid.base import Model
 from jmpc.tune import _catalog
-from jmpc.tune._space import CLASS_KEYS, check_compatible, config_space, split_config
+from jmpc.tune._space import CLASS_KEYS, check_compatible, config_space, plain, split_config
 from jmpc.types import Controller, PRNGKey, System, Task
 
 
@@ -111,6 +111,4 @@ def default_config(system: System, models: Sequence[str] | None, objectives: Seq
     """The joint space's default configuration for the given classes, with ``values`` (flat,
     prefixed names) applied where they belong to a chosen class (e.g. a benchmark's hand-set weights)."""
     cs = config_space(system, models, objectives, optimizers, kinds=CLASS_KEYS if models else CLASS_KEYS[1:])
-    cfg = dict(cs.get_default_configuration())
-    cfg.update({k: v for k, v in (values or {}).items() if k in cs})
-    return {k: (v.item() if hasattr(v, "item") else v) for k, v in cfg.items()}
+    return plain({**cs.get_default_configuration(), **{k: v for k, v in (values or {}).items() if k in cs}})

@@ -23,36 +23,18 @@ CLASS_KEYS = ("model", "objective", "optimizer")
 
 
 def compatible(kind_a: str, meta_a: Any, kind_b: str, meta_b: Any) -> bool:
-    """Whether a model/objective (``meta_a`` traits) may be paired with an optimizer (``meta_b``).
-
-    LQR/QP need ``linear`` models and ``quadratic`` costs; iLQR/DT need ``differentiable`` models
-    and ``twice_differentiable`` costs. Missing metadata means "no constraint".
-    """
-    if meta_a is None or meta_b is None:
-        return True
-    req = meta_b
-    if kind_a == "model":
-        if getattr(req, "linear_model", False) and not getattr(meta_a, "linear", False):
-            return False
-        if getattr(req, "differentiable_model", False) and not getattr(meta_a, "differentiable", True):
-            return False
-    elif kind_a == "objective":
-        if getattr(req, "quadratic_cost", False) and not getattr(meta_a, "quadratic", True):
-            return False
-        if getattr(req, "twice_differentiable_cost", False) and not getattr(meta_a, "twice_differentiable", True):
-            return False
-    return True
+    """Whether a model/objective (``meta_a``: its traits) may be paired with an optimizer (``meta_b``:
+    its :class:`~jmpc.optim.base.Requirements`, whose :meth:`refusal` is the rule)."""
+    return meta_a is None or meta_b is None or meta_b.refusal(**{"cost" if kind_a == "objective" else "model": meta_a}) is None
 
 
 def check_compatible(model_meta: Any, cost_meta: Any, requirements: Any, model_name: str = "model",
                      solver_name: str = "optimizer") -> None:
     """Raise a one-line :class:`JmpcError` unless the model and objective suit the optimizer
-    (:func:`compatible`; the same rule that forbids pairs in the joint space)."""
-    if not compatible("model", model_meta, "optimizer", requirements):
-        need = "linear" if getattr(requirements, "linear_model", False) else "differentiable"
-        raise JmpcError(f"optimizer {solver_name!r} needs a {need} model; {model_name!r} is not")
-    if not compatible("objective", cost_meta, "optimizer", requirements):
-        raise JmpcError(f"optimizer {solver_name!r} needs a quadratic, twice differentiable objective")
+    (the same rule that forbids pairs in the joint space)."""
+    why = requirements.refusal(model_meta, cost_meta) if requirements is not None else None
+    if why:
+        raise JmpcError(f"optimizer {solver_name!r} {why}" + (f"; {model_name!r} is not" if "model" in why else ""))
 
 
 def config_space(system: System, models: Sequence[str] | None = None, objectives: Sequence[str] | None = None,
@@ -147,10 +129,10 @@ def split_config(config: Mapping) -> dict:
         if kind in cfg:
             name = cfg[kind]
             pre = name + DELIM
-            out[kind] = (name, {k[len(pre):]: _py(v) for k, v in cfg.items() if k.startswith(pre)})
+            out[kind] = (name, {k[len(pre):]: v for k, v in plain(cfg).items() if k.startswith(pre)})
     return out
 
 
-def _py(v):
-    """NumPy scalars -> Python scalars (JSON-able, hashable)."""
-    return v.item() if hasattr(v, "item") else v
+def plain(config: Mapping) -> dict:
+    """A configuration (or ConfigSpace ``Configuration``) as a dict of Python scalars (JSON-able, hashable)."""
+    return {k: (v.item() if hasattr(v, "item") else v) for k, v in dict(config).items()}

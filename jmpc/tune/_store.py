@@ -1,5 +1,6 @@
-"""The saved controller: ``save_controller(dir, ...)`` / ``load_controller(dir)`` (pytrees in
-:mod:`jmpc.io` files).
+"""What a tuning run leaves on disk: the saved controller (``save_controller(dir, ...)`` /
+``load_controller(dir)``, pytrees in :mod:`jmpc.io` files), the trial history (JSON, CSV) and the
+trajectory plot.
 
 The saved controller is config JSON + model params + tasks; ``load_controller`` rebuilds it through the
 one configuration-to-controller path (:func:`jmpc.tune._pipeline.build_pipeline`), so a robot loop needs only NumPy::
@@ -10,6 +11,7 @@ one configuration-to-controller path (:func:`jmpc.tune._pipeline.build_pipeline`
 """
 from __future__ import annotations
 
+import csv
 import importlib
 import json
 import os
@@ -107,3 +109,44 @@ def load_controller(directory: str, task: int = 0) -> LoadedController:
     pipe = build_pipeline(meta["config"], system)
     cp = pipe.params(params, tasks[task], tuple(stats) if stats is not None else None)
     return LoadedController(pipe.controller, cp, meta["config"], tasks[task], meta["seed"])
+
+
+# ----------------------------------------------------------------------------------------------
+# trial history and plots
+
+def write_history(out: str, history: list) -> None:
+    """``history.json`` (list of records) and ``history.csv`` (one row per trial, config as JSON)."""
+    with open(os.path.join(out, "history.json"), "w") as fh:
+        json.dump(history, fh, indent=1)
+    cols = ["index", "phase", "status", "cost", "score", "shaped", "true_score", "band_p20", "band_p80",
+            "seconds", "config", "message"]
+    with open(os.path.join(out, "history.csv"), "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for r in history:
+            band = r.get("band") or [None, None]
+            w.writerow([r["index"], r["phase"], r["status"], r["cost"], r["score"], r["shaped"], r["true_score"],
+                        band[0], band[1], r["seconds"], json.dumps(r["config"], sort_keys=True), r["message"]])
+
+
+def plot_trajectory(out: str, plant, task) -> str | None:
+    """``trajectory.png``: the saved controller's closed loop from the task's first initial state,
+    on the true plant when known, else on surrogate member 0."""
+    from jmpc.plots import plot_rollout
+    from jmpc.sim import closed_loop
+    from jmpc.tune._pipeline import build_model
+
+    ctrl = load_controller(out)
+    if plant is not None:
+        dyn, pp, where = plant.step, plant.params, "true plant"
+    else:
+        meta = json.load(open(os.path.join(out, "controller", "controller.json")))
+        if not meta.get("surrogate"):
+            return None
+        dyn, where = build_model(*meta["surrogate"], task.system), "surrogate"
+        pp = jax.tree_util.tree_map(lambda a: jnp.asarray(a[0]), load_pytree(os.path.join(out, "surrogate.npz")))
+    f = jax.jit(lambda x0: closed_loop(dyn, pp, ctrl.controller, ctrl.params, x0, task.steps, jax.random.key(0)))
+    ro = f(jnp.asarray(task.init_states[0]))
+    J = float(task.score(ro.xs, ro.us))
+    return plot_rollout(ro.xs, ro.us, task.system, f"incumbent closed loop on the {where}: J = {J:g}",
+                        os.path.join(out, "trajectory.png"))

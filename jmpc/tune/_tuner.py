@@ -21,15 +21,15 @@ import numpy as np
 
 from jmpc.data import Dataset
 from jmpc.errors import JmpcError
-from jmpc.tune import _results
 from jmpc.tune._backends import Execution, check_execution
 from jmpc.io import load_pytree, save_pytree
+from jmpc.plots import plot_tuning_curve
 from jmpc.tasks import check_aggregate, integer_valued, task_to_dict
 from jmpc.tune._evaluate import ProblemSpec, fit_surrogates, new_token
 from jmpc.tune._loop import HISTORY, Phase, PhaseResult, read_history, run_phase
 from jmpc.tune._pipeline import KeySchedule, build_model, key_schedule
-from jmpc.tune._space import CLASS_KEYS, config_space, split_config
-from jmpc.tune._store import save_controller
+from jmpc.tune._space import CLASS_KEYS, config_space, plain, split_config
+from jmpc.tune._store import plot_trajectory, save_controller, write_history
 from jmpc.types import Plant, System, Task
 
 MODES = ("end-to-end", "sysid", "decoupled")
@@ -179,8 +179,7 @@ class AutoMPC:
 
         name, cfg = self.scoring.surrogate, self.scoring.surrogate_config
         if cfg is None:
-            cfg = {k: (v.item() if hasattr(v, "item") else v)
-                   for k, v in dict(_catalog.get("model", name).space(self.system).get_default_configuration()).items()}
+            cfg = plain(_catalog.get("model", name).space(self.system).get_default_configuration())
         path = os.path.join(self.out, "surrogate.npz") if self.out else None
         if path and os.path.exists(path):
             return (name, dict(cfg)), load_pytree(path)
@@ -261,23 +260,23 @@ class AutoMPC:
         return out
 
     def _save(self, res: TuneResult, d_i: Dataset):
-        _results.write_history(self.out, res.history)
+        write_history(self.out, res.history)
         with open(os.path.join(self.out, "incumbent.json"), "w") as fh:
             json.dump({"best_config": res.best_config, "surrogate_score": res.surrogate_score,
                        "true_score": res.true_score, "iterations": res.iterations, "mode": self.mode}, fh, indent=1)
         if not res.best_config:
             return
         if self.mode == "sysid":
-            _results.plot_curve(self.out, res.history, "validation RMSE")
+            plot_tuning_curve(res.history, "validation RMSE", os.path.join(self.out, "tuning_curve.png"))
             return
         sc = self.scoring
         d = save_controller(self.out, res.best_config, self.system, [task_to_dict(t) for t in self.tasks],
                             res.model_params, self.seed, self.execution.imports,
                             {"surrogate": [sc.surrogate, dict(sc.surrogate_config or {})], "mode": self.mode})
         save_pytree(os.path.join(d, "stats.npz"), list(d_i.statistics()))
-        _results.plot_curve(self.out, res.history, "surrogate score")
+        plot_tuning_curve(res.history, "surrogate score", os.path.join(self.out, "tuning_curve.png"))
         try:
-            _results.plot_trajectory(self.out, self.plant, self.tasks[0])
+            plot_trajectory(self.out, self.plant, self.tasks[0])
         except Exception as e:  # noqa: BLE001 - a plot must not lose the tuning run
             logging.getLogger("jmpc.tune").warning("trajectory plot failed: %s", e)
 
@@ -306,8 +305,7 @@ def tune_model(name: str, dataset: Dataset, system: System, iters: int, seed: in
         res = tuner.tune(int(iters))
     else:   # nothing to tune: the default configuration
         res = TuneResult({}, None, None, 0, 0.0, [], None)
-    cfg = res.best_config or {k: (v.item() if hasattr(v, "item") else v)
-                              for k, v in dict(tuner.space(("model",)).get_default_configuration()).items()}
+    cfg = res.best_config or plain(tuner.space(("model",)).get_default_configuration())
     model = build_model(*split_config(cfg)["model"], system)
     full = Dataset(np.concatenate([train.x, val.x]), np.concatenate([train.u, val.u]),
                    np.concatenate([train.lengths, val.lengths]))
