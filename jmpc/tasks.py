@@ -297,25 +297,46 @@ def integer_valued(spec: dict) -> bool:
     return spec.get("kind") in ("threshold", "goal_region")
 
 
+AGGREGATES = "mean, median, worst, pXX (percentile) or cvarXX (mean of the worst XX %), 0 < XX <= 100"
+
+
+def _level(how: str, prefix: str) -> float | None:
+    try:
+        q = float(how[len(prefix):])
+    except ValueError:
+        return None
+    return q if (0 <= q <= 100 if prefix == "p" else 0 < q <= 100) else None
+
+
 def check_aggregate(how: str) -> str:
-    """``how`` if it names an aggregate (mean, median, worst, pXX with 0 <= XX <= 100), else a JmpcError."""
+    """``how`` if it names an aggregate (:data:`AGGREGATES`), else a one-line JmpcError."""
     if how in ("mean", "median", "worst"):
         return how
-    if how.startswith("p"):
-        try:
-            q = float(how[1:])
-        except ValueError:
-            q = -1
-        if 0 <= q <= 100:
+    for prefix in ("cvar", "p"):
+        if how.startswith(prefix) and _level(how, prefix) is not None:
             return how
-    raise JmpcError(f"unknown aggregate {how!r}; use mean, median, worst or pXX with 0 <= XX <= 100")
+    raise JmpcError(f"unknown aggregate {how!r}; use {AGGREGATES}")
+
+
+def cvar(values: np.ndarray, q: float) -> float:
+    """Conditional value at risk: the mean of the worst ``q`` % of ``values`` (higher is worse).
+
+    The tail holds mass ``q / 100`` exactly: with N samples, the ``floor(qN/100)`` largest count
+    fully and the next one with the remaining fraction (Rockafellar & Uryasev 2002), so it is
+    continuous in ``q``; ``cvar(v, 100)`` is the mean, and a small ``q`` tends to the worst.
+    """
+    v = np.sort(np.asarray(values, dtype=float).reshape(-1))[::-1]
+    mass = q / 100.0 * v.size
+    w = np.clip(mass - np.arange(v.size), 0.0, 1.0)
+    return float(np.dot(w, v) / mass)
 
 
 def aggregate(values: np.ndarray, how: str) -> float:
     """Aggregate scores over surrogate members x tasks x initial states (thesis 6.1-6.2).
 
-    ``how``: ``mean``, ``median``, ``worst`` (max) or ``pXX`` (the XX-th percentile, nearest
-    rank, so integer-valued metrics stay on their lattice).
+    ``how``: ``mean``, ``median``, ``worst`` (max), ``pXX`` (the XX-th percentile, nearest rank,
+    so integer-valued metrics stay on their lattice) or ``cvarXX`` (:func:`cvar`: the mean of the
+    worst XX %, a risk-aware score between the mean and the worst).
     """
     v = np.asarray(values, dtype=float).reshape(-1)
     how = check_aggregate(how)
@@ -325,4 +346,6 @@ def aggregate(values: np.ndarray, how: str) -> float:
         return float(np.median(v))
     if how == "worst":
         return float(v.max())
+    if how.startswith("cvar"):
+        return cvar(v, _level(how, "cvar"))
     return float(np.percentile(v, float(how[1:]), method="nearest"))

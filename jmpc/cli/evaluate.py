@@ -9,7 +9,7 @@ def add_parser(sub):
     p = sub.add_parser("evaluate", help="score a saved controller on a benchmark's true dynamics")
     p.add_argument("dir", help="tuning output directory (or its controller/)")
     p.add_argument("--benchmark", required=True)
-    p.add_argument("--aggregate", default=None, help="median | mean | worst | pXX (default: the run's)")
+    p.add_argument("--aggregate", default=None, help="median | mean | worst | pXX | cvarXX (default: the run's)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
 

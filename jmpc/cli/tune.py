@@ -20,7 +20,7 @@ def add_parser(sub):
     p.add_argument("--mode", default="end-to-end", choices=["end-to-end", "sysid", "decoupled"])
     p.add_argument("--iters", type=int, required=False, help="total number of trials")
     p.add_argument("--ensemble", type=int, default=1, help="surrogate ensemble size M (bootstrap)")
-    p.add_argument("--aggregate", default="median", help="median | mean | worst | pXX")
+    p.add_argument("--aggregate", default="median", help="median | mean | worst | pXX | cvarXX (mean of the worst XX %%)")
     p.add_argument("--holdout", type=float, default=0.5, help="fraction of trajectories for the surrogate")
     p.add_argument("--batch", type=int, default=1, help="configurations per SMAC round")
     p.add_argument("--workers", type=int, default=None, help="local worker processes")
@@ -139,13 +139,21 @@ def run(args):
                           imports=tuple(args.imports), progress=not args.json)
     tuner = AutoMPC(system, tasks, data, mode=args.mode, space=space, scoring=scoring, execution=execution,
                     plant=plant, seed=args.seed, out=args.out)
+    from jmpc.tune._loop import HISTORY, read_history
+
+    before = len(read_history(os.path.join(args.out, HISTORY))) if args.resume else 0
     res = tuner.tune(args.iters, resume=args.resume)
+    new = max(0, res.iterations - before)
+    # programs_compiled: XLA programs compiled over the whole run, all workers (each trial record
+    # counts those its evaluation compiled); trials_per_second: trials evaluated by this call / its wall time
     out = {"best_config": res.best_config, "surrogate_score": res.surrogate_score, "true_score": res.true_score,
-           "iterations": res.iterations, "seconds": round(res.seconds, 3)}
+           "iterations": res.iterations, "seconds": round(res.seconds, 3),
+           "programs_compiled": int(sum(r.get("compiles", 0) for r in res.history)),
+           "trials_per_second": round(new / res.seconds, 4) if res.seconds > 0 else None}
     if args.json:
         print(json.dumps(out))
     else:
         print(f"best surrogate score {res.surrogate_score}  true score {res.true_score}  "
-              f"({res.iterations} trials, {res.seconds:.1f} s)")
+              f"({res.iterations} trials, {res.seconds:.1f} s, {out['programs_compiled']} programs compiled)")
         print(f"saved in {args.out}: history.csv, incumbent.json, controller/, tuning_curve.png, trajectory.png")
     return 0

@@ -57,6 +57,32 @@ def rollout_cost(fp: FlatProblem, z0, U, unroll=1):
     return jnp.concatenate([z0[None], Z]), jnp.sum(c) + fp.terminal(zH)
 
 
+def mask_horizon(fp: FlatProblem, h, H: int) -> FlatProblem:
+    """``fp`` over a padded horizon: the first ``h`` (traced) of ``H`` (static) steps are the problem.
+
+    Stage t < h is the original stage cost; the terminal cost moves to step h (it is the cost of
+    z_h); steps after it cost nothing, so their controls leave the cost of the first h steps
+    untouched and a solver's plan for those steps equals the unpadded one (``h == H``: ``fp``
+    itself, up to the order of a sum). One compiled program then serves every horizon up to H.
+    """
+    h = jnp.asarray(h)
+
+    def stage(z, u, t):
+        return jnp.where(t < h, fp.stage(z, u, t), jnp.where(t == h, fp.terminal(z), 0.0))
+
+    def terminal(z):
+        return jnp.where(h >= H, fp.terminal(z), 0.0)
+
+    return FlatProblem(fp.f, stage, terminal, fp.unravel)
+
+
+def hold_after(U, h):
+    """U (H, m) with the rows from ``h`` on replaced by row h - 1: what a plan of horizon h
+    shifted by :func:`jmpc.optim.base.shift_plan` would repeat."""
+    t = jnp.arange(U.shape[0])[:, None]
+    return jnp.where(t < h, U, U[jnp.clip(h - 1, 0, U.shape[0] - 1)])
+
+
 def finite_or_inf(J):
     """J where finite, +inf elsewhere (NaN costs lose every comparison)."""
     return jnp.where(jnp.isfinite(J), J, jnp.inf)

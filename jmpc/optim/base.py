@@ -9,7 +9,9 @@ A horizon problem couples a model and a cost (static structure) with traced para
 A solver is a :class:`Solver` NamedTuple made by a factory (``ilqr(horizon=20, maxiter=3)``):
 
 - ``init(problem, params, z0, key) -> state``: a ``...State`` NamedTuple with at least the
-  fields ``U`` (H, m) (the warm-start plan) and ``key``.
+  fields ``U`` (H, m) (the warm-start plan) and ``key``. It may also hold what depends on
+  ``params`` alone (LQR: its gains, computed once per closed loop instead of once per step), so
+  ``solve`` is called with the ``params`` that ``init`` was given (as the controller does).
 - ``solve(problem, params, state, z0) -> (U (H, m), state, info)``: bounded iterations
   (fixed or masked budget, so vmapped lanes never wait for the slowest), warm-started from
   ``state.U``; ``info`` holds at least ``cost`` (), ``converged`` (bool), ``iterations`` (int),

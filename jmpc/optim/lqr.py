@@ -11,6 +11,10 @@ expanded to second order there (exact for quadratic costs): l = l0 + q^T dz + r^
   the steady target (z_s, u_s) minimises l subject to z_s = A z_s + B u_s + c (one KKT solve),
   and u = u_s + K (dz - dz_s).
 
+Nothing of this depends on the state: ``init`` computes the expansion and the gains once (a
+closed loop solves the DARE once, not at every MPC step, which on a GPU cost 1.35 s per 200-step
+closed loop in launches alone) and ``solve`` only rolls the gains forward from z0.
+
 The plan is clipped to the control bounds (LQR does not handle constraints). Differentiable by
 unrolling (the doubling iterations included). Linear solves are plain JAX (:mod:`jmpc._linalg`:
 Cholesky for the SPD control Hessians, pivoted Gaussian elimination for the doubling step and the
@@ -36,9 +40,22 @@ from jmpc.types import Array, Component, PRNGKey
 REQUIREMENTS = Requirements(differentiable_model=True, quadratic_cost=True)
 
 
+class LQRGains(NamedTuple):
+    """The linear-quadratic expansion about (z_g, u_g) and the affine feedback du = k_t + K_t dz."""
+
+    zg: Array     # (nz,)
+    ug: Array     # (m,)
+    A: Array      # (nz, nz)
+    B: Array      # (nz, m)
+    c: Array      # (nz,)
+    k: Array      # (H, m)
+    K: Array      # (H, m, nz)
+
+
 class LQRState(NamedTuple):
     U: Array      # (H, m) last plan (LQR recomputes it; kept for the common interface)
     key: PRNGKey  # carried, unused
+    gains: LQRGains = None   # of the params ``init`` was given
 
 
 def dare(A, B, Q, R, N=None, iterations: int = 40):
@@ -125,15 +142,10 @@ def lqr(horizon: int = 20, ishorizonfinite: bool = True, dare_iterations: int = 
     if H < 1:
         raise ValueError("lqr needs horizon >= 1")
 
-    def init(problem: Problem, params: ProblemParams, z0, key) -> LQRState:
-        zf = jax.flatten_util.ravel_pytree(z0)[0]
-        return LQRState(clip_u(jnp.zeros((H,) + params.u_min.shape, zf.dtype), params), key)
-
-    def solve(problem: Problem, params: ProblemParams, state: LQRState, z0):
+    def gains(problem: Problem, params: ProblemParams, z0) -> LQRGains:
         z0f, zg, ug, A, B, c, q, r, Qm, N, Rm, qT, QT = _expand(problem, params, z0)
         if ishorizonfinite:
             k, K = lq_backward(A, B, c, q, r, Qm, N, Rm, qT, QT, H)
-            dz0, dus_off = z0f - zg, None
         else:
             P = dare(A, B, Qm, Rm, N, dare_iterations)
             S = Rm + B.T @ P @ B
@@ -148,7 +160,17 @@ def lqr(horizon: int = 20, ishorizonfinite: bool = True, dare_iterations: int = 
             dzs, dus = w[:nz], w[nz:nz + m]
             K = jnp.broadcast_to(Kinf, (H,) + Kinf.shape)
             k = jnp.broadcast_to(dus - Kinf @ dzs, (H, m))
-            dz0 = z0f - zg
+        return LQRGains(zg, ug, A, B, c, k, K)
+
+    def init(problem: Problem, params: ProblemParams, z0, key) -> LQRState:
+        zf = jax.flatten_util.ravel_pytree(z0)[0]
+        return LQRState(clip_u(jnp.zeros((H,) + params.u_min.shape, zf.dtype), params), key,
+                        gains(problem, params, z0))
+
+    def solve(problem: Problem, params: ProblemParams, state: LQRState, z0):
+        g = state.gains if state.gains is not None else gains(problem, params, z0)
+        zg, ug, A, B, c, k, K = g
+        dz0 = jax.flatten_util.ravel_pytree(z0)[0].astype(zg.dtype) - zg
 
         def fwd(dz, kK):
             k, K = kK
@@ -160,7 +182,7 @@ def lqr(horizon: int = 20, ishorizonfinite: bool = True, dare_iterations: int = 
         finite = jnp.all(jnp.isfinite(U))
         info = {"cost": jnp.zeros((), U.dtype), "converged": finite, "iterations": jnp.ones((), jnp.int32),
                 "result": jnp.where(finite, RESULT.SUCCESS, RESULT.NONFINITE).astype(jnp.int32)}
-        return U, LQRState(U, state.key), info
+        return U, LQRState(U, state.key, g), info
 
     return Solver("lqr", init, solve, REQUIREMENTS)
 

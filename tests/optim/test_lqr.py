@@ -93,3 +93,42 @@ def test_lqr_from_upright_holds_the_pole(name, x0, weights, finite):
         params, jnp.asarray(x0))
     assert bm.task.score(ro.xs, ro.us) <= 10.0   # a transient kick at most; never falls
     assert np.max(np.abs(ro.xs[-1][:2])) < 1e-2
+
+
+def _scan_lengths(jaxpr):
+    """Lengths of every lax.scan in a jaxpr, nested ones included."""
+    out = []
+    for e in jaxpr.eqns:
+        if e.primitive.name == "scan":
+            out.append(int(e.params["length"]))
+        for v in e.params.values():
+            sub = getattr(v, "jaxpr", None)
+            if sub is not None:
+                out += _scan_lengths(sub if hasattr(sub, "eqns") else sub.jaxpr)
+    return out
+
+
+@pytest.mark.parametrize("finite", [True, False])
+def test_gains_are_computed_once_per_closed_loop(finite):
+    """The expansion, Riccati recursion / DARE and gains depend on the parameters only: ``init``
+    computes them and an MPC step only rolls them out (its program holds the H-step forward scan
+    and nothing else), with the same closed loop as recomputing them at every step."""
+    bm = benchmarks.get("cartpole")
+    tt = quad_transformer([100, 1, 1, 0.01], [100, 10, 0.1, 0.01], [0.001])
+    solver = lqr(horizon=17, ishorizonfinite=finite, dare_iterations=37)
+    model = known(bm.plant.step, bm.plant.params)
+    params = mpc_params(bm.plant.params, tt.params(bm.task), bm.task)
+    x0 = jnp.asarray([0.15, -0.1, 0.3, 0.0])
+    ctrl = mpc(model, tt.cost, solver)
+    state = ctrl.init(x0, params, jax.random.key(0))
+    assert _scan_lengths(jax.make_jaxpr(ctrl.step)(state, x0, params).jaxpr) == [17]
+    assert (37 if not finite else 17) in _scan_lengths(jax.make_jaxpr(ctrl.init)(x0, params, jax.random.key(0)).jaxpr)
+
+    def recompute(problem, p, st, z0):   # the gains dropped after every step: solved again each time
+        U, st, info = solver.solve(problem, p, st._replace(gains=None), z0)
+        return U, st._replace(gains=None), info
+
+    per_step = mpc(model, tt.cost, solver._replace(init=lambda *a: solver.init(*a)._replace(gains=None), solve=recompute))
+    run = lambda c: jax.jit(lambda p: closed_loop(bm.plant.step, bm.plant.params, c, p, x0, 60, jax.random.key(0)))(params)
+    a, b = run(ctrl), run(per_step)
+    np.testing.assert_allclose(a.us, b.us, rtol=1e-10, atol=1e-10)

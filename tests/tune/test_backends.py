@@ -117,8 +117,10 @@ def test_external_scheduler_is_joined_from_the_cli(external_cluster, tmp_path):
                         "toylin", "--trajectories", "20", "--length", "30", "--scheduler", external_cluster,
                         "--iters", "3", "--out", out, "--json"], env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert json.loads(r.stdout.strip().splitlines()[-1])["iterations"] == 3
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["iterations"] == 3 and 0 < summary["trials_per_second"] <= 3 / 0.1
     hist = [json.loads(l) for l in open(os.path.join(out, "history.jsonl"))]
     assert [h["status"] for h in hist] == ["success"] * 3
     # one worker: one compile per structure (the grid size is the toy optimizer's static hyperparameter)
-    assert sum(h["compiles"] for h in hist) == len({h["config"]["toygreedy:candidates"] for h in hist})
+    structures = len({h["config"]["toygreedy:candidates"] for h in hist})
+    assert sum(h["compiles"] for h in hist) == structures == summary["programs_compiled"]

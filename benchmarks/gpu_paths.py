@@ -1,0 +1,113 @@
+"""Closed loops that were slow on a GPU for structural reasons, timed beside their old form.
+
+- LQR, infinite horizon: ``jmpc.optim.lqr`` now linearises, solves the DARE and forms the gains
+  once, in ``init`` (they depend on the model and cost parameters only); the peer row is the same
+  solver with the gains dropped from its state after every step, so each MPC step solves the
+  DARE again (what the solver did before).
+- iLQR: a 200-step closed loop (H = 20, 3 iterations) and, to show where its time goes, one MPC
+  step, one backward (Riccati) pass and one forward (line-search rollout) pass timed alone.
+
+Protocol: cart-pole, true model as the controller's model, float32, jit, one warm-up call,
+``block_until_ready``, median of ``--repeats``; compile time apart.
+
+Usage::
+
+    python benchmarks/gpu_paths.py [--repeats 7] [--json out.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from optim_speed import F, H, Q, R, STEPS  # noqa: E402
+
+from jmpc import benchmarks  # noqa: E402
+from jmpc.control import mpc, mpc_params  # noqa: E402
+from jmpc.costs import quad_transformer  # noqa: E402
+from jmpc.optim import ilqr, lqr  # noqa: E402
+from jmpc.optim.base import Solver  # noqa: E402
+from jmpc.sim import closed_loop  # noqa: E402
+from jmpc.sysid.base import known  # noqa: E402
+
+
+def timed(f, *args, repeats):
+    t0 = time.perf_counter()
+    compiled = jax.jit(f).lower(*args).compile()
+    comp = time.perf_counter() - t0
+    out = jax.block_until_ready(compiled(*args))
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        ts.append(time.perf_counter() - t0)
+    return comp, statistics.median(ts), out
+
+
+def per_step(solver: Solver) -> Solver:
+    """The same LQR with its gains recomputed at every step (the state never keeps them)."""
+    def init(problem, params, z0, key):
+        return solver.init(problem, params, z0, key)._replace(gains=None)
+
+    def solve(problem, params, state, z0):
+        U, st, info = solver.solve(problem, params, state, z0)
+        return U, st._replace(gains=None), info
+
+    return Solver(solver.name + "-per-step", init, solve, solver.requirements)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    bm = benchmarks.get("cartpole")
+    task, plant = bm.task, bm.plant
+    tt = quad_transformer(Q, F, R)
+    model = known(plant.step, plant.params)
+    x0 = jnp.asarray(task.init_states[0], jnp.float32)
+    key = jax.random.key(0)
+    p = mpc_params(plant.params, tt.params(task), task)
+    rows = {"device": str(jax.devices()[0].device_kind), "backend": jax.default_backend()}
+
+    def loop_of(solver):
+        ctrl = mpc(model, tt.cost, solver)
+
+        def loop(pp, p, x0, k):
+            ro = closed_loop(plant.step, pp, ctrl, p, x0, STEPS, k)
+            return task.score(ro.xs, ro.us), ro.us
+        return loop
+
+    new = lqr(horizon=H, ishorizonfinite=False)
+    for name, solver in (("lqr_inf_gains_once", new), ("lqr_inf_gains_per_step", per_step(new))):
+        c, r, (J, us) = timed(loop_of(solver), plant.params, p, x0, key, repeats=args.repeats)
+        rows[name] = {"compile_s": round(c, 3), "run_s": r, "J": float(J)}
+        rows.setdefault("_us", []).append(us)
+        print(name, rows[name], flush=True)
+    rows["lqr_same_controls"] = bool(jnp.allclose(rows["_us"][0], rows["_us"][1], atol=1e-5))
+    rows["lqr_speedup"] = rows["lqr_inf_gains_per_step"]["run_s"] / rows["lqr_inf_gains_once"]["run_s"]
+    del rows["_us"]
+
+    solver = ilqr(horizon=H, maxiter=3)
+    c, r, (J, _) = timed(loop_of(solver), plant.params, p, x0, key, repeats=args.repeats)
+    rows["ilqr_closed_loop"] = {"compile_s": round(c, 3), "run_s": r, "J": float(J), "per_step_ms": 1e3 * r / STEPS}
+    ctrl = mpc(model, tt.cost, solver)
+    s0 = ctrl.init(x0, p, key)
+    one = lambda s, x, p: ctrl.step(s, x, p)[0]
+    c, r, _ = timed(one, s0, x0, p, repeats=max(args.repeats, 21))
+    rows["ilqr_one_step_ms"] = 1e3 * r
+    print(json.dumps(rows), flush=True)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
