@@ -17,13 +17,18 @@ def restrict(space: ConfigurationSpace, prefix: str, fixed: Mapping, bounds: Map
     """A copy of one component's ``space`` with hyperparameters fixed or re-bounded.
 
     ``fixed``/``bounds`` are keyed by the full name ``prefix:hp``. A fixed hyperparameter that
-    parents a condition is resolved statically (its children become unconditional or vanish).
+    parents a condition is resolved statically (its children become unconditional or vanish). A
+    Constant may be fixed to another value (it is a declared setting), and fixing ``hp`` also
+    fixes a Constant ``hp_max`` (a padded maximum) to the same value.
     """
     fix = {k.split(delim, 1)[1]: v for k, v in fixed.items() if k.startswith(prefix + delim)}
     bnd = {k.split(delim, 1)[1]: v for k, v in bounds.items() if k.startswith(prefix + delim)}
     for k in list(fix) + list(bnd):
         if k not in space:
             raise JmpcError(f"unknown hyperparameter {prefix}{delim}{k}; {prefix} has {', '.join(space.keys())}")
+    for k in list(fix):   # fixing a padded size fixes its declared maximum too: nothing to pad
+        if isinstance(space.get(k + "_max"), Constant) and k + "_max" not in fix:
+            fix[k + "_max"] = fix[k]
     if not fix and not bnd:
         return space
     removed, unconditional = set(), set()
@@ -45,8 +50,8 @@ def restrict(space: ConfigurationSpace, prefix: str, fixed: Mapping, bounds: Map
             continue
         if name in fix:
             v = fix[name]
-            try:
-                hp_legal = hp.legal_value(v)
+            try:   # a Constant is a declared setting (e.g. a padded maximum): fixing overrides it
+                hp_legal = isinstance(hp, Constant) or hp.legal_value(v)
             except Exception:
                 hp_legal = False
             if not hp_legal:

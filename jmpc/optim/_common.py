@@ -76,6 +76,15 @@ def mask_horizon(fp: FlatProblem, h, H: int) -> FlatProblem:
     return FlatProblem(fp.f, stage, terminal, fp.unravel)
 
 
+def traced_horizon(params: ProblemParams, H: int):
+    """The traced horizon ``params.solver["horizon"]`` clipped to [1, H], or None when not given
+    (the solver then plans over its static H with no masking)."""
+    s = params.solver
+    if isinstance(s, dict) and "horizon" in s:
+        return jnp.clip(jnp.asarray(s["horizon"], jnp.int32), 1, H)
+    return None
+
+
 def hold_after(U, h):
     """U (H, m) with the rows from ``h`` on replaced by row h - 1: what a plan of horizon h
     shifted by :func:`jmpc.optim.base.shift_plan` would repeat."""
@@ -88,10 +97,33 @@ def finite_or_inf(J):
     return jnp.where(jnp.isfinite(J), J, jnp.inf)
 
 
-def horizon_space(low: int, high: int, default: int):
-    """A ConfigSpace with the one Table 4.1 hyperparameter ``horizon`` (iLQR, DT, QP)."""
+def horizon_space(low: int, high: int, default: int, padded: bool = False):
+    """A ConfigSpace with the one Table 4.1 hyperparameter ``horizon`` (iLQR, DT, QP).
+
+    ``padded``: the solver plans over a static ``horizon_max`` (a Constant, ``high`` unless fixed
+    otherwise) with ``horizon`` as traced data (:func:`mask_horizon`), so every horizon shares one
+    compiled program; ``horizon > horizon_max`` is forbidden.
+    """
     import ConfigSpace as CS
 
     cs = CS.ConfigurationSpace()
-    cs.add([CS.Integer("horizon", (low, high), default=default)])
+    hor = CS.Integer("horizon", (low, high), default=default)
+    cs.add([hor])
+    if padded:
+        top = CS.Constant("horizon_max", high)
+        cs.add([top, CS.ForbiddenGreaterThanRelation(hor, top)])
     return cs
+
+
+def padded_horizon(config) -> tuple[int, dict]:
+    """(static planning length, traced solver params) of a solver configuration: ``horizon_max``
+    and ``{"horizon": h}`` when the configuration is padded, else ``horizon`` and ``{}``."""
+    import numpy as np
+
+    h = int(config["horizon"])
+    if config.get("horizon_max") is None:
+        return h, {}
+    top = int(config["horizon_max"])
+    if h > top:
+        raise ValueError(f"horizon {h} exceeds horizon_max {top}")
+    return top, {"horizon": np.asarray(h, np.int32)}

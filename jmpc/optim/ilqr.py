@@ -13,6 +13,11 @@ Each iteration (fixed budget ``maxiter``, no while loop, so vmapped lanes never 
 3. Forward pass for all step sizes alpha in {1, 1/2, ..., 2^-(L-1)} at once (``vmap``); the
    cheapest finite rollout is taken if it lowers the cost, else the plan is kept.
 
+Padded horizon: with ``params.solver["horizon"] = h`` (traced, h <= H) the solver plans over the
+first h of its H steps (:func:`jmpc.optim._common.mask_horizon`): one compiled program serves every
+horizon up to H, and the plan's first h controls are those of ``ilqr(horizon=h)``; the steps after
+h hold control h - 1, so the controller's shifted warm start is the unpadded one too.
+
 Gradients: ``solve`` is differentiable by unrolling these fixed iterations (through the Riccati
 recursion, the clamps and the selected line-search lane); no implicit differentiation.
 
@@ -27,7 +32,7 @@ import jax
 import jax.numpy as jnp
 
 from jmpc import _linalg as _la
-from jmpc.optim._common import clip_u, finite_or_inf, flatten, rollout_cost
+from jmpc.optim._common import clip_u, finite_or_inf, flatten, hold_after, mask_horizon, rollout_cost, traced_horizon
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
 from jmpc.types import Array, Component, PRNGKey
 
@@ -112,6 +117,9 @@ def ilqr(horizon: int = 20, maxiter: int = 3, linesearch: int = 4, tol: float = 
 
     def solve(problem: Problem, params: ProblemParams, state: ILQRState, z0):
         z0f, fp = flatten(problem, params, z0)
+        h = traced_horizon(params, H)
+        if h is not None:
+            fp = mask_horizon(fp, h, H)
         dt = z0f.dtype
         lo, hi = params.u_min.astype(dt), params.u_max.astype(dt)
         alphas = 0.5 ** jnp.arange(L, dtype=dt)
@@ -184,20 +192,28 @@ def ilqr(horizon: int = 20, maxiter: int = 3, linesearch: int = 4, tol: float = 
         result = jnp.where(~finite, RESULT.NONFINITE, jnp.where(done, RESULT.SUCCESS, RESULT.MAX_ITERATIONS))
         info = {"cost": J, "converged": done & finite, "iterations": jnp.asarray(maxiter, jnp.int32),
                 "result": result.astype(jnp.int32), "mu": mu}
+        if h is not None:
+            U = hold_after(U, h)
         return U, ILQRState(U, state.key, mu), info
 
     return Solver("ilqr", init, solve, REQUIREMENTS)
 
 
 def ilqr_space(system):
-    """ConfigSpace of iLQR (Table 4.1): horizon."""
+    """ConfigSpace of iLQR (Table 4.1): horizon, traced under a padded ``horizon_max`` (one compile)."""
     from jmpc.optim._common import horizon_space
 
-    return horizon_space(5, 40, 20)
+    return horizon_space(5, 40, 20, padded=True)
 
 
 def _build(config, system):
-    return ilqr(horizon=int(config["horizon"]), maxiter=int(config.get("maxiter", 3))), {}
+    from jmpc.optim._common import padded_horizon
+
+    H, sp = padded_horizon(config)
+    return ilqr(horizon=H, maxiter=int(config.get("maxiter", 3))), sp
 
 
-COMPONENT = Component("optimizer", "ilqr", ilqr_space, _build, REQUIREMENTS, static=("horizon",))
+# horizon_max is static (the program's length); horizon is traced. A configuration without
+# horizon_max (saved before padding) plans over its horizon, which the declared statics then miss:
+# it is still built correctly, only not grouped with others.
+COMPONENT = Component("optimizer", "ilqr", ilqr_space, _build, REQUIREMENTS, static=("horizon_max",))

@@ -8,7 +8,10 @@ from jmpc.tune import get, names
 from jmpc.tune._pipeline import build_pipeline
 
 SYSTEM = benchmarks.get("cartpole").system
-ALL = [(kind, name) for kind in ("model", "objective", "optimizer") for name in names(kind)]
+# the built-in components (test modules that register toys, some of which crash on purpose, may
+# have been imported into the same process first)
+ALL = [(kind, name) for kind in ("model", "objective", "optimizer") for name in names(kind)
+       if get(kind, name).build.__module__.startswith("jmpc.")]
 
 
 def _static_part(kind, built):
