@@ -11,7 +11,12 @@ the chatter of white-noise MPPI near an unstable equilibrium: on the pendulum sw
 model, H = 20, 400 samples) white noise with one iteration scores J = 37-50 over three keys, AR(1)
 0.9 noise annealed by 0.3 over 3 iterations J = 27-28. ``noisemagn``, ``costscale``,
 ``noisecorr``, ``noisedecay`` are traced (``params.solver``); ``numtrajs``, ``horizon`` and
-``maxiter`` static. Differentiable by unrolling (the noise
+``maxiter`` static. Padded sizes: ``params.solver["horizon"]`` (<= H) and
+``params.solver["numtrajs"]`` (<= numtrajs) given as traced data plan exactly like the solver
+built with those sizes (:func:`jmpc.optim._common.mask_horizon`; samples past the count get
+weight 0), because every noise row is drawn from its own key (``fold_in`` of the step and the
+sample index), so the first h steps of the first n samples do not depend on the padding.
+Differentiable by unrolling (the noise
 is reparameterised, so gradients flow through the weights and the rollouts).
 Reference: thesis Sec. 4.2.3; Williams et al. (2017) "Information theoretic MPC".
 """
@@ -23,7 +28,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jmpc.optim._common import clip_u, finite_or_inf, flatten, rollout_cost
+from jmpc.optim._common import clip_u, finite_or_inf, flatten, hold_after, mask_horizon, rollout_cost, traced_horizon
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
 from jmpc.types import Array, Component, PRNGKey
 
@@ -33,6 +38,15 @@ REQUIREMENTS = Requirements()
 class MPPIState(NamedTuple):
     U: Array      # (H, m) warm-start plan (shifted by the controller)
     key: PRNGKey  # sampling key, split every solve
+
+
+def _noise(key, K: int, H: int, m: int, dtype):
+    """Standard normal noise (K, H, m) with row (k, t) drawn from ``fold_in(fold_in(key, t), k)``:
+    a prefix of samples and steps is the same for every padded size."""
+    def row(t, k):
+        return jax.random.normal(jax.random.fold_in(jax.random.fold_in(key, t), k), (m,), dtype)
+
+    return jax.vmap(lambda k: jax.vmap(lambda t: row(t, k))(jnp.arange(H)))(jnp.arange(K))
 
 
 def _ar1(n, rho):
@@ -85,15 +99,21 @@ def mppi(horizon: int = 20, numtrajs: int = 200, maxiter: int = 1, noisemagn: fl
         lam = jnp.asarray(sp.get("costscale", costscale), dt)
         rho = jnp.asarray(sp.get("noisecorr", noisecorr), dt)
         decay = jnp.asarray(sp.get("noisedecay", noisedecay), dt)
+        h = traced_horizon(params, H)
+        if h is not None:
+            fp = mask_horizon(fp, h, H)
+        n = jnp.clip(jnp.asarray(sp["numtrajs"], jnp.int32), 2, K) if "numtrajs" in sp else None
         key, sub = jax.random.split(state.key)
         cost_of = jax.vmap(lambda U: rollout_cost(fp, z0f, U)[1])
 
         def iteration(U, ik):
             i, k = ik
-            eps = _ar1(jax.random.normal(k, (K,) + U.shape, dt), rho) * (sigma * decay ** i)
+            eps = _ar1(_noise(k, K, H, U.shape[-1], dt), rho) * (sigma * decay ** i)
             eps = eps.at[0].set(0.0)
             Us = clip_u(U[None] + eps, params)
             J = finite_or_inf(cost_of(Us))
+            if n is not None:
+                J = jnp.where(jnp.arange(K) < n, J, jnp.inf)
             Jmin = jnp.min(J)
             w = jax.nn.softmax(jnp.where(jnp.isfinite(J), -(J - Jmin) / lam, -jnp.inf))
             w = jnp.where(jnp.isfinite(Jmin), w, 0.0)
@@ -106,6 +126,8 @@ def mppi(horizon: int = 20, numtrajs: int = 200, maxiter: int = 1, noisemagn: fl
         info = {"cost": J, "converged": finite, "iterations": jnp.asarray(maxiter, jnp.int32),
                 "result": jnp.where(finite, RESULT.MAX_ITERATIONS, RESULT.NONFINITE).astype(jnp.int32),
                 "best_sample_cost": Jmins[-1]}
+        if h is not None:
+            U = hold_after(U, h)
         return U, MPPIState(U, key), info
 
     return Solver("mppi", init, solve, REQUIREMENTS)
@@ -118,24 +140,39 @@ def mppi_params(noisemagn: float, costscale: float, noisecorr: float = 0.0, nois
 
 
 def mppi_space(system):
-    """ConfigSpace of MPPI (Table 4.1): horizon, numtrajs, noisemagn, costscale."""
+    """ConfigSpace of MPPI (Table 4.1): horizon, numtrajs, maxiter, noisemagn, costscale, noisecorr,
+    noisedecay. Horizon and sample count are traced under the padded maxima ``horizon_max`` and
+    ``numtrajs_max`` (Constants; fixing a size fixes its maximum), so only ``maxiter`` and the
+    maxima change the program."""
     import ConfigSpace as CS
 
     cs = CS.ConfigurationSpace()
-    cs.add([CS.Integer("horizon", (5, 40), default=20), CS.Integer("numtrajs", (50, 1000), default=200, log=True),
-            CS.Integer("maxiter", (1, 5), default=1),
+    hor, num = CS.Integer("horizon", (5, 40), default=20), CS.Integer("numtrajs", (50, 1000), default=200, log=True)
+    hmax, nmax = CS.Constant("horizon_max", 40), CS.Constant("numtrajs_max", 1000)
+    cs.add([hor, num, hmax, nmax, CS.Integer("maxiter", (1, 5), default=1),
             CS.Float("noisemagn", (1e-3, 1.0), default=0.2, log=True),
             CS.Float("costscale", (1e-3, 1e3), default=1.0, log=True),
             CS.Float("noisecorr", (0.0, 0.99), default=0.0),
             CS.Float("noisedecay", (0.05, 1.0), default=1.0, log=True)])
+    cs.add([CS.ForbiddenGreaterThanRelation(hor, hmax), CS.ForbiddenGreaterThanRelation(num, nmax)])
     return cs
 
 
 def _build(config, system):
-    solver = mppi(horizon=int(config["horizon"]), numtrajs=int(config["numtrajs"]),
-                  maxiter=int(config.get("maxiter", 1)))
-    return solver, mppi_params(float(config["noisemagn"]), float(config["costscale"]),
-                               float(config.get("noisecorr", 0.0)), float(config.get("noisedecay", 1.0)))
+    import numpy as np
+
+    from jmpc.optim._common import padded_horizon
+
+    H, sp = padded_horizon(config)
+    K = int(config["numtrajs"])
+    if config.get("numtrajs_max") is not None:
+        K, sp = int(config["numtrajs_max"]), {**sp, "numtrajs": np.asarray(int(config["numtrajs"]), np.int32)}
+        if sp["numtrajs"] > K:
+            raise ValueError(f"numtrajs {int(sp['numtrajs'])} exceeds numtrajs_max {K}")
+    solver = mppi(horizon=H, numtrajs=K, maxiter=int(config.get("maxiter", 1)))
+    return solver, {**mppi_params(float(config["noisemagn"]), float(config["costscale"]),
+                                  float(config.get("noisecorr", 0.0)), float(config.get("noisedecay", 1.0))), **sp}
 
 
-COMPONENT = Component("optimizer", "mppi", mppi_space, _build, REQUIREMENTS, static=("horizon", "numtrajs", "maxiter"))
+COMPONENT = Component("optimizer", "mppi", mppi_space, _build, REQUIREMENTS,
+                      static=("horizon_max", "numtrajs_max", "maxiter"))

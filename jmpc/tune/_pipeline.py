@@ -109,6 +109,10 @@ def structure_key(config: Mapping) -> tuple:
 def default_config(system: System, models: Sequence[str] | None, objectives: Sequence[str],
                    optimizers: Sequence[str], values: Mapping | None = None) -> dict:
     """The joint space's default configuration for the given classes, with ``values`` (flat,
-    prefixed names) applied where they belong to a chosen class (e.g. a benchmark's hand-set weights)."""
+    prefixed names) applied where they belong to a chosen class (e.g. a benchmark's hand-set
+    weights); a value for a padded size (``ilqr:horizon``) also sets its maximum."""
     cs = config_space(system, models, objectives, optimizers, kinds=CLASS_KEYS if models else CLASS_KEYS[1:])
-    return plain({**cs.get_default_configuration(), **{k: v for k, v in (values or {}).items() if k in cs}})
+    values = {k: v for k, v in (values or {}).items() if k in cs}
+    # a value given for a padded size sets its maximum too (as fixing it does): nothing to pad
+    values.update({k + "_max": v for k, v in values.items() if k + "_max" in cs and k + "_max" not in values})
+    return plain({**cs.get_default_configuration(), **values})

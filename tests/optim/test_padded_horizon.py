@@ -10,11 +10,12 @@ import pytest
 from jmpc import benchmarks
 from jmpc.control import mpc, mpc_params
 from jmpc.costs import quad_transformer
-from jmpc.optim import ilqr
+from jmpc.optim import ilqr, mppi, mppi_params
 from jmpc.sim import closed_loop
 from jmpc.sysid.base import known
 
-PADDED = {"ilqr": lambda H: ilqr(horizon=H, maxiter=2)}
+PADDED = {"ilqr": lambda H: ilqr(horizon=H, maxiter=2), "mppi": lambda H: mppi(horizon=H, numtrajs=64, maxiter=2)}
+SOLVER_PARAMS = {"ilqr": {}, "mppi": dict(mppi_params(0.3, 5.0, 0.5, 0.5))}
 
 
 def _setup():
@@ -24,11 +25,11 @@ def _setup():
     return bm, tt, model
 
 
-def _loop(bm, tt, model, solver, h=None, steps=40):
+def _loop(bm, tt, model, solver, h=None, steps=40, base=None, extra=None):
     ctrl = mpc(model, tt.cost, solver)
 
     def run(r):
-        sp = {} if h is None else {"horizon": jnp.asarray(h)}
+        sp = {**(base or {}), **({} if h is None else {"horizon": jnp.asarray(h)}), **(extra or {})}
         cp = tt.params(bm.task)
         cp = {**cp, "quad": {**cp["quad"], "R": cp["quad"]["R"] * r}} if "quad" in cp else cp
         p = mpc_params(bm.plant.params, cp, bm.task, sp)
@@ -44,8 +45,8 @@ def _loop(bm, tt, model, solver, h=None, steps=40):
 def test_padded_horizon_gives_the_unpadded_controls_and_gradients(name, h):
     bm, tt, model = _setup()
     make = PADDED[name]
-    ref = _loop(bm, tt, model, make(h))
-    pad = _loop(bm, tt, model, make(16), h=h)
+    ref = _loop(bm, tt, model, make(h), base=SOLVER_PARAMS[name])
+    pad = _loop(bm, tt, model, make(16), h=h, base=SOLVER_PARAMS[name])
     np.testing.assert_allclose(jax.jit(pad)(1.0), jax.jit(ref)(1.0), rtol=1e-9, atol=1e-9)
     g = lambda f: jax.jit(jax.grad(lambda r: jnp.sum(f(r)[:10] ** 2)))(1.0)
     np.testing.assert_allclose(g(pad), g(ref), rtol=1e-7, atol=1e-9)
@@ -61,7 +62,18 @@ def test_one_program_serves_every_horizon(name):
         p = mpc_params(bm.plant.params, tt.params(bm.task), bm.task, sp)
         return ctrl.step(ctrl.init(x0, p, jax.random.key(0)), x0, p)[2]["cost"]
 
-    padded = jax.jit(lambda h: first_plan(PADDED[name](16), {"horizon": h}))
+    sp = SOLVER_PARAMS[name]
+    padded = jax.jit(lambda h: first_plan(PADDED[name](16), {**sp, "horizon": h}))
     for h in (5, 9, 16):
-        np.testing.assert_allclose(padded(jnp.asarray(h)), first_plan(PADDED[name](h), {}), rtol=1e-9)
+        np.testing.assert_allclose(padded(jnp.asarray(h)), first_plan(PADDED[name](h), sp), rtol=1e-9)
     assert padded._cache_size() == 1
+
+
+def test_mppi_sample_count_as_traced_data():
+    """MPPI built for 64 samples with ``numtrajs = 24`` traced: the plan of mppi(numtrajs=24)."""
+    bm, tt, model = _setup()
+    sp = SOLVER_PARAMS["mppi"]
+    ref = _loop(bm, tt, model, mppi(horizon=12, numtrajs=24, maxiter=2), base=sp)
+    pad = _loop(bm, tt, model, mppi(horizon=16, numtrajs=64, maxiter=2), h=12, base=sp,
+                extra={"numtrajs": jnp.asarray(24)})
+    np.testing.assert_allclose(jax.jit(pad)(1.0), jax.jit(ref)(1.0), rtol=1e-9, atol=1e-9)
