@@ -29,6 +29,16 @@ def restrict(space: ConfigurationSpace, prefix: str, fixed: Mapping, bounds: Map
     for k in list(fix):   # fixing a padded size fixes its declared maximum too: nothing to pad
         if isinstance(space.get(k + "_max"), Constant) and k + "_max" not in fix:
             fix[k + "_max"] = fix[k]
+    for k in list(fix):   # a maximum fixed lower than its size's range bounds that range
+        size = space.get(k[:-4]) if k.endswith("_max") else None
+        if isinstance(size, UniformIntegerHyperparameter) and size.name not in fix and fix[k] < size.upper:
+            lo, hi = bnd.get(size.name, (size.lower, size.upper))
+            hi = min(int(hi), int(fix[k]))
+            if hi <= lo:
+                fix[size.name] = hi
+                bnd.pop(size.name, None)
+            else:
+                bnd[size.name] = (lo, hi)
     if not fix and not bnd:
         return space
     removed, unconditional = set(), set()

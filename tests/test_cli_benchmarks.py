@@ -80,7 +80,9 @@ def kill_and_resume(benchmark, tmp_path, iters=3, extra=(), first_timeout=600):
     return final
 
 
-@pytest.mark.parametrize("benchmark", ["cartpole", pytest.param("pendulum", marks=pytest.mark.slow),
+# all slow (CI runs them: .ci/run); the toy kill/resume of tests/tune/test_tune_resume.py stays in the default run
+@pytest.mark.parametrize("benchmark", [pytest.param("cartpole", marks=pytest.mark.slow),
+                                       pytest.param("pendulum", marks=pytest.mark.slow),
                                        pytest.param("cartpole-multitask", marks=pytest.mark.slow)])
 def test_tune_every_benchmark_killed_and_resumed(benchmark, tmp_path):   # ~1 min each on 2 cores
     kill_and_resume(benchmark, tmp_path, extra=("--trajectories", "16", "--length", "60"))

@@ -63,6 +63,7 @@ print("done")
 """
 
 
+@pytest.mark.slow   # ~40 s; CI runs it (.ci/run)
 def test_sparse_gp_default_fit_finishes_on_two_host_devices():
     """Regression: with LAPACK kernels this fit hung forever (batched triangular solves of the
     ELBO gradient deadlocking jaxlib 0.10's CPU thread pool); now it must finish."""

@@ -47,6 +47,7 @@ def _threshold_J(xs, goal, dims=(0, 1, 2), delta=0.2):
     return (d.max(-1) > delta).sum(-1)
 
 
+@pytest.mark.slow   # ~40 s; CI runs it (.ci/run)
 def test_ensemble_evaluation_notebook(tmp_path, monkeypatch):
     import jmpc.benchmarks
 

@@ -6,7 +6,9 @@ expanded to second order there (exact for quadratic costs): l = l0 + q^T dz + r^
 1/2 dz^T Qm dz + du^T N^T dz + 1/2 du^T Rm du.
 
 - finite horizon (``ishorizonfinite=True``): the exact LQ optimum over H steps of the linearised
-  problem by a backward Riccati recursion with affine terms, then a forward rollout.
+  problem by a backward Riccati recursion with affine terms, then a forward rollout. With
+  ``params.solver["horizon"] = h`` (traced, <= H) it is the optimum over h steps, the same plan as
+  ``lqr(horizon=h)`` from one compiled program.
 - infinite horizon: P solves the DARE (structured doubling, fixed iterations in a ``lax.scan``),
   the steady target (z_s, u_s) minimises l subject to z_s = A z_s + B u_s + c (one KKT solve),
   and u = u_s + K (dz - dz_s).
@@ -31,7 +33,7 @@ import jax.numpy as jnp
 
 from jmpc import _linalg as _la
 from jmpc.errors import JmpcError
-from jmpc.optim._common import clip_u, flatten
+from jmpc.optim._common import clip_u, flatten, hold_after, traced_horizon
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
 from jmpc.types import Array, Component, PRNGKey
 
@@ -108,10 +110,14 @@ def _expand(problem, params, z0):
     return z0f, zg, ug, A, B, c, q, r, Qm, N, Rm, qT, QT
 
 
-def lq_backward(A, B, c, q, r, Qm, N, Rm, qT, QT, H: int):
-    """Finite-horizon LQ gains for time-invariant expansions: (k (H, m), K (H, m, nz))."""
+def lq_backward(A, B, c, q, r, Qm, N, Rm, qT, QT, H: int, h=None):
+    """Finite-horizon LQ gains for time-invariant expansions: (k (H, m), K (H, m, nz)).
 
-    def body(carry, _):
+    ``h`` (traced, <= H): the horizon is the first h steps; steps from h on keep the terminal
+    value function and zero gains, so the first h gains are those of ``H = h``.
+    """
+
+    def body(carry, t):
         P, p = carry
         pc = p + P @ c
         Qz, Qu = q + A.T @ pc, r + B.T @ pc
@@ -120,9 +126,13 @@ def lq_backward(A, B, c, q, r, Qm, N, Rm, qT, QT, H: int):
         k, K = sol[:, 0], sol[:, 1:]
         Pn = Qzz + K.T @ Quu @ K + K.T @ Qux + Qux.T @ K
         pn = Qz + K.T @ Quu @ k + K.T @ Qu + Qux.T @ k
-        return (0.5 * (Pn + Pn.T), pn), (k, K)
+        if h is None:
+            return (0.5 * (Pn + Pn.T), pn), (k, K)
+        on = t < h
+        return ((jnp.where(on, 0.5 * (Pn + Pn.T), P), jnp.where(on, pn, p)),
+                (jnp.where(on, k, 0.0), jnp.where(on, K, 0.0)))
 
-    _, (k, K) = jax.lax.scan(body, (QT, qT), None, length=H, reverse=True)
+    _, (k, K) = jax.lax.scan(body, (QT, qT), jnp.arange(H), reverse=True)
     return k, K
 
 
@@ -145,7 +155,7 @@ def lqr(horizon: int = 20, ishorizonfinite: bool = True, dare_iterations: int = 
     def gains(problem: Problem, params: ProblemParams, z0) -> LQRGains:
         z0f, zg, ug, A, B, c, q, r, Qm, N, Rm, qT, QT = _expand(problem, params, z0)
         if ishorizonfinite:
-            k, K = lq_backward(A, B, c, q, r, Qm, N, Rm, qT, QT, H)
+            k, K = lq_backward(A, B, c, q, r, Qm, N, Rm, qT, QT, H, traced_horizon(params, H))
         else:
             P = dare(A, B, Qm, Rm, N, dare_iterations)
             S = Rm + B.T @ P @ B
@@ -179,6 +189,9 @@ def lqr(horizon: int = 20, ishorizonfinite: bool = True, dare_iterations: int = 
             return A @ dz + B @ (u - ug) + c, u
 
         _, U = jax.lax.scan(fwd, dz0, (k, K))
+        h = traced_horizon(params, H) if ishorizonfinite else None
+        if h is not None:
+            U = hold_after(U, h)
         finite = jnp.all(jnp.isfinite(U))
         info = {"cost": jnp.zeros((), U.dtype), "converged": finite, "iterations": jnp.ones((), jnp.int32),
                 "result": jnp.where(finite, RESULT.SUCCESS, RESULT.NONFINITE).astype(jnp.int32)}
@@ -188,19 +201,26 @@ def lqr(horizon: int = 20, ishorizonfinite: bool = True, dare_iterations: int = 
 
 
 def lqr_space(system):
-    """ConfigSpace of LQR (Table 4.1): ishorizonfinite, horizon (active when finite)."""
+    """ConfigSpace of LQR (Table 4.1): ishorizonfinite, horizon (active when finite; traced under
+    the padded ``horizon_max``, so every finite horizon shares one program)."""
     import ConfigSpace as CS
 
     cs = CS.ConfigurationSpace()
     fin = CS.Categorical("ishorizonfinite", ["true", "false"], default="false")
     hor = CS.Integer("horizon", (5, 100), default=20)
-    cs.add([fin, hor, CS.EqualsCondition(hor, fin, "true")])
+    top = CS.Constant("horizon_max", 100)
+    cs.add([fin, hor, top, CS.EqualsCondition(hor, fin, "true"), CS.ForbiddenGreaterThanRelation(hor, top)])
     return cs
 
 
 def _build(config, system):
+    from jmpc.optim._common import padded_horizon
+
     finite = str(config.get("ishorizonfinite", "false")).lower() in ("true", "1")
-    return lqr(horizon=int(config.get("horizon", 20)), ishorizonfinite=finite), {}
+    if not finite:   # the plan length of the infinite-horizon feedback (not tuned)
+        return lqr(horizon=int(config.get("horizon", 20)), ishorizonfinite=False), {}
+    H, sp = padded_horizon({"horizon": 20, **config})
+    return lqr(horizon=H, ishorizonfinite=True), sp
 
 
-COMPONENT = Component("optimizer", "lqr", lqr_space, _build, REQUIREMENTS, static=("ishorizonfinite", "horizon"))
+COMPONENT = Component("optimizer", "lqr", lqr_space, _build, REQUIREMENTS, static=("ishorizonfinite", "horizon_max"))

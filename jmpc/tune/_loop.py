@@ -72,6 +72,18 @@ def _record(index: int, phase: str, config: dict, tr: TrialResult) -> dict:
             "message": tr.message, "compiles": int(tr.compiles)}
 
 
+def _complete(cs, config: dict) -> dict:
+    """An initial configuration restricted to the space, with the Constants of its chosen classes
+    (declared settings such as padded maxima, which a hand-written configuration may omit) added."""
+    from ConfigSpace import Constant
+
+    chosen = {config.get(k) for k in ("model", "objective", "optimizer")} - {None}
+    values = {k: v for k, v in config.items() if k in cs}
+    values.update({hp.name: hp.value for hp in cs.values() if isinstance(hp, Constant) and hp.name not in values
+                   and hp.name.split(":", 1)[0] in chosen})
+    return values
+
+
 def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial: Sequence[dict] = (),
               out: str | None = None) -> PhaseResult:
     """SMAC ask/tell for ``phase.trials`` trials (fewer if the space is smaller); replays recorded trials."""
@@ -86,7 +98,7 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
     scenario = Scenario(cs, deterministic=True, n_trials=n_trials + 1, seed=seed, crash_cost=crash_cost,
                         output_directory=smac_dir)
     try:
-        extra = [Configuration(cs, values={k: v for k, v in c.items() if k in cs}) for c in initial]
+        extra = [Configuration(cs, values=_complete(cs, c)) for c in initial]
     except Exception as e:  # noqa: BLE001 - ConfigSpace's own error names the value
         raise JmpcError(f"initial configuration is not in the space: {e}") from None
     design = (HPO.get_initial_design(scenario, n_configs=0, additional_configs=extra) if extra

@@ -10,12 +10,13 @@ import pytest
 from jmpc import benchmarks
 from jmpc.control import mpc, mpc_params
 from jmpc.costs import quad_transformer
-from jmpc.optim import ilqr, mppi, mppi_params
+from jmpc.optim import ilqr, lqr, mppi, mppi_params
 from jmpc.sim import closed_loop
 from jmpc.sysid.base import known
 
-PADDED = {"ilqr": lambda H: ilqr(horizon=H, maxiter=2), "mppi": lambda H: mppi(horizon=H, numtrajs=64, maxiter=2)}
-SOLVER_PARAMS = {"ilqr": {}, "mppi": dict(mppi_params(0.3, 5.0, 0.5, 0.5))}
+PADDED = {"ilqr": lambda H: ilqr(horizon=H, maxiter=2), "mppi": lambda H: mppi(horizon=H, numtrajs=64, maxiter=2),
+          "lqr": lambda H: lqr(horizon=H, ishorizonfinite=True)}
+SOLVER_PARAMS = {"ilqr": {}, "mppi": dict(mppi_params(0.3, 5.0, 0.5, 0.5)), "lqr": {}}
 
 
 def _setup():
@@ -60,7 +61,8 @@ def test_one_program_serves_every_horizon(name):
     def first_plan(solver, sp):
         ctrl = mpc(model, tt.cost, solver)
         p = mpc_params(bm.plant.params, tt.params(bm.task), bm.task, sp)
-        return ctrl.step(ctrl.init(x0, p, jax.random.key(0)), x0, p)[2]["cost"]
+        u, _, info = ctrl.step(ctrl.init(x0, p, jax.random.key(0)), x0, p)
+        return jnp.concatenate([u, info["cost"][None]])
 
     sp = SOLVER_PARAMS[name]
     padded = jax.jit(lambda h: first_plan(PADDED[name](16), {**sp, "horizon": h}))

@@ -45,5 +45,7 @@ def test_auto_space_with_a_gp_first(cartpole):
                 "mppi:costscale": 1.0, "mppi:noisecorr": 0.0, "mppi:noisedecay": 1.0,
                 **{f"quad:{p}{i}": 1.0 for p, k in (("qdiagvals", 4), ("fdiagvals", 4), ("rdiagvals", 1))
                    for i in range(1, k + 1)}}
-    res = _run(bm, data, SearchSpace(objectives=["quad"], initial=[gp_first]), iters=1)
+    # the padded MPPI maxima follow the fixed sizes (else 1000 samples would be rolled out for 50)
+    res = _run(bm, data, SearchSpace(objectives=["quad"], fixed={"mppi:horizon": 8, "mppi:numtrajs": 50},
+                                     initial=[gp_first]), iters=1)
     assert res.history[0]["config"]["model"] == "gp" and res.history[0]["status"] == "success"

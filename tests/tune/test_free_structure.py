@@ -1,0 +1,28 @@
+"""A tuning run over free horizons compiles one program per class triple: the horizon is traced
+data under the declared ``horizon_max`` (issue 11), so trials with different horizons share the
+compiled closed loop (counted from each trial's record of the XLA programs it compiled)."""
+import jax
+import pytest
+
+from jmpc import benchmarks
+from jmpc.tune import AutoMPC, Execution, Scoring, SearchSpace, default_config
+
+
+@pytest.mark.parametrize("optimizer, sizes", [("ilqr", {"ilqr:horizon": [6, 9, 12]}),
+                                              ("mppi", {"mppi:horizon": [6, 12, 9], "mppi:numtrajs": [50, 64, 80]})])
+def test_free_horizons_compile_once(optimizer, sizes):
+    bm = benchmarks.get("pendulum")
+    data = bm.generate(jax.random.key(0), 12, 40)
+    model = {"mlp:numhiddenlayers": 1, "mlp:hiddensize1": 16}
+    top = {k + "_max": max(v) for k, v in sizes.items()}     # the padded maxima, declared once
+    base = default_config(bm.system, ["mlp"], ["quad"], [optimizer], model)
+    initial = [{**base, **top, **{k: v[i] for k, v in sizes.items()}} for i in range(3)]
+    space = SearchSpace(["mlp"], ["quad"], [optimizer], fixed={**model, **top}, initial=initial)
+    scoring = Scoring(surrogate_config={"numhiddenlayers": 1, "hiddensize1": 16, "activation": "tanh",
+                                        "learnrate": 1e-2})
+    res = AutoMPC(bm.system, bm.task, data, space=space, scoring=scoring, execution=Execution("inprocess"),
+                  seed=0).tune(3)
+    assert [{k: r["config"][k] for k in sizes} for r in res.history] == [{k: v[i] for k, v in sizes.items()}
+                                                                          for i in range(3)]
+    assert all(r["status"] == "success" for r in res.history), [r["message"] for r in res.history]
+    assert sum(r["compiles"] for r in res.history) == 1
