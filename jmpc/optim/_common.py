@@ -57,15 +57,73 @@ def rollout_cost(fp: FlatProblem, z0, U, unroll=1):
     return jnp.concatenate([z0[None], Z]), jnp.sum(c) + fp.terminal(zH)
 
 
+def mask_horizon(fp: FlatProblem, h, H: int) -> FlatProblem:
+    """``fp`` over a padded horizon: the first ``h`` (traced) of ``H`` (static) steps are the problem.
+
+    Stage t < h is the original stage cost; the terminal cost moves to step h (it is the cost of
+    z_h); steps after it cost nothing, so their controls leave the cost of the first h steps
+    untouched and a solver's plan for those steps equals the unpadded one (``h == H``: ``fp``
+    itself, up to the order of a sum). One compiled program then serves every horizon up to H.
+    """
+    h = jnp.asarray(h)
+
+    def stage(z, u, t):
+        return jnp.where(t < h, fp.stage(z, u, t), jnp.where(t == h, fp.terminal(z), 0.0))
+
+    def terminal(z):
+        return jnp.where(h >= H, fp.terminal(z), 0.0)
+
+    return FlatProblem(fp.f, stage, terminal, fp.unravel)
+
+
+def traced_horizon(params: ProblemParams, H: int):
+    """The traced horizon ``params.solver["horizon"]`` clipped to [1, H], or None when not given
+    (the solver then plans over its static H with no masking)."""
+    s = params.solver
+    if isinstance(s, dict) and "horizon" in s:
+        return jnp.clip(jnp.asarray(s["horizon"], jnp.int32), 1, H)
+    return None
+
+
+def hold_after(U, h):
+    """U (H, m) with the rows from ``h`` on replaced by row h - 1: what a plan of horizon h
+    shifted by :func:`jmpc.optim.base.shift_plan` would repeat."""
+    t = jnp.arange(U.shape[0])[:, None]
+    return jnp.where(t < h, U, U[jnp.clip(h - 1, 0, U.shape[0] - 1)])
+
+
 def finite_or_inf(J):
     """J where finite, +inf elsewhere (NaN costs lose every comparison)."""
     return jnp.where(jnp.isfinite(J), J, jnp.inf)
 
 
-def horizon_space(low: int, high: int, default: int):
-    """A ConfigSpace with the one Table 4.1 hyperparameter ``horizon`` (iLQR, DT, QP)."""
+def horizon_space(low: int, high: int, default: int, padded: bool = False):
+    """A ConfigSpace with the one Table 4.1 hyperparameter ``horizon`` (iLQR, DT, QP).
+
+    ``padded``: the solver plans over a static ``horizon_max`` (a Constant, ``high`` unless fixed
+    otherwise) with ``horizon`` as traced data (:func:`mask_horizon`), so every horizon shares one
+    compiled program; ``horizon > horizon_max`` is forbidden.
+    """
     import ConfigSpace as CS
 
     cs = CS.ConfigurationSpace()
-    cs.add([CS.Integer("horizon", (low, high), default=default)])
+    hor = CS.Integer("horizon", (low, high), default=default)
+    cs.add([hor])
+    if padded:
+        top = CS.Constant("horizon_max", high)
+        cs.add([top, CS.ForbiddenGreaterThanRelation(hor, top)])
     return cs
+
+
+def padded_horizon(config) -> tuple[int, dict]:
+    """(static planning length, traced solver params) of a solver configuration: ``horizon_max``
+    and ``{"horizon": h}`` when the configuration is padded, else ``horizon`` and ``{}``."""
+    import numpy as np
+
+    h = int(config["horizon"])
+    if config.get("horizon_max") is None:
+        return h, {}
+    top = int(config["horizon_max"])
+    if h > top:
+        raise ValueError(f"horizon {h} exceeds horizon_max {top}")
+    return top, {"horizon": np.asarray(h, np.int32)}
