@@ -19,36 +19,18 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import sys
-import time
 
 import jax
 import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from optim_speed import F, H, Q, R, STEPS  # noqa: E402
+from optim_speed import H, STEPS, problem, timed  # noqa: E402
 
-from jmpc import benchmarks  # noqa: E402
 from jmpc.control import mpc, mpc_params  # noqa: E402
-from jmpc.costs import quad_transformer  # noqa: E402
 from jmpc.optim import ilqr, lqr  # noqa: E402
 from jmpc.optim.base import Solver  # noqa: E402
 from jmpc.sim import closed_loop  # noqa: E402
-from jmpc.sysid.base import known  # noqa: E402
-
-
-def timed(f, *args, repeats):
-    t0 = time.perf_counter()
-    compiled = jax.jit(f).lower(*args).compile()
-    comp = time.perf_counter() - t0
-    out = jax.block_until_ready(compiled(*args))
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
-        ts.append(time.perf_counter() - t0)
-    return comp, statistics.median(ts), out
 
 
 def per_step(solver: Solver) -> Solver:
@@ -68,12 +50,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
-    bm = benchmarks.get("cartpole")
-    task, plant = bm.task, bm.plant
-    tt = quad_transformer(Q, F, R)
-    model = known(plant.step, plant.params)
-    x0 = jnp.asarray(task.init_states[0], jnp.float32)
-    key = jax.random.key(0)
+    task, plant, tt, model, x0, key = problem()
     p = mpc_params(plant.params, tt.params(task), task)
     rows = {"device": str(jax.devices()[0].device_kind), "backend": jax.default_backend()}
 

@@ -62,13 +62,15 @@ def perturbed(params, key, n):
                            g=jnp.broadcast_to(params.g, (n,)), dt=jnp.broadcast_to(params.dt, (n,)))
 
 
-def jmpc_rows(repeats, quick):
+def problem():
+    """This file's cart-pole problem: (task, plant, quadratic transformer, true model, x0, key)."""
     bm = benchmarks.get("cartpole")
-    task, plant = bm.task, bm.plant
-    tt = quad_transformer(Q, F, R)
-    model = known(plant.step, plant.params)
-    x0 = jnp.asarray(task.init_states[0], jnp.float32)
-    key = jax.random.key(0)
+    return (bm.task, bm.plant, quad_transformer(Q, F, R), known(bm.plant.step, bm.plant.params),
+            jnp.asarray(bm.task.init_states[0], jnp.float32), jax.random.key(0))
+
+
+def jmpc_rows(repeats, quick):
+    task, plant, tt, model, x0, key = problem()
     rows = []
 
     def add(name, comp, run, J=None, note=""):
