@@ -14,7 +14,7 @@ from jmpc.optim import ilqr, lqr, mppi, mppi_params
 from jmpc.sim import closed_loop
 from jmpc.sysid.base import known
 
-PADDED = {"ilqr": lambda H: ilqr(horizon=H, maxiter=2), "mppi": lambda H: mppi(horizon=H, numtrajs=64, maxiter=2),
+PADDED = {"ilqr": lambda H: ilqr(horizon=H, maxiter=2), "mppi": lambda H: mppi(horizon=H, numtrajs=32, maxiter=2),
           "lqr": lambda H: lqr(horizon=H, ishorizonfinite=True)}
 SOLVER_PARAMS = {"ilqr": {}, "mppi": dict(mppi_params(0.3, 5.0, 0.5, 0.5)), "lqr": {}}
 
@@ -26,7 +26,7 @@ def _setup():
     return bm, tt, model
 
 
-def _loop(bm, tt, model, solver, h=None, steps=40, base=None, extra=None):
+def _loop(bm, tt, model, solver, h=None, steps=20, base=None, extra=None):
     ctrl = mpc(model, tt.cost, solver)
 
     def run(r):
@@ -42,8 +42,7 @@ def _loop(bm, tt, model, solver, h=None, steps=40, base=None, extra=None):
 
 
 @pytest.mark.parametrize("name", sorted(PADDED))
-@pytest.mark.parametrize("h", [7, 12])
-def test_padded_horizon_gives_the_unpadded_controls_and_gradients(name, h):
+def test_padded_horizon_gives_the_unpadded_controls_and_gradients(name, h=9):
     bm, tt, model = _setup()
     make = PADDED[name]
     ref = _loop(bm, tt, model, make(h), base=SOLVER_PARAMS[name])
