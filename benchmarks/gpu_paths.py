@@ -4,8 +4,10 @@
   once, in ``init`` (they depend on the model and cost parameters only); the peer row is the same
   solver with the gains dropped from its state after every step, so each MPC step solves the
   DARE again (what the solver did before).
-- iLQR: a 200-step closed loop (H = 20, 3 iterations) and, to show where its time goes, one MPC
-  step, one backward (Riccati) pass and one forward (line-search rollout) pass timed alone.
+- iLQR: a 200-step closed loop (H = 20, 3 iterations) and one MPC step called alone.
+- The price of padding (issue 11: one program for every size): the iLQR closed loop at horizon 20
+  planned inside horizon_max = 40, and MPPI at 200 samples inside numtrajs_max = 1000, against
+  the unpadded solvers.
 
 Protocol: cart-pole, true model as the controller's model, float32, jit, one warm-up call,
 ``block_until_ready``, median of ``--repeats``; compile time apart.
@@ -28,7 +30,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from optim_speed import H, STEPS, problem, timed  # noqa: E402
 
 from jmpc.control import mpc, mpc_params  # noqa: E402
-from jmpc.optim import ilqr, lqr  # noqa: E402
+from jmpc.optim import ilqr, lqr, mppi, mppi_params  # noqa: E402
 from jmpc.optim.base import Solver  # noqa: E402
 from jmpc.sim import closed_loop  # noqa: E402
 
@@ -80,6 +82,19 @@ def main(argv=None):
     one = lambda s, x, p: ctrl.step(s, x, p)[0]
     c, r, _ = timed(one, s0, x0, p, repeats=max(args.repeats, 21))
     rows["ilqr_one_step_ms"] = 1e3 * r
+
+    def padded(name, solver, sp):
+        pp = mpc_params(plant.params, tt.params(task), task, sp)
+        c, r, (J, _) = timed(loop_of(solver), plant.params, pp, x0, key, repeats=args.repeats)
+        rows[name] = {"compile_s": round(c, 3), "run_s": r, "J": float(J)}
+        print(name, rows[name], flush=True)
+
+    h20 = {"horizon": jnp.asarray(20, jnp.int32)}
+    padded("ilqr_h20", ilqr(horizon=20, maxiter=3), {})
+    padded("ilqr_h20_in_40", ilqr(horizon=40, maxiter=3), h20)
+    mp = dict(mppi_params(0.2, 10.0))
+    padded("mppi_k200", mppi(horizon=20, numtrajs=200), mp)
+    padded("mppi_k200_in_1000", mppi(horizon=20, numtrajs=1000), {**mp, "numtrajs": jnp.asarray(200, jnp.int32)})
     print(json.dumps(rows), flush=True)
     if args.json:
         with open(args.json, "w") as fh:
