@@ -19,7 +19,8 @@ def restrict(space: ConfigurationSpace, prefix: str, fixed: Mapping, bounds: Map
     ``fixed``/``bounds`` are keyed by the full name ``prefix:hp``. A fixed hyperparameter that
     parents a condition is resolved statically (its children become unconditional or vanish). A
     Constant may be fixed to another value (it is a declared setting), and fixing ``hp`` also
-    fixes a Constant ``hp_max`` (a padded maximum) to the same value.
+    fixes a Constant ``hp_max`` (a padded maximum; 0 declares padding off) to the same value. A
+    maximum ``w_max`` fixed below the range of ``w`` (or of ``w1``, ``w2``, ...) bounds it.
     """
     fix = {k.split(delim, 1)[1]: v for k, v in fixed.items() if k.startswith(prefix + delim)}
     bnd = {k.split(delim, 1)[1]: v for k, v in bounds.items() if k.startswith(prefix + delim)}
@@ -27,18 +28,24 @@ def restrict(space: ConfigurationSpace, prefix: str, fixed: Mapping, bounds: Map
         if k not in space:
             raise JmpcError(f"unknown hyperparameter {prefix}{delim}{k}; {prefix} has {', '.join(space.keys())}")
     for k in list(fix):   # fixing a padded size fixes its declared maximum too: nothing to pad
-        if isinstance(space.get(k + "_max"), Constant) and k + "_max" not in fix:
+        top = space.get(k + "_max")
+        if isinstance(top, Constant) and top.value and k + "_max" not in fix:   # a 0 maximum: padding off
             fix[k + "_max"] = fix[k]
-    for k in list(fix):   # a maximum fixed lower than its size's range bounds that range
-        size = space.get(k[:-4]) if k.endswith("_max") else None
-        if isinstance(size, UniformIntegerHyperparameter) and size.name not in fix and fix[k] < size.upper:
-            lo, hi = bnd.get(size.name, (size.lower, size.upper))
-            hi = min(int(hi), int(fix[k]))
-            if hi <= lo:
-                fix[size.name] = hi
-                bnd.pop(size.name, None)
-            else:
-                bnd[size.name] = (lo, hi)
+    for k in list(fix):   # a maximum fixed lower than its sizes' ranges bounds them (``w_max``: w, w1, w2, ...)
+        if not k.endswith("_max") or not fix[k]:
+            continue
+        base = k[:-4]
+        for size in space.values():
+            if not (size.name == base or (size.name.startswith(base) and size.name[len(base):].isdigit())):
+                continue
+            if isinstance(size, UniformIntegerHyperparameter) and size.name not in fix and fix[k] < size.upper:
+                lo, hi = bnd.get(size.name, (size.lower, size.upper))
+                hi = min(int(hi), int(fix[k]))
+                if hi <= lo:
+                    fix[size.name] = hi
+                    bnd.pop(size.name, None)
+                else:
+                    bnd[size.name] = (lo, hi)
     if not fix and not bnd:
         return space
     removed, unconditional = set(), set()
@@ -51,6 +58,13 @@ def restrict(space: ConfigurationSpace, prefix: str, fixed: Mapping, bounds: Map
             if cond.satisfied_by_value({cond.parent.name: fix[cond.parent.name]}):
                 unconditional.add(cond.child.name)
             else:
+                removed.add(cond.child.name)
+        elif cond.parent.name in bnd and isinstance(cond.parent, UniformIntegerHyperparameter):
+            lo, hi = bnd[cond.parent.name]   # a re-bounded integer parent: the condition may now always or never hold
+            sat = {bool(cond.satisfied_by_value({cond.parent.name: v})) for v in range(int(lo), int(hi) + 1)}
+            if sat == {True}:
+                unconditional.add(cond.child.name)
+            elif sat == {False}:
                 removed.add(cond.child.name)
     new = ConfigurationSpace()
     hps = {}

@@ -7,6 +7,14 @@ cosine over the whole budget, so a large initial rate still converges), as one `
 epochs and minibatches, so ``jax.vmap(fit)`` over keys
 trains an ensemble in one call. The network is a plain tuple of (W, b) arrays; ``step`` is a
 few matmuls.
+
+Padded structure (issue 11): with declared maxima (``numhiddenlayers_max``,
+``hiddensize{i}_max`` in the tuning space, :func:`mlp_padded`), depth and widths are traced data:
+every layer is allocated at its maximum width, units beyond a layer's width are masked to zero
+(their weights get zero gradients, so Adam never moves them), and one output head per possible
+depth reads the last active layer. One compiled fit and one compiled controller then serve every
+size up to the maxima, and a padded network trains to the same weights as the unpadded one drawn
+from the same canonical initialisation (``mlp(..., init_max=...)``), to rounding.
 """
 from __future__ import annotations
 
@@ -41,17 +49,18 @@ def _net(layers, v, act):
     return v @ W + b
 
 
-def _delta(layers, v, act, n: int, affine: bool):
+def _delta(layers, v, act, n: int, affine: bool, net=None):
     """Normalised state change from normalised input v = [x, u] (..., n+m).
 
     Plain: net(v). Control-affine: f(x) + G(x) u with [f, vec G] = net(x), so the change is exactly
     linear in u (torque/force-driven mechanisms are) and extrapolates to controls larger than any
     in the data, where a plain network saturates.
     """
+    net = net or _net
     if not affine:
-        return _net(layers, v, act)
+        return net(layers, v, act)
     x, u = v[..., :n], v[..., n:]
-    out = _net(layers, x, act)
+    out = net(layers, x, act)
     G = out[..., n:].reshape(out.shape[:-1] + (n, u.shape[-1]))
     return out[..., :n] + jnp.einsum("...ij,...j->...i", G, u)
 
@@ -60,6 +69,60 @@ def _init_layers(key, sizes, dtype):
     keys = jax.random.split(key, len(sizes) - 1)
     return tuple((jax.random.normal(k, (a, b), dtype) * jnp.sqrt(1.0 / a).astype(dtype), jnp.zeros((b,), dtype))
                  for k, a, b in zip(keys, sizes[:-1], sizes[1:]))
+
+
+_HEAD = 1000   # fold_in index of the output head's draw (after the hidden layers' 0, 1, ...)
+
+
+def _canonical_weight(key, i: int, shape: tuple, fan_in, dtype):
+    """Weight i of the canonical initialisation: drawn at the maximal ``shape`` (hidden i = 0, 1, ...;
+    heads at ``_HEAD + depth``), scaled by the actual fan-in; a smaller layer takes its top-left block."""
+    return jax.random.normal(jax.random.fold_in(key, i), shape, dtype) * jnp.sqrt(1.0 / fan_in).astype(dtype)
+
+
+def _init_canonical(key, d_in: int, d_out: int, hidden: tuple, maxima: tuple, dtype):
+    """Unpadded layers with the canonical draw of :func:`_init_padded` (sliced to ``hidden``)."""
+    ins, maxin = (d_in, *hidden), (d_in, *maxima)
+    layers = [(_canonical_weight(key, i, (maxin[i], maxima[i]), ins[i], dtype)[: ins[i], : hidden[i]],
+               jnp.zeros((hidden[i],), dtype)) for i in range(len(hidden))]
+    L = len(hidden)
+    head = _canonical_weight(key, _HEAD + L, (maxima[L - 1], d_out), hidden[-1], dtype)[: hidden[-1]]
+    return tuple(layers) + ((head, jnp.zeros((d_out,), dtype)),)
+
+
+def _init_padded(key, d_in: int, d_out: int, widths, maxima: tuple, dtype):
+    """(hidden layers at their maxima, one head per depth 1..L) of the canonical draw; ``widths``
+    (L,) traced actual widths (fan-ins of the scale)."""
+    ins = jnp.concatenate([jnp.asarray([d_in]), widths]).astype(dtype)
+    maxin = (d_in, *maxima)
+    hidden = tuple((_canonical_weight(key, i, (maxin[i], maxima[i]), ins[i], dtype), jnp.zeros((maxima[i],), dtype))
+                   for i in range(len(maxima)))
+    heads = tuple((_canonical_weight(key, _HEAD + i + 1, (maxima[i], d_out), ins[i + 1], dtype),
+                   jnp.zeros((d_out,), dtype)) for i in range(len(maxima)))
+    return hidden, heads
+
+
+def _net_padded(p, v, act):
+    """The padded network: masked hidden layers, the head of layer ``p.depth`` read out."""
+    h, out = v, None
+    for i, ((W, b), (Wo, bo), mask) in enumerate(zip(p.hidden, p.heads, p.units)):
+        h = act(h @ W + b) * mask
+        y = h @ Wo + bo
+        out = y if out is None else jnp.where(p.depth == i + 1, y, out)
+    return out
+
+
+class PaddedMLPParams(NamedTuple):
+    """Parameters of a padded MLP (:func:`mlp_padded`): layers at their maximum widths."""
+
+    hidden: tuple      # ((W (d_in, M1), b (M1,)), (W (M1, M2), b (M2,)), ...) up to the maximum depth
+    heads: tuple       # ((W (M_i, d_out), b (d_out,)) for depth i = 1..L)
+    units: tuple       # (mask (M_i,)) of 0/1: the active units of layer i
+    depth: jax.Array   # () int: the active depth
+    v_mean: jax.Array
+    v_std: jax.Array
+    d_mean: jax.Array
+    d_std: jax.Array
 
 
 @functools.lru_cache(maxsize=None)
@@ -75,68 +138,128 @@ def _step(activation: str, affine: bool = False):
 
 
 def _build(hidden: tuple, activation: str, epochs: int, batch_size: int, schedule: str = "constant",
-           controlaffine: bool = False, unroll: int = 1):
+           controlaffine: bool = False, unroll: int = 1, init_width: int | None = None):
     """(step, jitted train) for one static structure, cached (positional/keyword calls share it)."""
+    init_max = None if not init_width else (int(init_width),) * len(hidden)
     return _build_cached(tuple(hidden), activation, int(epochs), int(batch_size), schedule, bool(controlaffine),
-                         max(int(unroll), 1))
+                         max(int(unroll), 1), init_max)
+
+
+def _train(dataset, key, learnrate, init, delta, epochs: int, batch_size: int, schedule: str, unroll: int):
+    """Adam on the normalised state change (the module docstring's budget), inside a jitted fit.
+
+    ``init(key, n, m, dtype) -> weights`` (a pytree), ``delta(weights, v) -> change``.
+    Returns (weights, v_mean, v_std, d_mean, d_std).
+    """
+    X, U, Xn, w = transitions(dataset)
+    dtype = X.dtype
+    V = jnp.concatenate([X, U], axis=1)
+    Dl = Xn - X
+    wsum = jnp.maximum(w.sum(), 1.0)
+    mean = lambda A: (A * w[:, None]).sum(0) / wsum
+    std = lambda A, mu: jnp.sqrt((((A - mu) ** 2) * w[:, None]).sum(0) / wsum) + 1e-6
+    vm, dm = mean(V), mean(Dl)
+    vs, ds = std(V, vm), std(Dl, dm)
+    Vn, Dn = (V - vm) / vs, (Dl - dm) / ds
+    k_init, k_shuffle = jax.random.split(key)
+    weights = init(k_init, X.shape[1], U.shape[1], dtype)
+    M = V.shape[0]
+    bs = min(batch_size, M)
+    nb = M // bs
+    if schedule == "cosine":   # learnrate is traced: the schedule is arithmetic on it
+        total = max(epochs * nb, 1)
+        lr = lambda i: learnrate * (0.01 + 0.99 * 0.5 * (1.0 + jnp.cos(jnp.pi * jnp.minimum(i, total) / total)))
+    else:
+        lr = learnrate
+    opt = optax.adam(lr)
+
+    def loss(weights, v, d, wb):
+        err = delta(weights, v) - d
+        return (wb * (err ** 2).sum(-1)).sum() / jnp.maximum(wb.sum(), 1.0)
+
+    def minibatch(carry, idx):
+        weights, st = carry
+        g = jax.grad(loss)(weights, Vn[idx], Dn[idx], w[idx])
+        upd, st = opt.update(g, st, weights)
+        return (optax.apply_updates(weights, upd), st), None
+
+    def epoch(carry, k):
+        perm = jax.random.permutation(k, M)[: nb * bs].reshape(nb, bs)
+        return jax.lax.scan(minibatch, carry, perm, unroll=min(unroll, nb))[0], None
+
+    (weights, _), _ = jax.lax.scan(epoch, (weights, opt.init(weights)), jax.random.split(k_shuffle, epochs))
+    return weights, vm, vs, dm, ds
+
+
+def _out_size(n: int, m: int, affine: bool) -> tuple[int, int]:
+    """(input, output) widths of the network: [x, u] -> change, or x -> [f, vec G] (control-affine)."""
+    return (n, n * (1 + m)) if affine else (n + m, n)
 
 
 @functools.lru_cache(maxsize=None)
 def _build_cached(hidden: tuple, activation: str, epochs: int, batch_size: int, schedule: str, affine: bool,
-                  unroll: int = 1):
+                  unroll: int = 1, init_max: tuple | None = None):
     act = ACTIVATIONS[activation]
     step = _step(activation, affine)
 
+    def init(key, n, m, dtype):
+        d_in, d_out = _out_size(n, m, affine)
+        if init_max is not None:   # the canonical draw that a padded network of these maxima makes
+            return _init_canonical(key, d_in, d_out, hidden, init_max, dtype)
+        return _init_layers(key, (d_in, *hidden, d_out), dtype)
+
     @jax.jit
     def train(dataset, key, learnrate):
-        X, U, Xn, w = transitions(dataset)
-        dtype = X.dtype
-        V = jnp.concatenate([X, U], axis=1)
-        Dl = Xn - X
-        wsum = jnp.maximum(w.sum(), 1.0)
-        mean = lambda A: (A * w[:, None]).sum(0) / wsum
-        std = lambda A, mu: jnp.sqrt((((A - mu) ** 2) * w[:, None]).sum(0) / wsum) + 1e-6
-        vm, dm = mean(V), mean(Dl)
-        vs, ds = std(V, vm), std(Dl, dm)
-        Vn, Dn = (V - vm) / vs, (Dl - dm) / ds
-        k_init, k_shuffle = jax.random.split(key)
-        n, m = X.shape[1], U.shape[1]
-        sizes = (n, *hidden, n * (1 + m)) if affine else (n + m, *hidden, n)
-        layers = _init_layers(k_init, sizes, dtype)
-        M = V.shape[0]
-        bs = min(batch_size, M)
-        nb = M // bs
-        if schedule == "cosine":   # learnrate is traced: the schedule is arithmetic on it
-            total = max(epochs * nb, 1)
-            lr = lambda i: learnrate * (0.01 + 0.99 * 0.5 * (1.0 + jnp.cos(jnp.pi * jnp.minimum(i, total) / total)))
-        else:
-            lr = learnrate
-        opt = optax.adam(lr)
-
-        def loss(layers, v, d, wb):
-            err = _delta(layers, v, act, n, affine) - d
-            return (wb * (err ** 2).sum(-1)).sum() / jnp.maximum(wb.sum(), 1.0)
-
-        def minibatch(carry, idx):
-            layers, st = carry
-            g = jax.grad(loss)(layers, Vn[idx], Dn[idx], w[idx])
-            upd, st = opt.update(g, st, layers)
-            return (optax.apply_updates(layers, upd), st), None
-
-        def epoch(carry, k):
-            perm = jax.random.permutation(k, M)[: nb * bs].reshape(nb, bs)
-            return jax.lax.scan(minibatch, carry, perm, unroll=min(unroll, nb))[0], None
-
-        (layers, _), _ = jax.lax.scan(epoch, (layers, opt.init(layers)), jax.random.split(k_shuffle, epochs))
-        return MLPParams(layers, vm, vs, dm, ds)
+        n = dataset.x.shape[-1]
+        delta = lambda layers, v: _delta(layers, v, act, n, affine)
+        return MLPParams(*_train(dataset, key, learnrate, init, delta, epochs, batch_size, schedule, unroll))
 
     return step, train
+
+
+@functools.lru_cache(maxsize=None)
+def _step_padded(activation: str, affine: bool = False):
+    act = ACTIVATIONS[activation]
+
+    def step(params, x, u):
+        v = (jnp.concatenate([x, u.astype(x.dtype)]) - params.v_mean) / params.v_std
+        return x + _delta(params, v, act, x.shape[-1], affine, _net_padded) * params.d_std + params.d_mean
+
+    return step
+
+
+@functools.lru_cache(maxsize=None)
+def _build_padded(maxima: tuple, activation: str, epochs: int, batch_size: int, schedule: str, affine: bool,
+                  unroll: int = 1):
+    act = ACTIVATIONS[activation]
+    L = len(maxima)
+
+    @jax.jit
+    def train(dataset, key, learnrate, widths, depth):
+        n = dataset.x.shape[-1]
+        widths = jnp.asarray(widths, jnp.int32)
+        units = tuple((jnp.arange(M) < widths[i]).astype(dataset.x.dtype) for i, M in enumerate(maxima))
+
+        def init(key, n, m, dtype):
+            d_in, d_out = _out_size(n, m, affine)
+            return _init_padded(key, d_in, d_out, widths, maxima, dtype)
+
+        def delta(weights, v):
+            p = PaddedMLPParams(*weights, units, depth, None, None, None, None)
+            return _delta(p, v, act, n, affine, _net_padded)
+
+        (hidden, heads), vm, vs, dm, ds = _train(dataset, key, learnrate, init, delta, epochs, batch_size,
+                                                 schedule, unroll)
+        return PaddedMLPParams(hidden, heads, units, jnp.asarray(depth, jnp.int32), vm, vs, dm, ds)
+
+    assert L >= 1
+    return _step_padded(activation, affine), train
 
 
 def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128, hiddensize3: int = 128,
         hiddensize4: int = 128, activation: str = "tanh", learnrate: float = 1e-2,
         epochs: int = 30, batch_size: int = 256, schedule: str = "constant", controlaffine: bool = False,
-        unroll: int = 1) -> Model:
+        unroll: int = 1, pad: tuple[int, int] | None = None, init_width: int | None = None) -> Model:
     """MLP model of the state change (thesis 4.2.1, Table 4.1).
 
     Args:
@@ -150,23 +273,45 @@ def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128
       unroll: minibatch steps per training-loop iteration (static ``lax.scan`` unroll). Changes
         speed only, results equal to rounding; 1 was fastest on CPU and on an H200
         (benchmarks/fit_speed.py, docs/results/speed.md).
+      pad: ``(depth_max, width_max)``: allocate ``depth_max`` layers of ``width_max`` units and
+        treat ``numhiddenlayers`` and the widths as traced data (masked): every size up to the
+        maxima shares one compiled fit and one compiled controller (params
+        :class:`PaddedMLPParams`). It costs the run time of the maximal network.
+      init_width: draw the initial weights as a padded network of this width would (the
+        canonical draw of :func:`_init_padded`), so ``mlp(..., init_width=W)`` and
+        ``mlp(..., pad=(L, W))`` train to the same network. Default: the plain draw.
     Returns:
-      Markov Model; params :class:`MLPParams`; jittable and vmappable ``fit``.
+      Markov Model; params :class:`MLPParams` (:class:`PaddedMLPParams` when padded); jittable and
+      vmappable ``fit``.
     Example:
       >>> m = mlp(numhiddenlayers=1, hiddensize1=64); p = m.fit(ds, key)
+      >>> m = mlp(2, 32, 64, pad=(3, 128))      # one program for every net up to 3 x 128
     """
     if activation not in ACTIVATIONS:
         raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}")
     if schedule not in ("cosine", "constant"):
         raise ValueError("schedule must be 'cosine' or 'constant'")
-    sizes = (hiddensize1, hiddensize2, hiddensize3, hiddensize4)[: int(numhiddenlayers)]
-    step, train = _build(tuple(int(s) for s in sizes), activation, int(epochs), int(batch_size), schedule,
-                         bool(controlaffine), unroll)
+    sizes = tuple(int(s) for s in (hiddensize1, hiddensize2, hiddensize3, hiddensize4)[: int(numhiddenlayers)])
+    tag = f"{activation}{'-affine' if controlaffine else ''}"
+    if pad is not None:
+        depth_max, width_max = int(pad[0]), int(pad[1])
+        if not 1 <= len(sizes) <= depth_max or max(sizes) > width_max or min(sizes) < 1:
+            raise ValueError(f"MLP {sizes} does not fit the padded maxima: {depth_max} layers of {width_max} units")
+        step, train = _build_padded((width_max,) * depth_max, activation, int(epochs), int(batch_size), schedule,
+                                    bool(controlaffine), max(int(unroll), 1))
+        widths = jnp.asarray(sizes + (width_max,) * (depth_max - len(sizes)), jnp.int32)
+
+        def fit(dataset, key):
+            return train(dataset, key, learnrate, widths, jnp.asarray(len(sizes), jnp.int32))
+
+        return markov_model(f"mlp-padded{depth_max}x{width_max}{tag}", fit, step, TRAITS)
+    step, train = _build(sizes, activation, int(epochs), int(batch_size), schedule, bool(controlaffine), unroll,
+                         init_width)
 
     def fit(dataset, key):
         return train(dataset, key, learnrate)
 
-    return markov_model(f"mlp{sizes}{activation}{'-affine' if controlaffine else ''}", fit, step, TRAITS)
+    return markov_model(f"mlp{sizes}{tag}", fit, step, TRAITS)
 
 
 def config_space(system=None):
@@ -174,7 +319,7 @@ def config_space(system=None):
     activation, learnrate (log 1e-5..1e-1; default 1e-2, which the cosine-decayed 30-epoch budget
     trains well, see docs/results/tuning.md); plus jmpc's ``controlaffine`` (no | yes, default
     no: the thesis's plain network)."""
-    from ConfigSpace import Categorical, ConfigurationSpace, Float, GreaterThanCondition, Integer
+    from ConfigSpace import Categorical, ConfigurationSpace, Constant, Float, GreaterThanCondition, Integer
     cs = ConfigurationSpace(name="mlp")
     nl = Integer("numhiddenlayers", (1, 4), default=2)
     hs = [Integer(f"hiddensize{i}", (16, 256), default=128, log=True) for i in range(1, 5)]
@@ -182,6 +327,10 @@ def config_space(system=None):
             Float("learnrate", (1e-5, 1e-1), default=1e-2, log=True),
             Categorical("controlaffine", ["no", "yes"], default="no")])
     cs.add([GreaterThanCondition(hs[i], nl, i) for i in range(1, 4)])
+    # padded maxima (0 = off: each size its own program). Set both, e.g. --fix mlp:numhiddenlayers_max=2
+    # --fix mlp:hiddensize_max=128, for one program over every size up to them (the sizes' ranges
+    # shrink to the maxima); off by default: on this CPU a padded 4 x 256 fit costs 9x a 2 x 64 one.
+    cs.add([Constant("numhiddenlayers_max", 0), Constant("hiddensize_max", 0)])
     return cs
 
 
@@ -194,7 +343,11 @@ def builder(epochs: int = 30, batch_size: int = 256, schedule: str = "cosine"):
     """
     def build(config, system=None) -> Model:
         c = dict(config)
+        depth_max, width_max = int(c.get("numhiddenlayers_max") or 0), int(c.get("hiddensize_max") or 0)
+        if bool(depth_max) != bool(width_max):
+            raise ValueError("a padded MLP needs both numhiddenlayers_max and hiddensize_max (0 = unpadded)")
         return mlp(int(c["numhiddenlayers"]), *(int(c.get(f"hiddensize{i}", 128)) for i in range(1, 5)),
+                   pad=(depth_max, width_max) if depth_max else None,
                    activation=c["activation"], learnrate=float(c["learnrate"]), epochs=int(c.get("epochs", epochs)),
                    batch_size=int(c.get("batch_size", batch_size)), schedule=str(c.get("schedule", schedule)),
                    controlaffine=str(c.get("controlaffine", False)).lower() in ("true", "yes", "1"))
@@ -203,4 +356,4 @@ def builder(epochs: int = 30, batch_size: int = 256, schedule: str = "cosine"):
 
 COMPONENT = Component("model", "mlp", config_space, builder(), TRAITS,
                       static=("numhiddenlayers", "hiddensize1", "hiddensize2", "hiddensize3", "hiddensize4",
-                              "activation", "controlaffine"))
+                              "numhiddenlayers_max", "hiddensize_max", "activation", "controlaffine"))

@@ -97,13 +97,19 @@ def structure_key(config: Mapping) -> tuple:
     """The static structure a configuration declares: classes and their ``Component.static`` values.
 
     Configurations with equal keys build the same functions (the component contract), so the
-    backends send them to one worker as one job and the evaluator compiles them once.
+    backends send them to one worker as one job and the evaluator compiles them once. A size with
+    a declared (nonzero) maximum is traced data: only its maximum counts.
     """
     out = []
     for kind, (name, cfg) in sorted(split_config(config).items()):
-        static = _catalog.get(kind, name).static
+        static = [h for h in _catalog.get(kind, name).static if not _padded(h, cfg)]
         out.append((kind, name, tuple((h, cfg.get(h)) for h in static)))
     return tuple(out)
+
+
+def _padded(name: str, cfg: Mapping) -> bool:
+    """Whether size ``name`` (``w`` or ``w1``, ``w2``, ...) is traced data: a nonzero ``w_max`` is declared."""
+    return not name.endswith("_max") and bool(cfg.get(name + "_max") or cfg.get(name.rstrip("0123456789") + "_max"))
 
 
 def default_config(system: System, models: Sequence[str] | None, objectives: Sequence[str],
@@ -114,5 +120,6 @@ def default_config(system: System, models: Sequence[str] | None, objectives: Seq
     cs = config_space(system, models, objectives, optimizers, kinds=CLASS_KEYS if models else CLASS_KEYS[1:])
     values = {k: v for k, v in (values or {}).items() if k in cs}
     # a value given for a padded size sets its maximum too (as fixing it does): nothing to pad
-    values.update({k + "_max": v for k, v in values.items() if k + "_max" in cs and k + "_max" not in values})
+    values.update({k + "_max": v for k, v in values.items()
+                   if k + "_max" in cs and k + "_max" not in values and cs[k + "_max"].default_value})
     return plain({**cs.get_default_configuration(), **values})

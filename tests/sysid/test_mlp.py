@@ -56,7 +56,8 @@ def test_no_recompile_when_learnrate_changes(pendulum_data):
 def test_config_space_conditionals():
     cs = config_space()
     assert set(cs) == {"numhiddenlayers", "hiddensize1", "hiddensize2", "hiddensize3", "hiddensize4",
-                       "learnrate", "activation", "controlaffine"}
+                       "learnrate", "activation", "controlaffine", "numhiddenlayers_max", "hiddensize_max"}
+    assert cs["numhiddenlayers_max"].value == cs["hiddensize_max"].value == 0    # padding off by default
     assert set(cs["activation"].choices) == {"relu", "selu", "tanh", "sigmoid"}
     assert cs["learnrate"].log
     conds = {c.child.name: (c.parent.name, c.value) for c in cs.conditions}

@@ -26,3 +26,33 @@ def test_free_horizons_compile_once(optimizer, sizes):
                                                                           for i in range(3)]
     assert all(r["status"] == "success" for r in res.history), [r["message"] for r in res.history]
     assert sum(r["compiles"] for r in res.history) == 1
+
+
+def test_free_mlp_sizes_compile_once():
+    """Depth and widths free under declared maxima: one compiled fit and one compiled closed loop
+    for three different networks; the sizes' ranges shrink to the maxima."""
+    from jmpc.sysid.mlp import _build_padded
+    from jmpc.tune import config_space
+
+    bm = benchmarks.get("pendulum")
+    data = bm.generate(jax.random.key(0), 12, 40)
+    top = {"mlp:numhiddenlayers_max": 2, "mlp:hiddensize_max": 24}
+    cs = config_space(bm.system, ["mlp"], ["quad"], ["ilqr"], fixed={**top, "ilqr:horizon": 6})
+    assert (cs["mlp:numhiddenlayers"].upper, cs["mlp:hiddensize1"].upper, cs["mlp:hiddensize2"].upper) == (2, 24, 24)
+    nets = [{"mlp:numhiddenlayers": 1, "mlp:hiddensize1": 16}, {"mlp:numhiddenlayers": 2, "mlp:hiddensize1": 24,
+            "mlp:hiddensize2": 17}, {"mlp:numhiddenlayers": 1, "mlp:hiddensize1": 20}]
+    base = default_config(bm.system, ["mlp"], ["quad"], ["ilqr"], {"ilqr:horizon": 6, "mlp:activation": "tanh"})
+    base = {k: v for k, v in base.items() if not k.startswith("mlp:hiddensize") and k != "mlp:numhiddenlayers"}
+    initial = [{**base, **top, **n} for n in nets]
+    space = SearchSpace(["mlp"], ["quad"], ["ilqr"], fixed={**top, "ilqr:horizon": 6, "mlp:activation": "tanh"},
+                        initial=initial)
+    scoring = Scoring(surrogate_config={"numhiddenlayers": 1, "hiddensize1": 16, "activation": "tanh",
+                                        "learnrate": 1e-2})
+    train = _build_padded((24, 24), "tanh", 30, 256, "cosine", False, 1)[1]
+    before = train._cache_size()
+    res = AutoMPC(bm.system, bm.task, data, space=space, scoring=scoring, execution=Execution("inprocess"),
+                  seed=0).tune(3)
+    assert [{k: v for k, v in r["config"].items() if k in nets[i]} for i, r in enumerate(res.history)] == nets
+    assert all(r["status"] == "success" for r in res.history), [r["message"] for r in res.history]
+    assert sum(r["compiles"] for r in res.history) == 1
+    assert train._cache_size() - before == 1

@@ -70,3 +70,15 @@ def test_fixing_a_parent_resolves_its_conditions():
     for c in cs.sample_configuration(30):
         d = dict(c)
         assert "mlp:hiddensize2" in d and "mlp:hiddensize3" not in d
+
+
+def test_padded_mlp_maxima_bound_the_sizes_and_resolve_conditions():
+    from jmpc import benchmarks
+
+    system = benchmarks.get("cartpole").system
+    cs = config_space(system, ["mlp"], ["quad"], ["ilqr"], fixed={"mlp:numhiddenlayers_max": 2, "mlp:hiddensize_max": 64})
+    assert (cs["mlp:numhiddenlayers"].lower, cs["mlp:numhiddenlayers"].upper) == (1, 2)
+    assert all(cs[f"mlp:hiddensize{i}"].upper == 64 for i in (1, 2))
+    assert "mlp:hiddensize3" not in cs and "mlp:hiddensize4" not in cs   # conditions that can no longer hold
+    off = config_space(system, ["mlp"], ["quad"], ["ilqr"], fixed={"mlp:numhiddenlayers": 2, "mlp:hiddensize1": 32})
+    assert off["mlp:numhiddenlayers_max"].value == 0 and off["mlp:hiddensize_max"].value == 0   # padding stays off

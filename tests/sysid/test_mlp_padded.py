@@ -1,0 +1,79 @@
+"""A padded MLP (``pad=(depth_max, width_max)``: depth and widths as traced, masked data) trains to
+the network that the unpadded MLP of the same sizes trains to from the same canonical draw
+(``init_width``), predicts the same states and Jacobians, gives an iLQR closed loop the same
+controls and cost-weight gradients (float64 rounding), and one compiled fit serves every size."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jmpc import benchmarks
+from jmpc.control import mpc, mpc_params
+from jmpc.costs import quad_transformer
+from jmpc.optim import ilqr
+from jmpc.sim import closed_loop
+from jmpc.sysid import mlp
+from jmpc.sysid.mlp import _build_padded
+
+PAD = (3, 32)
+KW = dict(epochs=3, batch_size=128, activation="tanh", schedule="cosine")
+
+
+@pytest.fixture(scope="module")
+def data():
+    return benchmarks.get("cartpole").generate(jax.random.key(0), 16, 40)
+
+
+@pytest.mark.parametrize("sizes, affine", [((20,), False), ((12, 32), True), ((32, 8, 16), False)])
+def test_padded_fit_and_step_equal_the_unpadded_network(data, sizes, affine):
+    args = (len(sizes), *sizes, *(1,) * (4 - len(sizes)))
+    ref = mlp(*args, **KW, controlaffine=affine, init_width=PAD[1])
+    pad = mlp(*args, **KW, controlaffine=affine, pad=PAD)
+    pr, pp = ref.fit(data, jax.random.key(1)), pad.fit(data, jax.random.key(1))
+    for i, (W, b) in enumerate(pr.layers[:-1]):                  # trained weights: the active blocks
+        np.testing.assert_allclose(pp.hidden[i][0][: W.shape[0], : W.shape[1]], W, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(pp.hidden[i][1][: b.shape[0]], b, rtol=1e-9, atol=1e-12)
+    head = pp.heads[len(sizes) - 1]
+    np.testing.assert_allclose(head[0][: sizes[-1]], pr.layers[-1][0], rtol=1e-9, atol=1e-12)
+    x, u = jnp.asarray(data.x[3, 7]), jnp.asarray(data.u[3, 7])
+    np.testing.assert_allclose(pad.step(pp, x, u), ref.step(pr, x, u), rtol=1e-10, atol=1e-12)
+    jac = lambda m, p: jax.jacfwd(lambda xu: m.step(p, xu[:4], xu[4:]))(jnp.concatenate([x, u]))
+    np.testing.assert_allclose(jac(pad, pp), jac(ref, pr), rtol=1e-9, atol=1e-11)
+
+
+def test_padded_model_gives_ilqr_the_same_controls_and_gradients(data):
+    bm = benchmarks.get("cartpole")
+    tt = quad_transformer([100, 1, 1, 0.01], [100, 10, 0.1, 0.01], [0.001])
+    ref = mlp(2, 16, 24, **KW, controlaffine=True, init_width=PAD[1])
+    pad = mlp(2, 16, 24, **KW, controlaffine=True, pad=PAD)
+
+    def loop(model, mp):
+        ctrl = mpc(model, tt.cost, ilqr(horizon=8, maxiter=2))
+
+        def us(r):
+            cp = tt.params(bm.task)
+            cp = {**cp, "quad": {**cp["quad"], "R": cp["quad"]["R"] * r}}
+            return closed_loop(bm.plant.step, bm.plant.params, ctrl, mpc_params(mp, cp, bm.task),
+                               jnp.asarray([3.0, 0.0, 0.0, 0.0]), 12, jax.random.key(0)).us
+        return us
+
+    a, b = loop(ref, ref.fit(data, jax.random.key(2))), loop(pad, pad.fit(data, jax.random.key(2)))
+    np.testing.assert_allclose(jax.jit(b)(1.0), jax.jit(a)(1.0), rtol=1e-8, atol=1e-10)
+    g = lambda f: jax.jit(jax.grad(lambda r: jnp.sum(f(r) ** 2)))(1.0)
+    np.testing.assert_allclose(g(b), g(a), rtol=1e-6, atol=1e-9)
+
+
+def test_one_compiled_fit_serves_every_size(data):
+    train = _build_padded((PAD[1],) * PAD[0], "relu", 2, 128, "constant", False, 1)[1]
+    before = train._cache_size()
+    for sizes in [(8,), (16, 32), (32, 4, 9)]:
+        m = mlp(len(sizes), *sizes, *(1,) * (4 - len(sizes)), activation="relu", epochs=2, batch_size=128, pad=PAD)
+        jax.block_until_ready(m.fit(data, jax.random.key(0)))
+    assert train._cache_size() - before == 1
+
+
+def test_sizes_beyond_the_maxima_are_refused():
+    with pytest.raises(ValueError, match="does not fit the padded maxima"):
+        mlp(2, 16, 64, pad=PAD)
+    with pytest.raises(ValueError, match="does not fit the padded maxima"):
+        mlp(4, 8, 8, 8, 8, pad=PAD)
