@@ -10,6 +10,13 @@ score per iteration, wall time, and the compile time of the first trial. Writes
 earlier invocations for other seeds are kept, so seeds can be run one process at a time).
 
     PYTHONHASHSEED=0 .venv/bin/python benchmarks/tuning.py --benchmark cartpole --seeds 0 1 2 3 4 --iters 100
+
+``--auto``: what ``jmpc tune --model auto --objective auto --optimizer auto`` searches (issue 11):
+every model, objective and optimizer class of the catalog with all their hyperparameters free
+(sizes, horizons, sample counts; horizons and MPPI samples are padded by default, so each class
+pair compiles once per model structure; ``--pad-mlp L W`` pads the MLP too). Each run also
+records the distinct class pairs tried and the XLA programs compiled (``programs_compiled``).
+Results go to ``OUT/auto/<benchmark>/``.
 """
 from __future__ import annotations
 
@@ -43,8 +50,13 @@ def main():
     ap.add_argument("--affine", action="store_true",
                     help="control-affine MLPs (mlp:controlaffine=yes) for the SysID model and the surrogate")
     ap.add_argument("--aggregate", default="median", help="aggregate over members x tasks x x0")
+    ap.add_argument("--auto", action="store_true", help="every class and structural hyperparameter free")
+    ap.add_argument("--pad-mlp", type=int, nargs=2, default=None, metavar=("L", "W"),
+                    help="with --auto: pad the MLP to L layers of W units (one program for every MLP size)")
     ap.add_argument("--out", default="benchmarks/results/tuning")
     args = ap.parse_args()
+    if args.auto:
+        args.out = os.path.join(args.out, "auto")
 
     bm = benchmarks.get(args.benchmark)
     fixed = {"mlp:numhiddenlayers": 2, "mlp:hiddensize1": args.hidden, "mlp:hiddensize2": args.hidden,
@@ -60,13 +72,19 @@ def main():
             cfg["controlaffine"] = "yes"
             fixed["mlp:controlaffine"] = "yes"
         surrogate_cfg = cfg
+    space = SearchSpace(["mlp"], ["quad"], ["ilqr"], fixed=fixed)
+    if args.auto:
+        fixed = {"mlp:controlaffine": "yes"} if args.affine else {}
+        if args.pad_mlp:
+            fixed.update({"mlp:numhiddenlayers_max": args.pad_mlp[0], "mlp:hiddensize_max": args.pad_mlp[1]})
+        space = SearchSpace(fixed=fixed)
     rows = []
     for seed in args.seeds:
         out = os.path.join(args.out, args.benchmark, f"seed{seed}")
         resume = os.path.exists(os.path.join(out, "history.jsonl"))
         data = bm.generate(jax.random.key(1000 + seed), args.trajectories, 200)
         t0 = time.perf_counter()
-        res = AutoMPC(bm.system, bm.task, data, space=SearchSpace(["mlp"], ["quad"], ["ilqr"], fixed=fixed),
+        res = AutoMPC(bm.system, bm.task, data, space=space,
                       scoring=Scoring("mlp", surrogate_cfg, ensemble=args.ensemble, aggregate=args.aggregate),
                       execution=Execution(args.backend, progress=True), plant=bm.plant, seed=seed,
                       out=out).tune(args.iters, resume=resume)
@@ -78,6 +96,10 @@ def main():
                "iterations": res.iterations, "wall_s": wall, "first_trial_s": first,
                "median_trial_s": float(np.median(rest)) if rest else None,
                "failed": sum(r["status"] != "success" for r in res.history),
+               "programs_compiled": int(sum(r.get("compiles", 0) for r in res.history)),
+               "class_pairs": sorted({f'{r["config"].get("model")}-{r["config"].get("optimizer")}'
+                                      for r in res.history}),
+               "best_config": res.best_config,
                "curve_true": [None if np.isnan(v) else float(v) for v in curve["true_score"]],
                "curve_surrogate": [None if np.isnan(v) else float(v) for v in curve["score"]]}
         rows.append(row)
@@ -90,7 +112,7 @@ def main():
         rows = sorted([r for r in old if r["seed"] not in mine] + rows, key=lambda r: r["seed"])
     trues = [r["true_score"] for r in rows if r["true_score"] is not None]
     summary = {"benchmark": args.benchmark, "iters": args.iters, "trajectories": args.trajectories,
-               "fixed": fixed, "surrogate": ["mlp", surrogate_cfg], "ensemble": args.ensemble, "aggregate": args.aggregate, "median_true_score": float(np.median(trues)) if trues else None,
+               "auto": args.auto, "pad_mlp": args.pad_mlp, "fixed": fixed, "surrogate": ["mlp", surrogate_cfg], "ensemble": args.ensemble, "aggregate": args.aggregate, "median_true_score": float(np.median(trues)) if trues else None,
                "target": TARGET.get(args.benchmark), "runs": rows}
     os.makedirs(os.path.join(args.out, args.benchmark), exist_ok=True)
     with open(path, "w") as fh:

@@ -108,7 +108,7 @@ def closed_loop_loss(plant_step, controller: Controller, cost: Cost, steps: int)
 
 
 def refine_weights(loss: Callable[[Params], Array], weights: Params, steps: int = 20,
-                   learning_rate: float = 0.05) -> tuple[Params, Array]:
+                   learning_rate: float = 0.05, keep_best: bool = False) -> tuple[Params, Array]:
     """Gradient-based refinement of positive weights: Adam on log-weights, differentiating ``loss``.
 
     Args:
@@ -116,8 +116,11 @@ def refine_weights(loss: Callable[[Params], Array], weights: Params, steps: int 
       weights: pytree of positive arrays (cost weights).
       steps: Adam steps (static; one ``lax.scan``).
       learning_rate: step size on log-weights.
+      keep_best: return the iterate of the lowest finite loss (the start included) instead of
+        the last one (a closed-loop loss is rough: Adam's steps are not always descents).
     Returns:
-      (refined weights, losses (steps + 1,)), the last loss evaluated at the refined weights.
+      (refined weights, losses (steps + 1,)): ``losses[i]`` is the loss of iterate i (0 = the
+      given weights, ``steps`` = the last one).
     Example::
 
         w, hist = refine_weights(lambda w: L(pp, params_with(w), p_eval, x0, key), w0, 30)
@@ -130,11 +133,17 @@ def refine_weights(loss: Callable[[Params], Array], weights: Params, steps: int 
     vg = jax.value_and_grad(f)
 
     def body(carry, _):
-        lw, os = carry
+        lw, os, best = carry
         val, g = vg(lw)
+        better = jnp.isfinite(val) & (val < best[1])
+        best = jax.tree_util.tree_map(lambda a, b: jnp.where(better, a, b), (lw, val), best)
         g = jax.tree_util.tree_map(lambda a: jnp.where(jnp.isfinite(a), a, 0.0), g)
         upd, os = opt.update(g, os, lw)
-        return (optax.apply_updates(lw, upd), os), val
+        return (optax.apply_updates(lw, upd), os, best), val
 
-    (lw, _), hist = jax.lax.scan(body, (logw, opt.init(logw)), None, length=steps)
-    return jax.tree_util.tree_map(jnp.exp, lw), jnp.concatenate([hist, f(lw)[None]])
+    start = (logw, jnp.asarray(jnp.inf, jax.tree_util.tree_leaves(logw)[0].dtype))
+    (lw, _, best), hist = jax.lax.scan(body, (logw, opt.init(logw), start), None, length=steps)
+    last = f(lw)
+    if keep_best:
+        lw = jax.tree_util.tree_map(lambda a, b: jnp.where(jnp.isfinite(last) & (last < best[1]), a, b), lw, best[0])
+    return jax.tree_util.tree_map(jnp.exp, lw), jnp.concatenate([hist, last[None]])

@@ -259,14 +259,11 @@ def task_to_dict(task: Task) -> dict:
 # ----------------------------------------------------------------------------------------------
 # scoring helpers of the tuner: a smooth secondary score, and aggregates over members x tasks x x0
 
-def shaped_distance(spec: dict):
-    """A smooth distance-to-goal s(xs, goal) in [0, 1), the tie-breaking secondary score.
+def goal_distance(spec: dict):
+    """The per-step distance to the goal d(xs, goal) -> (T+1,) of a counting metric, in its units.
 
-    threshold metric (delta, dims, norm): d_t = ||x_t[dims] - goal[dims]|| / delta and
-    s = mean_t d_t / (1 + d_t); goal_region: the distance to the box in box widths, same map.
-    s is 0 only at the goal, grows monotonically with distance, and is < 1, so
-    ``J + eps * s`` with eps below J's resolution orders configurations by J first.
-    Returns None for metrics without such a distance (no tie-breaking).
+    threshold metric (delta, dims, norm): d_t = ||x_t[dims] - goal[dims]|| / delta (so d_t > 1 is a
+    counted step); goal_region: the distance to the box in box widths. None for other metrics.
     """
     kind = spec.get("kind")
     if kind not in ("threshold", "goal_region"):
@@ -285,6 +282,21 @@ def shaped_distance(spec: dict):
         def dist(xs, goal):
             v = xs[:, idx]
             return jnp.max(jnp.maximum(jnp.maximum(lo - v, v - hi), 0.0) / w, -1)
+
+    return dist
+
+
+def shaped_distance(spec: dict):
+    """A smooth distance-to-goal s(xs, goal) in [0, 1), the tie-breaking secondary score.
+
+    s = mean_t d_t / (1 + d_t) with d_t of :func:`goal_distance`. s is 0 only at the goal, grows
+    monotonically with distance, and is < 1, so ``J + eps * s`` with eps below J's resolution
+    orders configurations by J first. Returns None for metrics without such a distance (no
+    tie-breaking).
+    """
+    dist = goal_distance(spec)
+    if dist is None:
+        return None
 
     def fn(xs, goal):
         d = dist(xs, goal)

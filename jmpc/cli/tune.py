@@ -30,6 +30,10 @@ def add_parser(sub):
     p.add_argument("--trial-timeout", type=float, default=None, help="seconds per configuration")
     p.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE", help="fix a hyperparameter")
     p.add_argument("--kstep", type=int, default=1, help="SysID validation horizon")
+    p.add_argument("--refine", type=int, default=0, metavar="EVERY",
+                   help="after every EVERY trials, refine the incumbent's quadratic weights by gradient "
+                        "descent on the surrogate and score the result as a trial (0 = off)")
+    p.add_argument("--refine-steps", type=int, default=5, help="Adam steps of each refinement")
     p.add_argument("--plausible", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"))
     p.add_argument("--no-tie-break", action="store_true", help="report J alone (no shaped secondary score)")
     p.add_argument("--import", dest="imports", action="append", default=[], help="module registering components")
@@ -103,7 +107,7 @@ def run(args):
     from jmpc import benchmarks
     from jmpc.data import load_dataset
     from jmpc.tasks import load_task
-    from jmpc.tune import AutoMPC, Execution, Scoring, SearchSpace
+    from jmpc.tune import AutoMPC, Execution, Refinement, Scoring, SearchSpace
 
     plant = None
     if args.benchmark:
@@ -138,7 +142,8 @@ def run(args):
     execution = Execution(backend, workers, args.scheduler, args.trial_timeout, batch=args.batch,
                           imports=tuple(args.imports), progress=not args.json)
     tuner = AutoMPC(system, tasks, data, mode=args.mode, space=space, scoring=scoring, execution=execution,
-                    plant=plant, seed=args.seed, out=args.out)
+                    plant=plant, seed=args.seed, out=args.out,
+                    refine=Refinement(getattr(args, "refine", 0), getattr(args, "refine_steps", 5)))
     from jmpc.tune._loop import HISTORY, read_history
 
     before = len(read_history(os.path.join(args.out, HISTORY))) if args.resume else 0

@@ -25,6 +25,7 @@ from jmpc.tune._pipeline import (KeySchedule, Pipeline, build_model, build_pipel
                                  structure_key)
 from jmpc.tune._space import check_compatible, compatible, config_space, split_config
 from jmpc.tune._store import LoadedController, load_controller
+from jmpc.tune._refine import Refinement
 from jmpc.tune._tuner import AutoMPC, Scoring, SearchSpace, TuneResult, tune_model
 
 __all__ = [
@@ -32,5 +33,5 @@ __all__ = [
     "config_space", "compatible", "check_compatible", "split_config", "Pipeline", "build_pipeline", "build_model",
     "default_config", "structure_key", "KeySchedule", "key_schedule", "load_controller", "LoadedController",
     "save_pytree", "load_pytree", "aggregate", "shaped_distance", "fit_surrogates", "Evaluator", "ProblemSpec",
-    "TrialResult",
+    "TrialResult", "Refinement",
 ]

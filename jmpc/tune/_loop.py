@@ -21,6 +21,7 @@ from jmpc.errors import JmpcError
 from jmpc.tune._backends import Execution, make_backend
 from jmpc.tune._evaluate import STATUS_OK, ProblemSpec, TrialResult
 from jmpc.tune._pipeline import structure_key
+from jmpc.tune._refine import Refinement, refine as refine_config
 from jmpc.tune._space import plain
 
 HISTORY = "history.jsonl"
@@ -84,9 +85,31 @@ def _complete(cs, config: dict) -> dict:
     return values
 
 
+def _refined_trial(phase: Phase, opts: Refinement, recorded: dict | None, kept: dict, cs, history: list) -> dict | None:
+    """The refinement trial due now: its record when replaying one, ``{"config": ...}`` for a new
+    refined configuration, or None (nothing refined; a replayed run that refined nothing here
+    finds the next SMAC trial's record instead)."""
+    if recorded is not None:
+        return recorded if recorded.get("origin") == "refine" else None
+    try:
+        res = refine_config(phase.spec, kept["best"]["config"], kept["params"], opts, cs)
+    except Exception as e:  # noqa: BLE001 - a failed refinement costs nothing but itself
+        _log.warning("refinement of trial %d failed: %s: %s", kept["best"]["index"], type(e).__name__, e)
+        return None
+    _log.info("refinement of trial %d: %s", kept["best"]["index"], res.message)
+    if res.config is None or any(r["config"] == res.config for r in history):
+        return None
+    return {"config": res.config}
+
+
 def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial: Sequence[dict] = (),
-              out: str | None = None) -> PhaseResult:
-    """SMAC ask/tell for ``phase.trials`` trials (fewer if the space is smaller); replays recorded trials."""
+              out: str | None = None, refine: Refinement = Refinement()) -> PhaseResult:
+    """SMAC ask/tell for ``phase.trials`` trials (fewer if the space is smaller); replays recorded trials.
+
+    With ``refine.every``, after every ``refine.every`` SMAC trials the incumbent's quadratic weights
+    are refined by gradient descent on the surrogate (:mod:`jmpc.tune._refine`) and the refined
+    configuration is scored as the next trial (record ``"origin": "refine"``) and told to SMAC.
+    """
     from ConfigSpace import Configuration
     from smac import HyperparameterOptimizationFacade as HPO, Scenario
     from smac.runhistory import StatusType, TrialInfo, TrialValue
@@ -129,8 +152,41 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
                 from jmpc.io import save_pytree
                 save_pytree(model_path, {"index": np.asarray(rec["index"]), "params": tr.model_params})
 
+    def evaluate(configs: list, indices: list, origin: str | None = None) -> list:
+        """Trial records of ``configs`` (history ``indices``), run by the backend."""
+        nonlocal backend
+        backend = backend or make_backend(phase.spec, ex)
+        results: dict = {}
+        groups: dict = {}
+        for b, c in enumerate(configs):
+            groups.setdefault(structure_key(c), []).append(b)
+        jobs = list(groups.values()) if backend.name != "inprocess" else [sum(groups.values(), [])]
+
+        def on_result(j, p, tr: TrialResult):
+            b = jobs[j][p]
+            rec = results[b] = _record(indices[b], phase.name, configs[b], tr)
+            if origin:
+                rec["origin"] = origin
+            if hist_path:
+                with open(hist_path, "a") as fh:
+                    fh.write(json.dumps(rec) + "\n")
+                    fh.flush()
+                    os.fsync(fh.fileno())
+            keep(rec, tr)
+            if bar is not None:
+                bar.set_postfix(best=None if kept["best"] is None else round(kept["best"]["score"], 3))
+                bar.update(1)
+
+        backend.run([[configs[b] for b in job] for job in jobs], on_result)
+        return [results[b] for b in range(len(configs))]
+
+    def tell(info, r):
+        smac.tell(info, TrialValue(cost=float(r["cost"]), time=float(r["seconds"]),
+                                   status=status_map.get(r["status"], StatusType.CRASHED)))
+        history.append(r)
+
     try:
-        i = 0
+        i, since = 0, 0
         while i < n_trials:
             B = min(ex.batch, n_trials - i)
             infos = [ask(smac) for _ in range(B)]
@@ -146,32 +202,21 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
                     results[b] = r
             todo = [b for b in range(B) if b not in results]
             if todo:
-                backend = backend or make_backend(phase.spec, ex)
-                groups: dict = {}
-                for b in todo:
-                    groups.setdefault(structure_key(configs[b]), []).append(b)
-                jobs = list(groups.values()) if backend.name != "inprocess" else [sum(groups.values(), [])]
-
-                def on_result(j, p, tr: TrialResult, jobs=jobs):
-                    b = jobs[j][p]
-                    rec = results[b] = _record(phase.offset + i + b, phase.name, configs[b], tr)
-                    if hist_path:
-                        with open(hist_path, "a") as fh:
-                            fh.write(json.dumps(rec) + "\n")
-                            fh.flush()
-                            os.fsync(fh.fileno())
-                    keep(rec, tr)
-                    if bar is not None:
-                        bar.set_postfix(best=None if kept["best"] is None else round(kept["best"]["score"], 3))
-                        bar.update(1)
-
-                backend.run([[configs[b] for b in job] for job in jobs], on_result)
+                for b, rec in zip(todo, evaluate([configs[b] for b in todo], [phase.offset + i + b for b in todo])):
+                    results[b] = rec
             for b in range(B):
-                r = results[b]
-                smac.tell(infos[b], TrialValue(cost=float(r["cost"]), time=float(r["seconds"]),
-                                               status=status_map.get(r["status"], StatusType.CRASHED)))
-                history.append(r)
-            i += B
+                tell(infos[b], results[b])
+            i, since = i + B, since + B
+            if refine.every and since >= refine.every and i < n_trials and kept["best"] is not None:
+                since = 0
+                r = _refined_trial(phase, refine, recorded.get(phase.offset + i), kept, cs, history)
+                if r is None:
+                    continue
+                if "status" not in r:    # a new refined configuration: score it like any trial
+                    r = evaluate([r["config"]], [phase.offset + i], origin="refine")[0]
+                    _log.info("refinement trial %d: %s", r["index"], r["status"])
+                tell(TrialInfo(Configuration(cs, values=r["config"]), seed=0), r)
+                i += 1
     finally:
         if backend is not None:
             backend.close()

@@ -28,6 +28,7 @@ from jmpc.tasks import check_aggregate, integer_valued, task_to_dict
 from jmpc.tune._evaluate import ProblemSpec, fit_surrogates, new_token
 from jmpc.tune._loop import HISTORY, Phase, PhaseResult, read_history, run_phase
 from jmpc.tune._pipeline import KeySchedule, build_model, key_schedule
+from jmpc.tune._refine import Refinement
 from jmpc.tune._space import CLASS_KEYS, config_space, plain, split_config
 from jmpc.tune._store import plot_trajectory, save_controller, write_history
 from jmpc.types import Plant, System, Task
@@ -130,6 +131,8 @@ class AutoMPC:
       sysid_iters: trials of the SysID phase in decoupled mode (default half).
       seed: the tuner seed (:func:`key_schedule`: split, fits, rollouts, surrogate; SMAC).
       out: output directory (history, incumbent, controller, plots); None keeps nothing.
+      refine: :class:`~jmpc.tune._refine.Refinement`: gradient refinement of the incumbent's
+        quadratic weights on the surrogate between SMAC rounds (end-to-end and control phases).
     Example::
 
         bm = jmpc.benchmarks.get("cartpole")
@@ -140,7 +143,7 @@ class AutoMPC:
     def __init__(self, system: System, tasks, dataset, *, mode: str = "end-to-end",
                  space: SearchSpace = SearchSpace(), scoring: Scoring = Scoring(),
                  execution: Execution = Execution(), plant: Plant | None = None, sysid_iters: int | None = None,
-                 seed: int = 0, out: str | None = None):
+                 seed: int = 0, out: str | None = None, refine: Refinement = Refinement()):
         if mode not in MODES:
             raise JmpcError(f"unknown mode {mode!r} ({', '.join(MODES)})")
         tasks = [tasks] if isinstance(tasks, Task) else list(tasks)
@@ -165,6 +168,9 @@ class AutoMPC:
         self.system, self.tasks, self.dataset, self.mode, self.plant = system, tasks, dataset, mode, plant
         self.space_options, self.scoring, self.execution = space, scoring, check_execution(execution)
         self.sysid_iters, self.seed, self.out = sysid_iters, int(seed), out
+        if refine.every < 0 or refine.steps < 1:
+            raise JmpcError(f"refinement needs every >= 0 and steps >= 1, got {refine.every}, {refine.steps}")
+        self.refine = refine
 
     # ------------------------------------------------------------------------------------------
     def space(self, kinds: Sequence[str] = CLASS_KEYS, fixed: Mapping | None = None):
@@ -198,7 +204,9 @@ class AutoMPC:
                            new_token())
 
     def _phase(self, phase: Phase) -> PhaseResult:
-        return run_phase(phase, self.execution, self.seed, self.scoring.crash_cost, self.space_options.initial, self.out)
+        refine = self.refine if phase.spec.mode != "sysid" else Refinement()
+        return run_phase(phase, self.execution, self.seed, self.scoring.crash_cost, self.space_options.initial, self.out,
+                         refine)
 
     # --- the modes -----------------------------------------------------------------------------
     def _sysid(self, iters: int, run: _Run, offset: int = 0) -> PhaseResult:
