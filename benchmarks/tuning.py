@@ -29,7 +29,7 @@ import jax
 import numpy as np
 
 from jmpc import benchmarks
-from jmpc.tune import AutoMPC, Execution, Scoring, SearchSpace
+from jmpc.tune import AutoMPC, Execution, Refinement, Scoring, SearchSpace
 from jmpc.plots import incumbent_curve
 
 TARGET = {"cartpole": 21.0, "pendulum": 31.0}
@@ -53,6 +53,11 @@ def main():
     ap.add_argument("--auto", action="store_true", help="every class and structural hyperparameter free")
     ap.add_argument("--pad-mlp", type=int, nargs=2, default=None, metavar=("L", "W"),
                     help="with --auto: pad the MLP to L layers of W units (one program for every MLP size)")
+    ap.add_argument("--refine", type=int, default=0, metavar="EVERY",
+                    help="gradient refinement of the incumbent's weights after every EVERY trials (0 = off)")
+    ap.add_argument("--refine-steps", type=int, default=3)
+    ap.add_argument("--refine-members", type=int, default=1, help="surrogate members in the refinement loss")
+    ap.add_argument("--refine-horizon", type=int, default=0, help="closed-loop steps in the loss (0 = the task's)")
     ap.add_argument("--out", default="benchmarks/results/tuning")
     args = ap.parse_args()
     if args.auto:
@@ -87,6 +92,8 @@ def main():
         res = AutoMPC(bm.system, bm.task, data, space=space,
                       scoring=Scoring("mlp", surrogate_cfg, ensemble=args.ensemble, aggregate=args.aggregate),
                       execution=Execution(args.backend, progress=True), plant=bm.plant, seed=seed,
+                      refine=Refinement(args.refine, args.refine_steps, members=args.refine_members,
+                                        horizon=args.refine_horizon),
                       out=out).tune(args.iters, resume=resume)
         wall = time.perf_counter() - t0
         curve = incumbent_curve(res.history)
@@ -97,6 +104,8 @@ def main():
                "median_trial_s": float(np.median(rest)) if rest else None,
                "failed": sum(r["status"] != "success" for r in res.history),
                "programs_compiled": int(sum(r.get("compiles", 0) for r in res.history)),
+               "refined": [{"index": r["index"], "true_score": r["true_score"], "score": r["score"]}
+                           for r in res.history if r.get("origin") == "refine"],
                "class_pairs": sorted({f'{r["config"].get("model")}-{r["config"].get("optimizer")}'
                                       for r in res.history}),
                "best_config": res.best_config,
@@ -112,7 +121,8 @@ def main():
         rows = sorted([r for r in old if r["seed"] not in mine] + rows, key=lambda r: r["seed"])
     trues = [r["true_score"] for r in rows if r["true_score"] is not None]
     summary = {"benchmark": args.benchmark, "iters": args.iters, "trajectories": args.trajectories,
-               "auto": args.auto, "pad_mlp": args.pad_mlp, "fixed": fixed, "surrogate": ["mlp", surrogate_cfg], "ensemble": args.ensemble, "aggregate": args.aggregate, "median_true_score": float(np.median(trues)) if trues else None,
+               "auto": args.auto, "pad_mlp": args.pad_mlp, "fixed": fixed,
+               "refine": [args.refine, args.refine_steps, args.refine_members, args.refine_horizon], "surrogate": ["mlp", surrogate_cfg], "ensemble": args.ensemble, "aggregate": args.aggregate, "median_true_score": float(np.median(trues)) if trues else None,
                "target": TARGET.get(args.benchmark), "runs": rows}
     os.makedirs(os.path.join(args.out, args.benchmark), exist_ok=True)
     with open(path, "w") as fh:

@@ -30,6 +30,11 @@ def _cartpole_multitask():
     return Benchmark("cartpole-multitask", c.SYSTEM, c.PLANT, tasks[2], tasks, c.generate, c.MULTITASK_DEFAULTS)
 
 
+def _torque_pendulum():
+    from jmpc.benchmarks import torque_pendulum as t
+    return Benchmark("pendulum-torque", t.SYSTEM, t.PLANT, t.TASK, (t.TASK,), t.generate, t.CONTROL_DEFAULTS)
+
+
 def _halfcheetah():
     from jmpc.benchmarks import halfcheetah as h
     return h.benchmark()
@@ -40,6 +45,7 @@ _REGISTRY: dict[str, Callable[[], Benchmark]] = {
     "cartpole": _cartpole,
     "cartpole-multitask": _cartpole_multitask,
     "halfcheetah": _halfcheetah,
+    "pendulum-torque": _torque_pendulum,
 }
 
 

@@ -23,6 +23,11 @@ class ARXParams(NamedTuple):
     coef: jax.Array  # (k, n, k*n + k*m + 1): row j-1 = order-j model, zero-padded features
 
 
+class PaddedARXParams(NamedTuple):
+    coef: jax.Array     # (K, n, K*n + K*m + 1): orders 1..K, features padded to K
+    history: jax.Array  # () int: the order k in use once the window holds k states
+
+
 class ARXState(NamedTuple):
     xs: jax.Array     # (k, n) states, newest first (x_t, x_{t-1}, ...)
     us: jax.Array     # (k, m) controls, newest first, u_{t-1}, ... (slot 0 filled at step time)
@@ -39,11 +44,12 @@ def _features(xs, us, u, j, k):
 
 
 @functools.lru_cache(maxsize=None)
-def _build(history: int):
+def _build(history: int, padded: bool = False):
+    """(fit, init, step, observe, update) for a window of ``history`` states; ``padded``: the order
+    in use is ``params.history`` (traced) instead of the window length."""
     k = history
 
-    def fit(dataset, key):
-        del key
+    def fit_orders(dataset):
         x = jnp.asarray(dataset.x)
         u = jnp.asarray(dataset.u).astype(x.dtype)
         lengths = jnp.asarray(dataset.lengths)
@@ -66,7 +72,16 @@ def _build(history: int):
             # order j uses transitions with j states of history (t >= j-1); order k all later ones
             w = (valid & (t[None, :] >= j - 1)).reshape(-1).astype(x.dtype)
             coefs.append(weighted_lstsq(F, Y, w).T)
-        return ARXParams(jnp.stack(coefs))
+        return jnp.stack(coefs)
+
+    if padded:
+        def fit(dataset, key, order):
+            del key
+            return PaddedARXParams(fit_orders(dataset), jnp.asarray(order, jnp.int32))
+    else:
+        def fit(dataset, key):
+            del key
+            return ARXParams(fit_orders(dataset))
 
     def init(params, x0):
         n = x0.shape[-1]
@@ -75,7 +90,8 @@ def _build(history: int):
                         jnp.ones((), x0.dtype))
 
     def step(params, z, u):
-        j = jnp.minimum(z.count, k).astype(jnp.int32)
+        top = jnp.minimum(params.history, k) if padded else k
+        j = jnp.minimum(z.count, top).astype(jnp.int32)
         theta = _features(z.xs, z.us, u, j, k)
         A = jax.lax.dynamic_index_in_dim(params.coef, j - 1, keepdims=False)
         x_next = (A @ theta).astype(z.xs.dtype)
@@ -92,30 +108,43 @@ def _build(history: int):
     return jax.jit(fit), init, step, observe, update
 
 
-def arx(history: int = 4) -> Model:
+def arx(history: int = 4, pad: int | None = None) -> Model:
     """ARX model with a history window of ``history`` steps (thesis 4.2.1, eq. 4.4).
 
     Args:
-      history: k >= 1, window length (static).
+      history: k >= 1, window length (static unless padded).
+      pad: K >= k: a window of K with k as traced data (module docstring), so every k <= K shares
+        one compiled program; params :class:`PaddedARXParams`.
     Returns:
       Model; ``params.coef`` (k, n, k n + k m + 1), state :class:`ARXState`.
     Example:
       >>> m = arx(history=2); p = m.fit(ds, key); x1 = m.observe(p, m.step(p, m.init(p, x0), u0))
+      >>> m = arx(history=2, pad=6)     # the same predictions, the program of arx(6)
     """
     history = int(history)
     if history < 1:
         raise ValueError("history must be >= 1")
+    if pad:
+        if int(pad) < history:
+            raise ValueError(f"history {history} exceeds the padded window {int(pad)}")
+        fit_k, init, step, observe, update = _build(int(pad), True)
+        fit = lambda dataset, key: fit_k(dataset, key, history)   # noqa: E731
+        return Model(f"arx-padded{int(pad)}", fit, init, step, observe, update, TRAITS)
     fit, init, step, observe, update = _build(history)
     return Model(f"arx{history}", fit, init, step, observe, update, TRAITS)
 
 
 def config_space(system=None):
-    """Table 4.1: ``history`` in 1..10."""
-    from ConfigSpace import ConfigurationSpace, Integer
+    """Table 4.1: ``history`` in 1..10; ``history_max`` (a Constant, 0 = off): pad the window to it
+    (one program for every history up to it; fixing ``history`` fixes it)."""
+    from ConfigSpace import ConfigurationSpace, Constant, Integer
     cs = ConfigurationSpace(name="arx")
-    cs.add(Integer("history", (1, 10), default=4))
+    cs.add([Integer("history", (1, 10), default=4), Constant("history_max", 0)])
     return cs
 
 
-COMPONENT = Component("model", "arx", config_space, lambda config, system: arx(history=int(config["history"])),
-                      TRAITS, static=("history",))
+def _build_component(config, system=None):
+    return arx(history=int(config["history"]), pad=int(config.get("history_max") or 0) or None)
+
+
+COMPONENT = Component("model", "arx", config_space, _build_component, TRAITS, static=("history", "history_max"))

@@ -56,3 +56,20 @@ def test_free_mlp_sizes_compile_once():
     assert all(r["status"] == "success" for r in res.history), [r["message"] for r in res.history]
     assert sum(r["compiles"] for r in res.history) == 1
     assert train._cache_size() - before == 1
+
+
+def test_free_arx_history_compiles_once():
+    """ARX histories 1, 3, 2 under a declared history_max of 3: one compiled closed loop."""
+    bm = benchmarks.get("pendulum")
+    data = bm.generate(jax.random.key(0), 12, 40)
+    top = {"arx:history_max": 3, "ilqr:horizon": 6}
+    base = default_config(bm.system, ["arx"], ["quad"], ["ilqr"], {"ilqr:horizon": 6})
+    initial = [{**base, **top, "arx:history": h} for h in (1, 3, 2)]
+    space = SearchSpace(["arx"], ["quad"], ["ilqr"], fixed=top, initial=initial)
+    scoring = Scoring(surrogate_config={"numhiddenlayers": 1, "hiddensize1": 16, "activation": "tanh",
+                                        "learnrate": 1e-2})
+    res = AutoMPC(bm.system, bm.task, data, space=space, scoring=scoring, execution=Execution("inprocess"),
+                  seed=0).tune(3)
+    assert [r["config"]["arx:history"] for r in res.history] == [1, 3, 2]
+    assert all(r["status"] == "success" for r in res.history), [r["message"] for r in res.history]
+    assert sum(r["compiles"] for r in res.history) == 1
