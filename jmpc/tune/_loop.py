@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import time
 from typing import Any, NamedTuple, Sequence
 
 import numpy as np
@@ -91,6 +92,7 @@ def _refined_trial(phase: Phase, opts: Refinement, recorded: dict | None, kept: 
     finds the next SMAC trial's record instead)."""
     if recorded is not None:
         return recorded if recorded.get("origin") == "refine" else None
+    t0 = time.perf_counter()
     try:
         res = refine_config(phase.spec, kept["best"]["config"], kept["params"], opts, cs)
     except Exception as e:  # noqa: BLE001 - a failed refinement costs nothing but itself
@@ -99,7 +101,8 @@ def _refined_trial(phase: Phase, opts: Refinement, recorded: dict | None, kept: 
     _log.info("refinement of trial %d: %s", kept["best"]["index"], res.message)
     if res.config is None or any(r["config"] == res.config for r in history):
         return None
-    return {"config": res.config}
+    return {"config": res.config, "origin": "refine", "refined_from": kept["best"]["index"],
+            "refine_seconds": time.perf_counter() - t0, "refine_losses": res.losses}
 
 
 def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial: Sequence[dict] = (),
@@ -152,7 +155,7 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
                 from jmpc.io import save_pytree
                 save_pytree(model_path, {"index": np.asarray(rec["index"]), "params": tr.model_params})
 
-    def evaluate(configs: list, indices: list, origin: str | None = None) -> list:
+    def evaluate(configs: list, indices: list, extra: dict | None = None) -> list:
         """Trial records of ``configs`` (history ``indices``), run by the backend."""
         nonlocal backend
         backend = backend or make_backend(phase.spec, ex)
@@ -164,9 +167,7 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
 
         def on_result(j, p, tr: TrialResult):
             b = jobs[j][p]
-            rec = results[b] = _record(indices[b], phase.name, configs[b], tr)
-            if origin:
-                rec["origin"] = origin
+            rec = results[b] = {**_record(indices[b], phase.name, configs[b], tr), **(extra or {})}
             if hist_path:
                 with open(hist_path, "a") as fh:
                     fh.write(json.dumps(rec) + "\n")
@@ -213,7 +214,7 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
                 if r is None:
                     continue
                 if "status" not in r:    # a new refined configuration: score it like any trial
-                    r = evaluate([r["config"]], [phase.offset + i], origin="refine")[0]
+                    r = evaluate([r.pop("config")], [phase.offset + i], r)[0]
                     _log.info("refinement trial %d: %s", r["index"], r["status"])
                 tell(TrialInfo(Configuration(cs, values=r["config"]), seed=0), r)
                 i += 1

@@ -66,6 +66,7 @@ def test_refinement_trials_are_scored_told_and_replayed(setup, tmp_path):
     origins = [r.get("origin") for r in res.history]
     assert len(res.history) == 5 and sorted(r["index"] for r in res.history) == list(range(5))
     assert origins[2] == "refine", [r["message"] for r in res.history]   # after the first two SMAC trials
+    assert res.history[2]["refined_from"] in (0, 1) and res.history[2]["refine_seconds"] > 0
     ref = res.history[2]
     assert ref["status"] == "success" and ref["true_score"] is not None
     before = min((r for r in res.history[:2] if r["status"] == "success"), key=lambda r: r["cost"])
