@@ -7,7 +7,9 @@
 - iLQR: a 200-step closed loop (H = 20, 3 iterations) and one MPC step called alone.
 - The price of padding (issue 11: one program for every size): the iLQR closed loop at horizon 20
   planned inside horizon_max = 40, and MPPI at 200 samples inside numtrajs_max = 1000, against
-  the unpadded solvers.
+  the unpadded solvers; a 2 x 64 control-affine MLP fitted (250 trajectories x 200 steps, 30
+  epochs) unpadded and inside padded maxima of 2 x 128 and 4 x 256, and the iLQR closed loop on
+  each of these models (``--no-mlp`` skips the MLP rows).
 
 Protocol: cart-pole, true model as the controller's model, float32, jit, one warm-up call,
 ``block_until_ready``, median of ``--repeats``; compile time apart.
@@ -51,6 +53,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--no-mlp", action="store_true", help="skip the padded-MLP rows")
+    ap.add_argument("--fit-repeats", type=int, default=1)
     args = ap.parse_args(argv)
     task, plant, tt, model, x0, key = problem()
     p = mpc_params(plant.params, tt.params(task), task)
@@ -95,10 +99,35 @@ def main(argv=None):
     mp = dict(mppi_params(0.2, 10.0))
     padded("mppi_k200", mppi(horizon=20, numtrajs=200), mp)
     padded("mppi_k200_in_1000", mppi(horizon=20, numtrajs=1000), {**mp, "numtrajs": jnp.asarray(200, jnp.int32)})
+    if not args.no_mlp:
+        mlp_rows(rows, args, task, plant, tt, x0, key)
     print(json.dumps(rows), flush=True)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
+
+
+def mlp_rows(rows, args, task, plant, tt, x0, key):
+    """The padded MLP: its fit and an iLQR closed loop on it, against the unpadded 2 x 64."""
+    from jmpc import benchmarks
+    from jmpc.sysid import mlp
+
+    data = benchmarks.get("cartpole").generate(jax.random.key(5), 250, 200)
+    data = data._replace(x=data.x.astype("float32"), u=data.u.astype("float32"))
+    kw = dict(activation="tanh", learnrate=1e-2, epochs=30, schedule="cosine", controlaffine=True)
+    for name, pad in (("2x64", None), ("2x64_in_2x128", (2, 128)), ("2x64_in_4x256", (4, 256))):
+        model = mlp(2, 64, 64, **kw, pad=pad)
+        c, r, params = timed(model.fit, data, jax.random.key(0), repeats=args.fit_repeats)
+        ctrl = mpc(model, tt.cost, ilqr(horizon=H, maxiter=3))
+        p = mpc_params(params, tt.params(task), task)
+
+        def loop(pp, p, x0, k, ctrl=ctrl):
+            ro = closed_loop(plant.step, pp, ctrl, p, x0, STEPS, k)
+            return task.score(ro.xs, ro.us)
+        cl_c, cl_r, J = timed(loop, plant.params, p, x0, key, repeats=args.repeats)
+        rows[f"mlp_{name}"] = {"fit_compile_s": round(c, 3), "fit_run_s": r, "ilqr_loop_compile_s": round(cl_c, 3),
+                               "ilqr_loop_run_s": cl_r, "J": float(J)}
+        print(f"mlp_{name}", rows[f"mlp_{name}"], flush=True)
 
 
 if __name__ == "__main__":

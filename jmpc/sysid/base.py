@@ -17,6 +17,8 @@ autodiff: :func:`linearize`.
 """
 from __future__ import annotations
 
+import functools
+
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -40,7 +42,14 @@ class ModelTraits(NamedTuple):
 
 
 class Model(NamedTuple):
-    """A SysID model as pure functions (see module docstring)."""
+    """A SysID model as pure functions (see module docstring).
+
+    ``fit_with`` (optional): ``fit_with(dataset, key, hyper) -> params`` with the model's traced
+    hyperparameters ``hyper`` (a pytree of arrays, e.g. the MLP's learning rate and padded sizes)
+    as an argument, so that ``fit(dataset, key) == fit_with(dataset, key, hyper)`` and models
+    that share ``fit_with`` are fitted together by ``jax.vmap`` over stacked ``hyper``
+    (:func:`fit_population`).
+    """
 
     name: str
     fit: Callable[..., Params]
@@ -49,6 +58,8 @@ class Model(NamedTuple):
     observe: Callable[[Params, Any], Array]
     update: Callable[[Params, Any, Array, Array], Any]
     traits: ModelTraits
+    fit_with: Callable[..., Params] | None = None
+    hyper: Any = None
 
 
 def _markov_init(params, x0):
@@ -63,7 +74,26 @@ def _markov_update(params, z, u, x_next):
     return x_next
 
 
-def markov_model(name: str, fit, step, traits: ModelTraits = ModelTraits()) -> Model:
+@functools.lru_cache(maxsize=None)
+def population_fit(fit_with):
+    """The jitted ``vmap`` of ``fit_with`` over stacked hyperparameters (one program per structure
+    and population size)."""
+    return jax.jit(jax.vmap(fit_with, in_axes=(None, None, 0)))
+
+
+def fit_population(models, dataset, key) -> list:
+    """Fit models that share one ``fit_with`` (e.g. MLPs of one padded structure with different
+    learning rates and sizes) in one vmapped call; returns their params in order. Equal to
+    ``[m.fit(dataset, key) for m in models]`` to rounding."""
+    fw = models[0].fit_with
+    if fw is None or any(m.fit_with is not fw for m in models):
+        raise ValueError("fit_population needs models that share one fit_with")
+    hyper = jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *[m.hyper for m in models])
+    stacked = population_fit(fw)(dataset, key, hyper)
+    return [jax.tree_util.tree_map(lambda a, i=i: a[i], stacked) for i in range(len(models))]
+
+
+def markov_model(name: str, fit, step, traits: ModelTraits = ModelTraits(), fit_with=None, hyper=None) -> Model:
     """Build a Markov :class:`Model` (z = x) from ``fit`` and ``step(params, x, u) -> x_next``.
 
     ``init``/``observe``/``update`` are shared module-level functions, so two Markov models with
@@ -77,6 +107,8 @@ def markov_model(name: str, fit, step, traits: ModelTraits = ModelTraits()) -> M
         observe=_markov_observe,
         update=_markov_update,
         traits=traits._replace(markov=True),
+        fit_with=fit_with,
+        hyper=hyper,
     )
 
 

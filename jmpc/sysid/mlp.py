@@ -300,18 +300,24 @@ def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128
         step, train = _build_padded((width_max,) * depth_max, activation, int(epochs), int(batch_size), schedule,
                                     bool(controlaffine), max(int(unroll), 1))
         widths = jnp.asarray(sizes + (width_max,) * (depth_max - len(sizes)), jnp.int32)
-
-        def fit(dataset, key):
-            return train(dataset, key, learnrate, widths, jnp.asarray(len(sizes), jnp.int32))
-
-        return markov_model(f"mlp-padded{depth_max}x{width_max}{tag}", fit, step, TRAITS)
-    step, train = _build(sizes, activation, int(epochs), int(batch_size), schedule, bool(controlaffine), unroll,
-                         init_width)
+        hyper = (jnp.asarray(learnrate), widths, jnp.asarray(len(sizes), jnp.int32))
+    else:
+        step, train = _build(sizes, activation, int(epochs), int(batch_size), schedule, bool(controlaffine), unroll,
+                             init_width)
+        hyper = (jnp.asarray(learnrate),)
 
     def fit(dataset, key):
-        return train(dataset, key, learnrate)
+        return train(dataset, key, *hyper)
 
-    return markov_model(f"mlp{sizes}{tag}", fit, step, TRAITS)
+    name = f"mlp-padded{pad[0]}x{pad[1]}{tag}" if pad is not None else f"mlp{sizes}{tag}"
+    return markov_model(name, fit, step, TRAITS, _fit_with(train), hyper)
+
+
+@functools.lru_cache(maxsize=None)
+def _fit_with(train):
+    """``fit_with(dataset, key, hyper)`` of a compiled ``train`` (one object per train: shared by
+    every model of that structure, so :func:`jmpc.sysid.base.fit_population` can vmap them)."""
+    return lambda dataset, key, hyper: train(dataset, key, *hyper)
 
 
 def config_space(system=None):

@@ -166,17 +166,16 @@ class Evaluator:
             return [self._evaluate_sysid(c) for c in configs]
         results: list = [None] * len(configs)
         groups: dict = {}
-        for i, cfg in enumerate(configs):
+        fitted = self._fit_all(configs, results)
+        for i, (pipe, mp, tb) in fitted.items():
             ts = time.perf_counter()
             try:
-                model = self.fixed[0] if self.fixed is not None else None
-                pipe = build_pipeline(cfg, self.spec.system, model)
-                mp = self.fixed[1] if self.fixed is not None else pipe.model.fit(self.spec.train, self.keys.fit)
                 cps = [pipe.params(mp, t, self.stats) for t in self.tasks]
                 cps = jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *cps)
-                groups.setdefault(pipe.key, []).append((i, pipe, cps, mp, time.perf_counter() - ts))
+                groups.setdefault(pipe.key, []).append((i, pipe, cps, mp, tb + time.perf_counter() - ts))
             except Exception as e:  # Python-level failure of this configuration
-                results[i] = failed(self.spec.crash_cost, "crashed", time.perf_counter() - ts, f"{type(e).__name__}: {e}")
+                results[i] = failed(self.spec.crash_cost, "crashed", tb + time.perf_counter() - ts,
+                                    f"{type(e).__name__}: {e}")
         for items in groups.values():
             try:
                 stacked = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *[it[2] for it in items])
@@ -198,6 +197,46 @@ class Evaluator:
                     keep = _numpy(mp) if r.status == STATUS_OK and self.fixed is None else None
                     results[i] = r._replace(model_params=keep, compiles=compiles if c == 0 else 0)
         return results
+
+    def _fit_all(self, configs, results) -> dict:
+        """{index: (pipeline, fitted model params, seconds)}; failures go to ``results``.
+
+        Models that share a ``fit_with`` (one structure, e.g. padded MLPs of different sizes and
+        learning rates) are fitted in one vmapped call (:func:`jmpc.sysid.base.fit_population`).
+        """
+        from jmpc.sysid.base import fit_population
+
+        pipes, out = {}, {}
+        for i, cfg in enumerate(configs):
+            ts = time.perf_counter()
+            try:
+                pipes[i] = (build_pipeline(cfg, self.spec.system, self.fixed[0] if self.fixed else None),
+                            time.perf_counter() - ts)
+            except Exception as e:  # Python-level failure of this configuration
+                results[i] = failed(self.spec.crash_cost, "crashed", time.perf_counter() - ts, f"{type(e).__name__}: {e}")
+        if self.fixed is not None:
+            return {i: (p, self.fixed[1], tb) for i, (p, tb) in pipes.items()}
+        together: dict = {}
+        for i, (p, _) in pipes.items():
+            fw = p.model.fit_with
+            together.setdefault(id(fw) if fw is not None else ("alone", i), []).append(i)
+        for idx in together.values():
+            ts = time.perf_counter()
+            try:
+                if len(idx) > 1:
+                    params = fit_population([pipes[i][0].model for i in idx], self.spec.train, self.keys.fit)
+                else:
+                    params = [pipes[idx[0]][0].model.fit(self.spec.train, self.keys.fit)]
+                jax.block_until_ready(params)
+            except Exception as e:  # the fit failed: every configuration of this call fails
+                for i in idx:
+                    results[i] = failed(self.spec.crash_cost, "crashed", time.perf_counter() - ts,
+                                        f"{type(e).__name__}: {e}")
+                continue
+            share = (time.perf_counter() - ts) / len(idx)
+            for i, mp in zip(idx, params):
+                out[i] = (pipes[i][0], mp, pipes[i][1] + share)
+        return dict(sorted(out.items()))
 
     def _run(self, pipe, cps, C):
         N, S = len(self.tasks), self.x0s.shape[1]

@@ -60,7 +60,7 @@ class Pipeline(NamedTuple):
     @property
     def key(self) -> tuple:
         """Identifies the compiled closed loop: equal keys share one program (functions compare by identity)."""
-        return self.model._replace(fit=None), self.transformer.cost, self.solver
+        return self.model._replace(fit=None, hyper=None), self.transformer.cost, self.solver
 
     def params(self, model_params, task: Task, stats=None) -> ProblemParams:
         """The traced controller parameters for ``task`` (``stats``: ``Dataset.statistics()``)."""

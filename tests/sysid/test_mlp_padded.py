@@ -77,3 +77,20 @@ def test_sizes_beyond_the_maxima_are_refused():
         mlp(2, 16, 64, pad=PAD)
     with pytest.raises(ValueError, match="does not fit the padded maxima"):
         mlp(4, 8, 8, 8, 8, pad=PAD)
+
+
+def test_population_fit_equals_one_fit_each(data):
+    """MLPs of one padded structure with different sizes and learning rates: one vmapped fit
+    (``fit_population``) gives what fitting each alone gives."""
+    from jmpc.sysid.base import fit_population
+
+    models = [mlp(1, 20, 1, 1, 1, **{**KW, "learnrate": 3e-3}, pad=PAD),
+              mlp(2, 12, 32, 1, 1, **{**KW, "learnrate": 1e-2}, pad=PAD),
+              mlp(3, 32, 8, 16, 1, **{**KW, "learnrate": 5e-2}, pad=PAD)]
+    together = fit_population(models, data, jax.random.key(4))
+    for m, p in zip(models, together):
+        alone = m.fit(data, jax.random.key(4))
+        for a, b in zip(jax.tree_util.tree_leaves(p), jax.tree_util.tree_leaves(alone)):
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+    with pytest.raises(ValueError, match="share one fit_with"):
+        fit_population([models[0], mlp(1, 8, **KW)], data, jax.random.key(4))

@@ -28,9 +28,11 @@ def test_free_horizons_compile_once(optimizer, sizes):
     assert sum(r["compiles"] for r in res.history) == 1
 
 
-def test_free_mlp_sizes_compile_once():
+@pytest.mark.parametrize("batch", [1, 3])
+def test_free_mlp_sizes_compile_once(batch):
     """Depth and widths free under declared maxima: one compiled fit and one compiled closed loop
-    for three different networks; the sizes' ranges shrink to the maxima."""
+    for three different networks; the sizes' ranges shrink to the maxima. With ``batch=3`` the
+    three are fitted in one vmapped call and scored in one closed-loop call."""
     from jmpc.sysid.mlp import _build_padded
     from jmpc.tune import config_space
 
@@ -48,14 +50,19 @@ def test_free_mlp_sizes_compile_once():
                         initial=initial)
     scoring = Scoring(surrogate_config={"numhiddenlayers": 1, "hiddensize1": 16, "activation": "tanh",
                                         "learnrate": 1e-2})
+    from jmpc.sysid.base import population_fit
+    from jmpc.sysid.mlp import _fit_with
+
     train = _build_padded((24, 24), "tanh", 30, 256, "cosine", False, 1)[1]
-    before = train._cache_size()
-    res = AutoMPC(bm.system, bm.task, data, space=space, scoring=scoring, execution=Execution("inprocess"),
-                  seed=0).tune(3)
+    fits = (train, population_fit(_fit_with(train)))
+    before = [f._cache_size() for f in fits]
+    res = AutoMPC(bm.system, bm.task, data, space=space, scoring=scoring,
+                  execution=Execution("inprocess", batch=batch), seed=0).tune(3)
     assert [{k: v for k, v in r["config"].items() if k in nets[i]} for i, r in enumerate(res.history)] == nets
     assert all(r["status"] == "success" for r in res.history), [r["message"] for r in res.history]
     assert sum(r["compiles"] for r in res.history) == 1
-    assert train._cache_size() - before == 1
+    # one fit program: the single fit (batch 1) or the vmapped population fit (batch 3)
+    assert [f._cache_size() - b for f, b in zip(fits, before)] == ([1, 0] if batch == 1 else [0, 1])
 
 
 def test_free_arx_history_compiles_once():
