@@ -36,3 +36,4 @@ def pendulum_data():
     bm = benchmarks.get("pendulum")
     ds = bm.generate(jax.random.key(0), 40, 100)
     return bm, ds
+

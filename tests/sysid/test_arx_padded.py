@@ -9,12 +9,10 @@ import numpy as np
 import pytest
 
 from jmpc import benchmarks
-from jmpc.control import mpc, mpc_params
-from jmpc.costs import quad_transformer
 from jmpc.optim import lqr
-from jmpc.sim import closed_loop
 from jmpc.sysid import arx
 from jmpc.sysid.base import rollout
+from closed_loop_check import assert_same_closed_loop
 
 
 @pytest.fixture(scope="module")
@@ -31,24 +29,9 @@ def test_padded_arx_predicts_like_the_unpadded(data, k):
 
 
 def test_padded_arx_gives_lqr_the_same_controls_and_gradients(data):
-    bm = benchmarks.get("cartpole")
-    tt = quad_transformer([10, 1, 1, 0.1], [10, 1, 1, 0.1], [0.01])
-
-    def loop(model):
-        mp = model.fit(data, None)
-        ctrl = mpc(model, tt.cost, lqr(horizon=6, ishorizonfinite=True))
-
-        def us(r):
-            cp = tt.params(bm.task)
-            cp = {**cp, "quad": {**cp["quad"], "R": cp["quad"]["R"] * r}}
-            return closed_loop(bm.plant.step, bm.plant.params, ctrl, mpc_params(mp, cp, bm.task),
-                               jnp.asarray([0.5, 0.0, 0.0, 0.0]), 10, jax.random.key(0)).us
-        return us
-
-    a, b = loop(arx(2)), loop(arx(2, pad=4))
-    np.testing.assert_allclose(jax.jit(b)(1.0), jax.jit(a)(1.0), rtol=1e-8, atol=1e-10)
-    g = lambda f: jax.jit(jax.grad(lambda r: jnp.sum(f(r) ** 2)))(1.0)
-    np.testing.assert_allclose(g(b), g(a), rtol=1e-6, atol=1e-9)
+    a, b = arx(2), arx(2, pad=4)
+    assert_same_closed_loop(a, a.fit(data, None), b, b.fit(data, None), lqr(horizon=6, ishorizonfinite=True),
+                            [0.5, 0.0, 0.0, 0.0], 10)
 
 
 def test_one_program_serves_every_history(data):

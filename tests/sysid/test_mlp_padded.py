@@ -8,12 +8,10 @@ import numpy as np
 import pytest
 
 from jmpc import benchmarks
-from jmpc.control import mpc, mpc_params
-from jmpc.costs import quad_transformer
 from jmpc.optim import ilqr
-from jmpc.sim import closed_loop
 from jmpc.sysid import mlp
 from jmpc.sysid.mlp import _build_padded
+from closed_loop_check import assert_same_closed_loop
 
 PAD = (3, 32)
 KW = dict(epochs=3, batch_size=128, activation="tanh", schedule="cosine")
@@ -42,25 +40,10 @@ def test_padded_fit_and_step_equal_the_unpadded_network(data, sizes, affine):
 
 
 def test_padded_model_gives_ilqr_the_same_controls_and_gradients(data):
-    bm = benchmarks.get("cartpole")
-    tt = quad_transformer([100, 1, 1, 0.01], [100, 10, 0.1, 0.01], [0.001])
     ref = mlp(2, 16, 24, **KW, controlaffine=True, init_width=PAD[1])
     pad = mlp(2, 16, 24, **KW, controlaffine=True, pad=PAD)
-
-    def loop(model, mp):
-        ctrl = mpc(model, tt.cost, ilqr(horizon=8, maxiter=2))
-
-        def us(r):
-            cp = tt.params(bm.task)
-            cp = {**cp, "quad": {**cp["quad"], "R": cp["quad"]["R"] * r}}
-            return closed_loop(bm.plant.step, bm.plant.params, ctrl, mpc_params(mp, cp, bm.task),
-                               jnp.asarray([3.0, 0.0, 0.0, 0.0]), 12, jax.random.key(0)).us
-        return us
-
-    a, b = loop(ref, ref.fit(data, jax.random.key(2))), loop(pad, pad.fit(data, jax.random.key(2)))
-    np.testing.assert_allclose(jax.jit(b)(1.0), jax.jit(a)(1.0), rtol=1e-8, atol=1e-10)
-    g = lambda f: jax.jit(jax.grad(lambda r: jnp.sum(f(r) ** 2)))(1.0)
-    np.testing.assert_allclose(g(b), g(a), rtol=1e-6, atol=1e-9)
+    assert_same_closed_loop(ref, ref.fit(data, jax.random.key(2)), pad, pad.fit(data, jax.random.key(2)),
+                            ilqr(horizon=8, maxiter=2), [3.0, 0.0, 0.0, 0.0], 12)
 
 
 def test_one_compiled_fit_serves_every_size(data):
