@@ -16,7 +16,9 @@ every model, objective and optimizer class of the catalog with all their hyperpa
 (sizes, horizons, sample counts; horizons and MPPI samples are padded by default, so each class
 pair compiles once per model structure; ``--pad-mlp L W`` pads the MLP too). Each run also
 records the distinct class pairs tried and the XLA programs compiled (``programs_compiled``).
-Results go to ``OUT/auto/<benchmark>/``.
+Results go to ``OUT/auto/<benchmark>/``. ``--free``: the published protocol's classes (MLP +
+quadratic + iLQR) with the MLP's depth and widths and the iLQR horizon free instead of fixed
+(``OUT/free/<benchmark>/``); with ``--pad-mlp L W`` one program serves every trial.
 """
 from __future__ import annotations
 
@@ -51,8 +53,10 @@ def main():
                     help="control-affine MLPs (mlp:controlaffine=yes) for the SysID model and the surrogate")
     ap.add_argument("--aggregate", default="median", help="aggregate over members x tasks x x0")
     ap.add_argument("--auto", action="store_true", help="every class and structural hyperparameter free")
+    ap.add_argument("--free", action="store_true",
+                    help="MLP + quadratic + iLQR with the MLP sizes and the horizon free (not fixed)")
     ap.add_argument("--pad-mlp", type=int, nargs=2, default=None, metavar=("L", "W"),
-                    help="with --auto: pad the MLP to L layers of W units (one program for every MLP size)")
+                    help="with --auto/--free: pad the MLP to L layers of W units (one program for every MLP size)")
     ap.add_argument("--refine", type=int, default=0, metavar="EVERY",
                     help="gradient refinement of the incumbent's weights after every EVERY trials (0 = off)")
     ap.add_argument("--refine-steps", type=int, default=3)
@@ -60,8 +64,8 @@ def main():
     ap.add_argument("--refine-horizon", type=int, default=0, help="closed-loop steps in the loss (0 = the task's)")
     ap.add_argument("--out", default="benchmarks/results/tuning")
     args = ap.parse_args()
-    if args.auto:
-        args.out = os.path.join(args.out, "auto")
+    if args.auto or args.free:
+        args.out = os.path.join(args.out, "auto" if args.auto else "free")
 
     bm = benchmarks.get(args.benchmark)
     fixed = {"mlp:numhiddenlayers": 2, "mlp:hiddensize1": args.hidden, "mlp:hiddensize2": args.hidden,
@@ -78,11 +82,11 @@ def main():
             fixed["mlp:controlaffine"] = "yes"
         surrogate_cfg = cfg
     space = SearchSpace(["mlp"], ["quad"], ["ilqr"], fixed=fixed)
-    if args.auto:
+    if args.auto or args.free:
         fixed = {"mlp:controlaffine": "yes"} if args.affine else {}
         if args.pad_mlp:
             fixed.update({"mlp:numhiddenlayers_max": args.pad_mlp[0], "mlp:hiddensize_max": args.pad_mlp[1]})
-        space = SearchSpace(fixed=fixed)
+        space = SearchSpace(fixed=fixed) if args.auto else SearchSpace(["mlp"], ["quad"], ["ilqr"], fixed=fixed)
     rows = []
     for seed in args.seeds:
         out = os.path.join(args.out, args.benchmark, f"seed{seed}")
@@ -121,7 +125,7 @@ def main():
         rows = sorted([r for r in old if r["seed"] not in mine] + rows, key=lambda r: r["seed"])
     trues = [r["true_score"] for r in rows if r["true_score"] is not None]
     summary = {"benchmark": args.benchmark, "iters": args.iters, "trajectories": args.trajectories,
-               "auto": args.auto, "pad_mlp": args.pad_mlp, "fixed": fixed,
+               "auto": args.auto, "free": args.free, "pad_mlp": args.pad_mlp, "fixed": fixed,
                "refine": [args.refine, args.refine_steps, args.refine_members, args.refine_horizon], "surrogate": ["mlp", surrogate_cfg], "ensemble": args.ensemble, "aggregate": args.aggregate, "median_true_score": float(np.median(trues)) if trues else None,
                "target": TARGET.get(args.benchmark), "runs": rows}
     os.makedirs(os.path.join(args.out, args.benchmark), exist_ok=True)
