@@ -15,6 +15,7 @@ Refinable today: the quadratic weights (``qdiagvals``, ``fdiagvals``, ``rdiagval
 """
 from __future__ import annotations
 
+import json
 from typing import Any, NamedTuple
 
 import jax
@@ -71,7 +72,8 @@ def _space_bounds(space, name):
 
 
 def surrogate_loss(spec, config: dict, model_params: Any, opts: Refinement):
-    """``(loss(weights) -> (), weights)`` of :func:`refine`, or a string saying why there is none.
+    """``(loss(weights) -> (), weights, (loss(weights, data), data))`` of :func:`refine`, or a
+    string saying why there is none.
 
     ``weights`` = ``{"Q", "F", "R"}`` of the configuration; ``loss`` = mean over surrogate members
     x tasks x initial states of mean_t log(1 + d_t) along the surrogate closed loop.
@@ -108,14 +110,39 @@ def surrogate_loss(spec, config: dict, model_params: Any, opts: Refinement):
     key = key_schedule(spec.seed).rollout
     weights = {k: jnp.asarray(v) for k, v in cps[0].cost["quad"].items()}
 
-    def loss(w):
+    data = (stacked, members, x0s, goals, key)
+    static = (pipe.key, surrogate._replace(fit=None, hyper=None), json.dumps(tasks[0].metric.spec, sort_keys=True, default=str),
+              steps)
+    if static not in _LOSSES:
+        _LOSSES[static] = _loss_of(surrogate, pipe.controller, dist, steps)
+    loss = _LOSSES[static]
+    return (lambda w: loss(w, data)), weights, (loss, data)
+
+
+#: loss functions by static structure, so that the jitted refinement compiles once per structure
+#: (the incumbent's numbers, the surrogate members and the tasks are arguments, not constants)
+_LOSSES: dict = {}
+_REFINERS: dict = {}
+
+
+def _loss_of(surrogate, controller, dist, steps):
+    def loss(w, data):
+        stacked, members, x0s, goals, key = data
         cost = {**stacked.cost, "quad": {k: jnp.broadcast_to(v, stacked.cost["quad"][k].shape) for k, v in w.items()}}
-        ro = batched_closed_loop(surrogate, members, pipe.controller, stacked._replace(cost=cost), x0s, steps, key)
+        ro = batched_closed_loop(surrogate, members, controller, stacked._replace(cost=cost), x0s, steps, key)
         smooth = lambda xs, g: jnp.mean(jnp.log1p(dist(xs, g)))
         per = jax.vmap(jax.vmap(jax.vmap(smooth, in_axes=(0, None)), in_axes=(0, 0)), in_axes=(0, None))
         return jnp.mean(per(ro.xs, goals))
+    return loss
 
-    return loss, weights
+
+def _refiner(loss, steps: int, learning_rate: float):
+    """The jitted ``refine_weights`` of ``loss(w, data)``, one per (loss, budget)."""
+    k = (loss, steps, learning_rate)
+    if k not in _REFINERS:
+        _REFINERS[k] = jax.jit(lambda w0, data: refine_weights(lambda w: loss(w, data), w0, steps, learning_rate,
+                                                               keep_best=True))
+    return _REFINERS[k]
 
 
 def refine(spec, config: dict, model_params: Any, opts: Refinement, space=None) -> Refined:
@@ -130,9 +157,8 @@ def refine(spec, config: dict, model_params: Any, opts: Refinement, space=None) 
     got = surrogate_loss(spec, config, model_params, opts)
     if isinstance(got, str):
         return Refined(None, got, [])
-    loss, weights = got
-    w, losses = jax.jit(lambda w0: refine_weights(loss, w0, int(opts.steps), float(opts.learning_rate),
-                                                  keep_best=True))(weights)
+    _, weights, (loss, data) = got
+    w, losses = _refiner(loss, int(opts.steps), float(opts.learning_rate))(weights, data)
     losses = [float(v) for v in np.asarray(losses)]
     fin = [v if np.isfinite(v) else np.inf for v in losses]
     best = int(np.argmin(fin))

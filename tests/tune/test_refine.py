@@ -45,7 +45,7 @@ def test_refine_moves_only_the_weights_downhill_inside_the_space(setup):
     keys = key_schedule(0)
     d_i, d_h = data.split((0.5, 0.5), keys.split)
     spec = tuner._spec("end-to-end", d_i, d_h, tuner._surrogate(_Run(keys, d_i, d_h)))
-    loss, w = surrogate_loss(spec, cfg, res.model_params, OPTS)
+    loss, w, _ = surrogate_loss(spec, cfg, res.model_params, OPTS)
     f = jax.jit(lambda lr: loss({**w, "R": jnp.exp(lr)}))                # d loss / d log R against differences
     lr0, e = jnp.log(w["R"]), 1e-5
     fd = (f(lr0 + e) - f(lr0 - e)) / (2 * e)
@@ -57,6 +57,10 @@ def test_refine_moves_only_the_weights_downhill_inside_the_space(setup):
     assert changed and changed <= set(refinable(cfg))
     assert all(k.startswith("quad:") for k in changed)
     Configuration(tuner.space(), values=out.config)              # a legal configuration of the space
+    from jmpc.tune._refine import _REFINERS
+    (refiner,) = [f for k, f in _REFINERS.items() if k[1:] == (OPTS.steps, OPTS.learning_rate)]
+    again = refine(spec, out.config, res.model_params, OPTS, tuner.space())   # new numbers: no new program
+    assert refiner._cache_size() == 1 and again.losses
 
 
 def test_refinement_trials_are_scored_told_and_replayed(setup, tmp_path):
