@@ -16,7 +16,7 @@ ALL = [(kind, name) for kind in ("model", "objective", "optimizer") for name in 
 
 def _static_part(kind, built):
     if kind == "model":
-        return built._replace(fit=None)
+        return built._replace(fit=None, hyper=None)   # hyper: the fit's traced numbers
     if kind == "objective":
         return built.cost
     return built[0]

@@ -35,6 +35,7 @@ def _tuner(bm, data, out=None, refine=OPTS):
                    plant=bm.plant, seed=0, out=out, refine=refine)
 
 
+@pytest.mark.slow   # 30-110 s on 2 cores (docs/results/ci.md)
 def test_refine_moves_only_the_weights_downhill_inside_the_space(setup):
     bm, data = setup
     tuner = _tuner(bm, data)
@@ -63,6 +64,7 @@ def test_refine_moves_only_the_weights_downhill_inside_the_space(setup):
     assert refiner._cache_size() == 1 and again.losses
 
 
+@pytest.mark.slow   # 30-110 s on 2 cores (docs/results/ci.md)
 def test_refinement_trials_are_scored_told_and_replayed(setup, tmp_path):
     bm, data = setup
     out = str(tmp_path / "run")
@@ -82,6 +84,7 @@ def test_refinement_trials_are_scored_told_and_replayed(setup, tmp_path):
     assert len(res2.history) == 7
 
 
+@pytest.mark.slow   # 30-110 s on 2 cores (docs/results/ci.md)
 def test_refinement_off_changes_nothing(setup):
     bm, data = setup
     a = _tuner(bm, data, refine=Refinement()).tune(3)
