@@ -40,12 +40,18 @@ def _halfcheetah():
     return h.benchmark()
 
 
+def _softarm():
+    from jmpc.benchmarks import softarm as s
+    return s.benchmark()
+
+
 _REGISTRY: dict[str, Callable[[], Benchmark]] = {
     "pendulum": _pendulum,
     "cartpole": _cartpole,
     "cartpole-multitask": _cartpole_multitask,
     "halfcheetah": _halfcheetah,
     "pendulum-torque": _torque_pendulum,
+    "softarm": _softarm,
 }
 
 
