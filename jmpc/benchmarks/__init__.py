@@ -40,6 +40,11 @@ def _halfcheetah():
     return h.benchmark()
 
 
+def _needle():
+    from jmpc.benchmarks import needle as nd
+    return nd.benchmark()
+
+
 def _softarm():
     from jmpc.benchmarks import softarm as s
     return s.benchmark()
@@ -51,6 +56,7 @@ _REGISTRY: dict[str, Callable[[], Benchmark]] = {
     "cartpole-multitask": _cartpole_multitask,
     "halfcheetah": _halfcheetah,
     "pendulum-torque": _torque_pendulum,
+    "needle": _needle,
     "softarm": _softarm,
 }
 
