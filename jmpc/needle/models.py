@@ -54,7 +54,7 @@ def arx4_na():
     return hybrid([Part(arx(4), N + A, N + A)], 6, "ARX4-NA")
 
 
-def models() -> dict:
+def all_models() -> dict:
     """Name -> Model for every model of the chapter built here."""
     out = {"rigid": rigid()}
     out.update({f"ARX{k}-NDA": arx_nda(k) for k in range(1, 6)})

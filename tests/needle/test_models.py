@@ -30,7 +30,7 @@ def test_table_3_1_hybrids_take_their_dims_from_their_parts():
     arx_pred = a4.observe(pa, a4.step(pa, a4.init(pa, x0), u0))
     rigid_pred = np.asarray(x0) + np.r_[np.asarray(u0), 0, 0, 0]
     for name, arx_dims in (("ARX4-DA-RN", (3, 4, 5)), ("ARX4-ND-RA", (0, 1, 2, 5))):
-        m = nm.models()[name]
+        m = nm.all_models()[name]
         p = m.fit(ds, key)
         got = np.asarray(m.observe(p, m.step(p, m.init(p, x0), u0)))
         rest = [i for i in range(6) if i not in arx_dims]
@@ -40,4 +40,4 @@ def test_table_3_1_hybrids_take_their_dims_from_their_parts():
     p = m.fit(ds, key)
     got = np.asarray(m.observe(p, m.step(p, m.init(p, x0), u0)))
     assert got[5] == ds.x[0, 0, 5]                                   # depth not modelled: held
-    assert set(nm.models()) >= {"rigid", "ARX1-NDA", "ARX5-NDA", "ARX4-DA-RN", "ARX4-ND-RA", "ARX4-NA"}
+    assert set(nm.all_models()) >= {"rigid", "ARX1-NDA", "ARX5-NDA", "ARX4-DA-RN", "ARX4-ND-RA", "ARX4-NA"}
