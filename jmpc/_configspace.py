@@ -20,7 +20,8 @@ def restrict(space: ConfigurationSpace, prefix: str, fixed: Mapping, bounds: Map
     parents a condition is resolved statically (its children become unconditional or vanish). A
     Constant may be fixed to another value (it is a declared setting), and fixing ``hp`` also
     fixes a Constant ``hp_max`` (a padded maximum; 0 declares padding off) to the same value. A
-    maximum ``w_max`` fixed below the range of ``w`` (or of ``w1``, ``w2``, ...) bounds it.
+    maximum ``w_max`` fixed below the range of ``w`` (or of ``w1``, ``w2``, ...) bounds it. A
+    maximum that stays 0 is dropped from the copy (a configuration without it is unpadded).
     """
     fix = {k.split(delim, 1)[1]: v for k, v in fixed.items() if k.startswith(prefix + delim)}
     bnd = {k.split(delim, 1)[1]: v for k, v in bounds.items() if k.startswith(prefix + delim)}
@@ -46,9 +47,14 @@ def restrict(space: ConfigurationSpace, prefix: str, fixed: Mapping, bounds: Map
                     bnd.pop(size.name, None)
                 else:
                     bnd[size.name] = (lo, hi)
-    if not fix and not bnd:
+    # a padded maximum left at 0 (padding off) is no part of the joint space: an inert Constant
+    # would only change SMAC's random stream (its forests draw features over every dimension);
+    # the builders read a missing maximum as 0
+    off = {hp.name for hp in space.values()
+           if isinstance(hp, Constant) and hp.name.endswith("_max") and not fix.get(hp.name, hp.value)}
+    if not fix and not bnd and not off:
         return space
-    removed, unconditional = set(), set()
+    removed, unconditional = set(off), set()
     for cond in space.conditions:
         if not isinstance(cond, CS.conditions.Condition):
             if any(p.name in fix for p in cond.parents):

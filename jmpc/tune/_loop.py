@@ -198,7 +198,7 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
                 if r is not None:
                     if r["config"] != configs[b]:
                         _log.warning("resume: trial %d differs from the replayed ask; using the record", phase.offset + i + b)
-                        infos[b] = TrialInfo(Configuration(cs, values=r["config"]), seed=infos[b].seed)
+                        infos[b] = TrialInfo(Configuration(cs, values=_complete(cs, r["config"])), seed=infos[b].seed)
                         configs[b] = r["config"]
                     results[b] = r
             todo = [b for b in range(B) if b not in results]
@@ -216,7 +216,7 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
                 if "status" not in r:    # a new refined configuration: score it like any trial
                     r = evaluate([r.pop("config")], [phase.offset + i], r)[0]
                     _log.info("refinement trial %d: %s", r["index"], r["status"])
-                tell(TrialInfo(Configuration(cs, values=r["config"]), seed=0), r)
+                tell(TrialInfo(Configuration(cs, values=_complete(cs, r["config"])), seed=0), r)
                 i += 1
     finally:
         if backend is not None:

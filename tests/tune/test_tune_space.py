@@ -81,4 +81,7 @@ def test_padded_mlp_maxima_bound_the_sizes_and_resolve_conditions():
     assert all(cs[f"mlp:hiddensize{i}"].upper == 64 for i in (1, 2))
     assert "mlp:hiddensize3" not in cs and "mlp:hiddensize4" not in cs   # conditions that can no longer hold
     off = config_space(system, ["mlp"], ["quad"], ["ilqr"], fixed={"mlp:numhiddenlayers": 2, "mlp:hiddensize1": 32})
-    assert off["mlp:numhiddenlayers_max"].value == 0 and off["mlp:hiddensize_max"].value == 0   # padding stays off
+    # padding stays off, and an off maximum is no dimension of the space SMAC models
+    assert "mlp:numhiddenlayers_max" not in off and "mlp:hiddensize_max" not in off
+    assert "arx:history_max" not in config_space(system, ["arx"], ["quad"], ["lqr"])
+    assert config_space(system, ["arx"], ["quad"], ["lqr"], fixed={"arx:history_max": 6})["arx:history"].upper == 6
