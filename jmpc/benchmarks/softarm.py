@@ -60,8 +60,8 @@ class SoftArmParams(NamedTuple):
 
 
 DEFAULT_PARAMS = SoftArmParams(
-    dt=jnp.asarray(DT), p_supply=jnp.asarray(100.0), a_in=jnp.asarray(1.2), a_out=jnp.asarray(1.6),
-    a_leak=jnp.asarray(0.05), length=jnp.asarray([12.0, 12.0]), kappa_max=jnp.asarray([0.11, 0.13]),
+    dt=jnp.asarray(DT), p_supply=jnp.asarray(100.0), a_in=jnp.asarray(0.5), a_out=jnp.asarray(0.6),
+    a_leak=jnp.asarray(0.02), length=jnp.asarray([12.0, 12.0]), kappa_max=jnp.asarray([0.11, 0.13]),
     p_bend=jnp.asarray(60.0), elong=jnp.asarray(0.25), tau=jnp.asarray(0.6),
     sigma_marker=jnp.asarray(0.05), sigma_pressure=jnp.asarray(0.5), p_drop=jnp.asarray(0.03),
     noise_key=jax.random.key_data(jax.random.key(0)))
@@ -252,17 +252,18 @@ def generate(key: PRNGKey, num_trajectories: int = 57, length: int = 200) -> Dat
 # ---------------------------------------------------------------------------------------- tasks
 
 #: steady-state chamber pressures (kPa) whose end-effector positions are the goal centres: drawn at
-#: random (seeded, multiples of 5 kPa) and kept by the data density of their 2 x 2 cm box in
-#: ``generate(key(0))`` (docs/softarm.md): tuning >= 120 samples, in-distribution test >= 40,
-#: peripheral (out-of-distribution) test <= 8, centres at least 2.5 cm apart (max-norm) and 3 cm
-#: from the resting tip. Defining goals by pressures makes every goal reachable.
-TUNE_PRESSURES = ((55, 90, 40, 55), (35, 45, 90, 20), (40, 10, 95, 45), (55, 90, 80, 10), (100, 35, 35, 80),
-                  (50, 85, 35, 75), (45, 55, 45, 85), (80, 70, 35, 35), (50, 40, 70, 95), (95, 55, 80, 20))
-TEST_ID_PRESSURES = ((15, 90, 50, 55), (70, 15, 45, 50), (55, 45, 95, 40), (85, 5, 45, 55), (5, 65, 20, 75),
-                     (25, 40, 15, 95), (25, 45, 75, 45), (50, 30, 5, 5), (25, 10, 10, 90), (100, 50, 80, 15),
-                     (30, 10, 90, 40), (85, 70, 70, 50))
-TEST_OOD_PRESSURES = ((75, 0, 90, 35), (10, 100, 35, 75), (80, 100, 90, 95), (100, 5, 90, 25), (5, 85, 95, 85),
-                      (65, 80, 90, 90))
+#: random (seed 1, 20,000 draws, multiples of 5 kPa in [0, 90], below the 96 kPa that intake reaches
+#: against leakage) and kept by the data count in their 2 x 2 cm box in ``generate(key(0))``
+#: (docs/softarm.md): tuning >= 120 samples, in-distribution test >= 40, peripheral
+#: (out-of-distribution) test <= 15, centres at least 2.5 cm apart (max-norm) and 3 cm from the
+#: resting tip. Defining goals by pressures makes every goal reachable.
+TUNE_PRESSURES = ((35, 60, 50, 40), (25, 60, 80, 30), (10, 15, 70, 35), (65, 30, 10, 45), (45, 0, 25, 40),
+                  (60, 65, 80, 60), (30, 45, 30, 85), (15, 55, 30, 65), (80, 50, 75, 25), (30, 70, 60, 40))
+TEST_ID_PRESSURES = ((40, 35, 80, 60), (5, 70, 15, 40), (60, 80, 45, 0), (60, 10, 55, 60), (70, 15, 55, 20),
+                     (10, 90, 65, 20), (40, 30, 60, 0), (55, 60, 85, 85), (70, 35, 65, 85), (20, 80, 20, 75),
+                     (80, 10, 60, 65), (55, 90, 60, 60))
+TEST_OOD_PRESSURES = ((40, 90, 70, 85), (90, 5, 75, 10), (65, 5, 80, 10), (5, 85, 25, 90), (15, 40, 0, 80),
+                      (5, 5, 0, 90))
 GOAL_HALF_WIDTH = 1.0   # cm: goal regions are 2 x 2 cm boxes (thesis Sec. 6.4)
 TASK_STEPS = 100        # 10 s per goal
 
