@@ -1,0 +1,167 @@
+"""The needle-advancement MPC: its plan against eq. 3.3 built here with scipy.sparse and solved by
+OSQP directly (states and controls as variables, the ARX recursion as equality rows), outlier
+rejection of a planted outlier, and one compiled step for every plan length m."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import osqp
+import pytest
+import scipy.sparse as sp
+
+from jmpc.data import make_dataset
+from jmpc.needle.mpc import needle_mpc, needle_params
+from jmpc.sysid import arx
+
+K, M, L = 3, 30, 3
+
+
+def toy_needle_data(seed=0, N=8, T=30):
+    """A linear needle-like system with lag: enough to fit a well-posed ARX."""
+    rng = np.random.default_rng(seed)
+    x = np.zeros((N, T + 1, 6))
+    u = np.c_[rng.uniform(60, 110, (N * T, 1)), rng.uniform(-20, 20, (N * T, 1)), rng.uniform(-1, 1, (N * T, 1))].reshape(N, T, 3)
+    x[:, 0] = np.c_[rng.uniform(-2800, -2300, N), rng.uniform(-60, 0, N), rng.uniform(0, 3, N), np.zeros((N, 2)), rng.uniform(0.45, 0.55, N)]
+    for t in range(T):
+        prev = u[:, t - 1] if t else 0 * u[:, 0]
+        step = 0.7 * u[:, t] + 0.3 * prev
+        step[:, 1] -= 0.2 * u[:, t, 0]
+        xt = x[:, t]
+        x[:, t + 1] = xt + np.c_[step, 0.003 * u[:, t, 0], -0.005 * u[:, t, 0], -0.0016 * step[:, 1] + 0.0001 * step[:, 0]]
+        x[:, t + 1] += rng.normal(0, 0.5, (N, 6)) * np.r_[1, 1, 0.01, 1, 1, 0.001]
+    return make_dataset(x, u)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    ds = toy_needle_data()
+    model = arx(K)
+    mp = model.fit(ds, jax.random.key(0))
+    return ds, model, mp
+
+
+def osqp_plan(coef, hist_x, hist_u, x_init, goal, m, p):
+    """Eq. 3.3 with variables w = [x_0..x_{m+L} (6 each), u_0..u_{m-1} (3 each)], solved by OSQP."""
+    n, nu = 6, 3
+    S = m + L + 1
+    nx, nw = S * n, S * n + m * nu
+    xi = lambda i: slice(i * n, (i + 1) * n)                     # noqa: E731
+    ui = lambda i: slice(nx + i * nu, nx + (i + 1) * nu)          # noqa: E731
+    Q, R, F, G = (np.asarray(p[k]) for k in ("Q", "R", "F", "G"))
+    xref = np.array([min(i, m) / m * goal + (1 - min(i, m) / m) * x_init for i in range(S)])
+    uref = np.diff(xref[:, :3], axis=0)
+    sel = np.zeros((3, 6))
+    sel[[0, 1, 2], [0, 1, 5]] = 1.0
+    P = np.zeros((nw, nw))
+    q = np.zeros(nw)
+    for i in range(1, m + 1):
+        P[xi(i), xi(i)] += 2 * Q
+        q[xi(i)] += -2 * Q @ xref[i]
+    for i in range(m):
+        P[ui(i), ui(i)] += 2 * R
+        q[ui(i)] += -2 * R @ uref[i]
+    for i, W in ((m, F), (m + L, G)):
+        P[xi(i), xi(i)] += 2 * sel.T @ W @ sel
+        q[xi(i)] += -2 * sel.T @ W @ sel @ goal
+    rows, lo, hi = [], [], []
+    r = np.zeros(nw); A0 = np.zeros((n, nw)); A0[:, xi(0)] = np.eye(n)
+    rows.append(A0); lo.append(x_init); hi.append(x_init)
+    # window before the plan: measured history (newest first) with x_0 = x_init
+    for i in range(S - 1):
+        h = min(len(hist_x) + 1 + i, K)                            # states in the window at step i
+        A = np.asarray(coef[h - 1])                                 # (6, K*6 + K*3 + 1)
+        row = np.zeros((n, nw)); row[:, xi(i + 1)] = -np.eye(n)
+        const = A[:, -1].copy()
+        for j in range(h):                                         # x_{i-j}
+            c = A[:, j * n:(j + 1) * n]
+            if i - j >= 0:
+                row[:, xi(i - j)] += c
+            else:
+                const += c @ hist_x[-(j - i)]
+        for j in range(h):                                         # u_{i-j}
+            c = A[:, K * n + j * nu:K * n + (j + 1) * nu]
+            if i - j >= 0:
+                if i - j < m:
+                    row[:, ui(i - j)] += c
+            else:
+                const += c @ hist_u[-(j - i)]
+        rows.append(row); lo.append(-const); hi.append(-const)
+    Bu = np.zeros((m * nu, nw)); Bu[:, nx:] = np.eye(m * nu)
+    rows.append(Bu); lo.append(np.tile(p["u_min"], m)); hi.append(np.tile(p["u_max"], m))
+    Am = sp.csc_matrix(np.vstack(rows))
+    solver = osqp.OSQP()
+    solver.setup(sp.triu(sp.csc_matrix(P), format="csc"), q, Am, np.concatenate(lo), np.concatenate(hi),
+                 verbose=False, eps_abs=1e-9, eps_rel=1e-9, max_iter=200000, polishing=True)
+    res = solver.solve()
+    w = res.x
+    return w[nx:].reshape(m, nu), w[:nx].reshape(S, n)
+
+
+@pytest.mark.parametrize("backend", ["osqp", pytest.param("jax", marks=pytest.mark.slow)])
+def test_plan_equals_an_independent_osqp_solve_of_eq_3_3(setup, backend):
+    ds, model, mp = setup
+    params = needle_params(mp, t_lag=0.3, outlier_thresh=1e9)
+    params = {k: np.asarray(v) if k != "model" else v for k, v in params.items()}
+    ctrl = needle_mpc(model, max_steps=M, tail=L, backend=backend, tol=1e-9, maxiter=20000)
+    step = jax.jit(ctrl.step)
+    xs = ds.x[1]
+    state = ctrl.init(jnp.asarray(xs[0]), params, jax.random.key(0))
+    hist_x, hist_u = [], []
+    for t in range(4):
+        u, state, info = step(state, jnp.asarray(xs[t]), params)
+        x_used, u_prev = xs[t], (hist_u[-1] if hist_u else np.zeros(3))
+        if t == 3:
+            x_init = x_used.copy()
+            x_init[:3] += 0.3 * u_prev                              # t_lag start compensation
+            goal = np.r_[x_used[3], x_used[4] + 57.5, 0.0, x_used[3], x_used[4], 0.9]
+            m = int(np.floor(abs(x_init[0] - goal[0]) / 90.0))
+            assert int(info["m"]) == m and bool(info["replanned"])
+            U_ref, X_ref = osqp_plan(np.asarray(mp.coef), hist_x, hist_u, x_init, goal, m, params)
+            tol = dict(rtol=1e-5, atol=1e-4) if backend == "osqp" else dict(rtol=1e-3, atol=2e-2)
+            np.testing.assert_allclose(np.asarray(state.plan)[:m], U_ref, **tol)
+            np.testing.assert_array_equal(np.asarray(state.plan)[m:], 0.0)
+            np.testing.assert_allclose(np.asarray(info["plan_x"])[:m + L + 1], X_ref, **tol)
+            np.testing.assert_allclose(u, U_ref[0], **tol)
+        hist_x.append(x_used)
+        hist_u.append(np.asarray(u))
+
+
+def test_outlier_is_replaced_by_the_rigid_prediction(setup):
+    ds, model, mp = setup
+    params = needle_params(mp, outlier_thresh=60.0)
+    ctrl = needle_mpc(model, max_steps=M, tail=L, backend="osqp")
+    step = jax.jit(ctrl.step)
+    x = ds.x[2, 0].copy()
+    state = ctrl.init(jnp.asarray(x), params, jax.random.key(0))
+    rng = np.random.default_rng(0)
+    flags = []
+    for t in range(6):                      # measurements follow the rigid model of the applied controls, plus 10 µm noise
+        seen = x.copy()
+        if t == 3:
+            seen[1] += 300.0                # a planted tracking failure in n_y
+            seen[5] += 0.2
+        u_before, x_before = np.asarray(state.u_prev), np.asarray(state.x_prev)
+        u, state, info = step(state, jnp.asarray(seen), params)
+        flags.append(bool(info["outlier"]))
+        if t == 3:
+            clean = np.asarray(info["x_clean"])
+            np.testing.assert_allclose(clean[:3], x_before[:3] + u_before, rtol=1e-12)   # rigid prediction
+            assert clean[5] == x_before[5]                                             # previous depth
+            np.testing.assert_array_equal(clean[3:5], seen[3:5])                       # apex not rejected
+            np.testing.assert_array_equal(np.asarray(state.z.xs[0]), clean)            # the model sees the clean one
+        x = x + np.r_[np.asarray(u), 0.0, 0.0, 0.0] + np.r_[rng.normal(0, 10, 2), 0, 0, 0, 0]
+    assert flags == [False, False, False, True, False, False]
+
+
+def test_one_program_for_every_plan_length(setup):
+    ds, model, mp = setup
+    params = needle_params(mp)
+    ctrl = needle_mpc(model, max_steps=M, tail=L, backend="osqp")
+    step = jax.jit(ctrl.step)
+    ms = []
+    for i, t in ((0, 0), (1, 0), (3, 0)):
+        x = ds.x[i, t] * np.r_[0.5 + 0.2 * i, 1, 1, 1, 1, 1]          # different distances: different m
+        state = ctrl.init(jnp.asarray(x), params, jax.random.key(0))
+        _, state, info = step(state, jnp.asarray(x), params)
+        ms.append(int(info["m"]))
+    assert len(set(ms)) == 3
+    assert step._cache_size() == 1
