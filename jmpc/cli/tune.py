@@ -23,6 +23,8 @@ def add_parser(sub):
     p.add_argument("--aggregate", default="median", help="median | mean | worst | pXX | cvarXX (mean of the worst XX %%)")
     p.add_argument("--holdout", type=float, default=0.5, help="fraction of trajectories for the surrogate")
     p.add_argument("--batch", type=int, default=1, help="configurations per SMAC round")
+    p.add_argument("--batch-pool", type=int, default=3,
+                   help="with --batch B: keep a diverse B of POOL*B candidates per round (1 = SMAC's own asks)")
     p.add_argument("--workers", type=int, default=None, help="local worker processes")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address to join")
     p.add_argument("--dask", action="store_true", help="run workers on a Dask LocalCluster")
@@ -34,6 +36,9 @@ def add_parser(sub):
                    help="after every EVERY trials, refine the incumbent's quadratic weights by gradient "
                         "descent on the surrogate and score the result as a trial (0 = off)")
     p.add_argument("--refine-steps", type=int, default=5, help="Adam steps of each refinement")
+    p.add_argument("--no-portfolio", action="store_true",
+                   help="start from SMAC's Sobol design even when classes are free (default: a portfolio of "
+                        "robust model/optimizer pairs weighted from the task and the data)")
     p.add_argument("--plausible", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"))
     p.add_argument("--no-tie-break", action="store_true", help="report J alone (no shaped secondary score)")
     p.add_argument("--import", dest="imports", action="append", default=[], help="module registering components")
@@ -135,12 +140,14 @@ def run(args):
         keep = {k: v for k, v in vars(args).items() if k != "func"}
         with open(_meta_path(args.out), "w") as fh:
             json.dump(keep, fh, indent=1)
-    space = SearchSpace(_names(args.model), _names(args.objective), _names(args.optimizer), fixed=fixed)
+    space = SearchSpace(_names(args.model), _names(args.objective), _names(args.optimizer), fixed=fixed,
+                        portfolio=False if getattr(args, "no_portfolio", False) else None)
     scoring = Scoring(args.surrogate, ensemble=args.ensemble, aggregate=args.aggregate, holdout=args.holdout,
                       plausible=tuple(args.plausible) if args.plausible else None, tie_break=not args.no_tie_break,
                       kstep=args.kstep)
     execution = Execution(backend, workers, args.scheduler, args.trial_timeout, batch=args.batch,
-                          imports=tuple(args.imports), progress=not args.json)
+                          imports=tuple(args.imports), progress=not args.json,
+                          batch_pool=getattr(args, "batch_pool", 3))
     tuner = AutoMPC(system, tasks, data, mode=args.mode, space=space, scoring=scoring, execution=execution,
                     plant=plant, seed=args.seed, out=args.out,
                     refine=Refinement(getattr(args, "refine", 0), getattr(args, "refine_steps", 5)))

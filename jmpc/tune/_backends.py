@@ -31,6 +31,9 @@ class Execution(NamedTuple):
       imports: modules workers import first (to register user components).
       sys_path: extra import paths for workers.
       progress: show a tqdm bar.
+      batch_pool: with ``batch`` > 1, each model-based round asks SMAC for ``batch_pool * batch``
+        candidates and keeps a diverse ``batch`` of them (:mod:`jmpc.tune._batch`); 1 = SMAC's
+        own consecutive asks.
     """
 
     backend: str = "process"
@@ -42,6 +45,7 @@ class Execution(NamedTuple):
     imports: Sequence[str] = ()
     sys_path: Sequence[str] = ()
     progress: bool = False
+    batch_pool: int = 3
 
 
 def check_execution(ex: Execution) -> Execution:
@@ -56,8 +60,8 @@ def check_execution(ex: Execution) -> Execution:
     if backend == "inprocess" and ex.trial_timeout is not None:
         raise JmpcError("in-process evaluation cannot stop a running trial, so it cannot honour --trial-timeout; "
                         "use the default process backend (or Dask) for time limits")
-    if ex.batch < 1 or ex.workers < 1:
-        raise JmpcError("--batch and --workers must be positive")
+    if ex.batch < 1 or ex.workers < 1 or ex.batch_pool < 1:
+        raise JmpcError("--batch, --batch-pool and --workers must be positive")
     return ex._replace(backend=backend)
 
 

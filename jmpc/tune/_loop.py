@@ -17,7 +17,7 @@ from typing import Any, NamedTuple, Sequence
 import numpy as np
 
 from jmpc._configspace import space_size
-from jmpc._smac import ask
+from jmpc.tune._batch import ask_batch
 from jmpc.errors import JmpcError
 from jmpc.tune._backends import Execution, make_backend
 from jmpc.tune._evaluate import STATUS_OK, ProblemSpec, TrialResult
@@ -190,7 +190,7 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
         i, since = 0, 0
         while i < n_trials:
             B = min(ex.batch, n_trials - i)
-            infos = [ask(smac) for _ in range(B)]
+            infos = ask_batch(smac, B, 1 if size else ex.batch_pool)   # a finite space: no pool to spend
             configs = [plain(info.config) for info in infos]
             results: dict = {}
             for b in range(B):

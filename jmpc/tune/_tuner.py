@@ -28,6 +28,7 @@ from jmpc.tasks import check_aggregate, integer_valued, task_to_dict
 from jmpc.tune._evaluate import ProblemSpec, fit_surrogates, new_token
 from jmpc.tune._loop import HISTORY, Phase, PhaseResult, read_history, run_phase
 from jmpc.tune._pipeline import KeySchedule, build_model, key_schedule
+from jmpc.tune._portfolio import portfolio, task_weights
 from jmpc.tune._refine import Refinement
 from jmpc.tune._space import CLASS_KEYS, config_space, plain, split_config
 from jmpc.tune._store import plot_trajectory, save_controller, write_history
@@ -46,6 +47,12 @@ class SearchSpace(NamedTuple):
       freeze: names fixed at their default value.
       initial: configurations (flat dicts) evaluated first, e.g. hand-tuned ones; when given they
         replace SMAC's Sobol initial design.
+      portfolio: start from :func:`jmpc.tune._portfolio.portfolio` (one configuration per robust
+        (model, optimizer) pair) instead of a Sobol design; None = when the model or optimizer
+        class is free and no ``initial`` is given (end-to-end and control phases).
+      hints: flat values the portfolio's configurations take where they apply (a benchmark's
+        hand-set ``CONTROL_DEFAULTS``); without quadratic weights among them the portfolio's
+        weights come from the task and the data (:func:`jmpc.tune._portfolio.task_weights`).
     """
 
     models: Sequence[str] | None = None
@@ -55,6 +62,8 @@ class SearchSpace(NamedTuple):
     bounds: Mapping = {}
     freeze: Sequence[str] = ()
     initial: Sequence[dict] = ()
+    portfolio: bool | None = None
+    hints: Mapping = {}
 
 
 class Scoring(NamedTuple):
@@ -203,17 +212,38 @@ class AutoMPC:
                            tuple(ex.sys_path) + tuple(p for p in sys.path if p), bool(jax.config.jax_enable_x64),
                            new_token())
 
-    def _phase(self, phase: Phase) -> PhaseResult:
+    def _initial(self, phase: Phase, train: Dataset) -> list:
+        """The configurations evaluated first: ``initial``, else the portfolio when it is on."""
+        s = self.space_options
+        if s.initial or phase.spec.mode == "sysid":
+            return list(s.initial)
+        cs = phase.space
+        free = any(k in cs and len(cs[k].choices) > 1 for k in ("model", "optimizer"))
+        if not (s.portfolio if s.portfolio is not None else free):
+            return []
+        hints = dict(s.hints)
+        objectives = list(cs["objective"].choices) if "objective" in cs else []
+        if self.tasks and not any(":qdiagvals" in k for k in hints):
+            for name in objectives:
+                hints.update(task_weights(self.tasks[0], train, name=name))
+        else:   # hand-set weights given for "quad" serve every quadratic objective
+            for name in objectives:
+                hints.update({name + k[k.index(":"):]: v for k, v in s.hints.items()
+                              if k.startswith("quad:") and name + k[k.index(":"):] not in s.hints})
+        return portfolio(cs, hints)
+
+    def _phase(self, phase: Phase, train: Dataset | None = None) -> PhaseResult:
         refine = self.refine if phase.spec.mode != "sysid" else Refinement()
-        return run_phase(phase, self.execution, self.seed, self.scoring.crash_cost, self.space_options.initial, self.out,
-                         refine)
+        initial = self._initial(phase, train) if train is not None else list(self.space_options.initial)
+        return run_phase(phase, self.execution, self.seed, self.scoring.crash_cost, initial, self.out, refine)
 
     # --- the modes -----------------------------------------------------------------------------
     def _sysid(self, iters: int, run: _Run, offset: int = 0) -> PhaseResult:
         return self._phase(Phase("sysid", self.space(("model",)), self._spec("sysid", run.train, run.holdout), iters, offset))
 
     def _end_to_end(self, iters: int, run: _Run) -> PhaseResult:
-        return self._phase(Phase("end-to-end", self.space(), self._spec("end-to-end", run.train, run.holdout, self._surrogate(run)), iters))
+        return self._phase(Phase("end-to-end", self.space(), self._spec("end-to-end", run.train, run.holdout,
+                                                                          self._surrogate(run)), iters), run.train)
 
     def _decoupled(self, iters: int, run: _Run) -> PhaseResult:
         n1 = self.sysid_iters if self.sysid_iters is not None else max(1, iters // 2)
@@ -229,7 +259,7 @@ class AutoMPC:
         spec = self._spec("control", run.train, run.holdout, self._surrogate(run), (mname, mcfg, mparams))
         control = self._phase(Phase("control", self.space(("objective", "optimizer"), {**self.space_options.fixed,
                                                                                       "model": mname}),
-                                    spec, iters - n1, offset=n1))
+                                    spec, iters - n1, offset=n1), run.train)
         model_part = {k: v for k, v in ident.best["config"].items() if k == "model" or k.startswith(mname + ":")}
         history = ident.history + [{**r, "config": {**model_part, **r["config"]}} for r in control.history]
         best = None if control.best is None else {**control.best, "config": {**model_part, **control.best["config"]}}

@@ -39,3 +39,16 @@ def test_bad_task_file(tmp_path, capsys):
 def test_resume_without_run(tmp_path, capsys):
     assert main(["tune", "--out", str(tmp_path), "--resume"]) == 2
     assert "nothing to resume" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("benchmark", ["cartpole", "pendulum"])
+def test_auto_tune_first_trial_swings_up(benchmark, tmp_path, capsys):
+    """``jmpc tune`` with every class on auto (the defaults): its portfolio's first configuration,
+    weighted from the task and the data alone, already swings up the true plant."""
+    rc = main(["tune", "--benchmark", benchmark, "--iters", "1", "--trajectories", "200", "--inprocess", "--json",
+               "--out", str(tmp_path / "o")])
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rc == 0 and out["iterations"] == 1
+    assert out["best_config"]["model"] == "sindy" and out["best_config"]["optimizer"] == "ilqr"
+    assert out["true_score"] < 60, out    # 201 = never upright

@@ -1,0 +1,82 @@
+"""The diverse batch acquisition (``--batch B``, :mod:`jmpc.tune._batch`): its distance, its
+selection rule, and on a real SMAC run a batch farther apart than SMAC's own consecutive asks."""
+import itertools
+
+import numpy as np
+from ConfigSpace import Categorical, Configuration, ConfigurationSpace, EqualsCondition, Float
+
+from jmpc.tune._batch import ask_batch, config_distance, diverse_select
+
+
+def _space(seed=0):
+    cs = ConfigurationSpace(seed=seed)
+    a, b, kind = Float("a", (0.0, 1.0)), Float("b", (0.0, 10.0)), Categorical("kind", ["p", "q"])
+    only_q = Float("c", (0.0, 1.0))
+    cs.add([a, b, kind, only_q, EqualsCondition(only_q, kind, "q")])
+    return cs
+
+
+def test_distance_in_the_normalised_encoding():
+    cs = _space()
+    p = Configuration(cs, values={"a": 0.2, "b": 5.0, "kind": "p"})
+    q = Configuration(cs, values={"a": 0.6, "b": 5.0, "kind": "q", "c": 0.5})
+    assert config_distance(cs, p, p) == 0.0
+    # per dimension (sorted names a, b, c, kind): |0.2-0.6| = 0.4, 0, c active in q only: 1, kind differs: 1
+    np.testing.assert_allclose(config_distance(cs, p, q), np.sqrt((0.4 ** 2 + 0 + 1 + 1) / 4), rtol=1e-12)
+    q2 = Configuration(cs, values={"a": 0.6, "b": 7.5, "kind": "q", "c": 0.0})
+    np.testing.assert_allclose(config_distance(cs, q, q2), np.sqrt((0 + 0.25 ** 2 + 0.5 ** 2 + 0) / 4), rtol=1e-12)
+
+
+def test_selection_skips_near_copies_of_what_it_kept():
+    cs = _space()
+    best = Configuration(cs, values={"a": 0.5, "b": 5.0, "kind": "p"})
+    copy = Configuration(cs, values={"a": 0.501, "b": 5.0, "kind": "p"})
+    far = Configuration(cs, values={"a": 0.9, "b": 1.0, "kind": "p"})
+    assert diverse_select(cs, [best, copy, far], 2) == [0, 2]
+    assert diverse_select(cs, [best, copy, far], 3) == [0, 1, 2]
+    # among equally distant candidates the better ranked one wins
+    far2 = Configuration(cs, values={"a": 0.1, "b": 9.0, "kind": "p"})
+    assert diverse_select(cs, [best, far, far2], 2) == [0, 1]
+
+
+def _smac(seed):
+    from smac import HyperparameterOptimizationFacade as HPO, Scenario
+    import tempfile
+
+    cs = _space(seed)
+    sc = Scenario(cs, deterministic=True, n_trials=200, seed=seed, output_directory=tempfile.mkdtemp())
+    design = HPO.get_initial_design(sc, n_configs=6)
+    return HPO(sc, target_function=lambda config, seed=0: 0.0, overwrite=True, logging_level=40,
+               intensifier=HPO.get_intensifier(sc, max_config_calls=1), initial_design=design)
+
+
+def _objective(c):
+    return (c["a"] - 0.3) ** 2 + (c["b"] / 10 - 0.7) ** 2 + (0.2 if c["kind"] == "p" else c["c"] ** 2)
+
+
+def _min_pairwise(cs, configs):
+    return min(config_distance(cs, a, b) for a, b in itertools.combinations(configs, 2))
+
+
+def test_a_diverse_batch_is_farther_apart_than_consecutive_asks():
+    from smac.runhistory import TrialValue
+
+    spreads = {}
+    for pool in (1, 3):
+        smac = _smac(0)
+        for _ in range(12):          # the Sobol design, then model-based trials, one at a time
+            info = smac.ask()
+            smac.tell(info, TrialValue(cost=_objective(info.config)))
+        batch = ask_batch(smac, 4, pool=pool)
+        assert len(batch) == 4 and len({tuple(sorted(dict(b.config).items())) for b in batch}) == 4
+        spreads[pool] = _min_pairwise(smac.scenario.configspace, [b.config for b in batch])
+    assert spreads[3] > spreads[1], spreads
+    assert spreads[3] >= 0.05, spreads     # a quarter of the 0.1 radius per dimension, at least
+
+
+def test_initial_design_is_kept_in_order():
+    smac = _smac(1)
+    expected = [smac.ask() for _ in range(3)]
+    again = _smac(1)
+    got = ask_batch(again, 3, pool=3)
+    assert [dict(g.config) for g in got] == [dict(e.config) for e in expected]

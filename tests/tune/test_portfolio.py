@@ -1,0 +1,105 @@
+"""The portfolio initial design for class-free tuning (``--model auto --optimizer auto``): rate
+detection against data whose kinematics are known by construction, the weight rule, and the
+configurations it hands SMAC (legal in the space, the space's restrictions respected)."""
+import jax
+import numpy as np
+import pytest
+from ConfigSpace import Configuration
+
+from jmpc import benchmarks
+from jmpc.data import make_dataset
+from jmpc.tasks import make_task, threshold_metric
+from jmpc.tune import config_space
+from jmpc.tune._portfolio import portfolio, rate_dims, task_weights
+from jmpc.types import System
+
+DT = 0.05
+
+
+def _integrator_data(seed=0, trajectories=8, steps=60):
+    """Trajectories of (p, v, w): p' = v (Euler, exact), w a random walk unrelated to p and v."""
+    rng = np.random.default_rng(seed)
+    x = np.zeros((trajectories, steps + 1, 3))
+    u = rng.uniform(-1, 1, (trajectories, steps, 1))
+    x[:, 0] = rng.normal(size=(trajectories, 3))
+    for t in range(steps):
+        p, v, w = x[:, t].T
+        x[:, t + 1] = np.stack([p + DT * v, v + DT * u[:, t, 0], w + 0.1 * rng.normal(size=trajectories)], 1)
+    return make_dataset(x, u)
+
+
+def _angle_data(seed=0, trajectories=8, steps=60):
+    """An angle logged as (cos, sin) with its rate omega: sin' = cos * omega, cos' = -sin * omega."""
+    rng = np.random.default_rng(seed)
+    th = rng.uniform(-np.pi, np.pi, trajectories)
+    om = rng.normal(size=trajectories)
+    xs, us = [], []
+    for t in range(steps + 1):
+        xs.append(np.stack([np.cos(th), np.sin(th), om], 1))
+        a = rng.uniform(-2, 2, trajectories)
+        us.append(a)
+        th, om = th + 1e-3 * om, om + 1e-3 * a     # a fine step: the finite differences are the derivatives
+    return make_dataset(np.stack(xs, 1), np.stack(us[:-1], 1)[..., None]), 1e-3
+
+
+def test_rate_dims_finds_the_integrated_rate_and_nothing_else():
+    assert rate_dims(_integrator_data(), DT) == {1}
+    rng = np.random.default_rng(1)
+    noise = make_dataset(rng.normal(size=(6, 41, 3)), rng.normal(size=(6, 40, 1)))
+    assert rate_dims(noise, DT) == set()
+
+
+def test_rate_dims_of_an_angle_logged_as_cos_sin():
+    data, dt = _angle_data()
+    assert rate_dims(data, dt) == {2}
+
+
+@pytest.mark.parametrize("name, rates", [("cartpole", {1, 3}), ("pendulum", {1}), ("pendulum-torque", {2})])
+def test_rate_dims_of_the_builtin_plants(name, rates):
+    bm = benchmarks.get(name)
+    assert rate_dims(bm.generate(jax.random.key(0), 20, 100), bm.system.dt) == rates
+
+
+def test_task_weights_follow_the_metric_and_the_rates():
+    system = System(("p", "v", "w"), ("u",), DT)
+    task = make_task(system, threshold_metric(0.1, (0, 1)), [-1.0], [1.0], [[1.0, 0.0, 0.0]], 50, [0.0, 0.0, 0.0])
+    w = task_weights(task, _integrator_data(), goal_weight=50.0, rate_weight=2.0, other_rate_weight=0.5,
+                     control_weight=0.03, terminal=3.0)
+    # p scored, not a rate: goal weight; v scored rate: rate weight; w unscored non-rate: rate weight
+    assert [w[f"quad:qdiagvals{i}"] for i in (1, 2, 3)] == [50.0, 2.0, 2.0]
+    assert [w[f"quad:fdiagvals{i}"] for i in (1, 2, 3)] == [150.0, 6.0, 6.0]
+    assert w["quad:rdiagvals1"] == 0.03
+
+
+@pytest.fixture(scope="module")
+def cartpole():
+    bm = benchmarks.get("cartpole")
+    return bm, bm.generate(jax.random.key(0), 20, 100)
+
+
+def _hints(bm, data):
+    return {**task_weights(bm.task, data), **task_weights(bm.task, data, name="quad+gaussreg")}
+
+
+def test_portfolio_configurations_are_legal_and_distinct(cartpole):
+    bm, data = cartpole
+    cs = config_space(bm.system)
+    configs = portfolio(cs, _hints(bm, data))
+    assert len(configs) >= 5
+    for c in configs:
+        Configuration(cs, values=c).check_valid_configuration()
+    assert len({tuple(sorted(c.items())) for c in configs}) == len(configs)
+    pairs = [(c["model"], c["optimizer"]) for c in configs]
+    assert pairs[0] == ("sindy", "ilqr") and ("mlp", "ilqr") in pairs and ("arx", "lqr") in pairs
+    assert configs[0]["quad:qdiagvals1"] == 100.0 and configs[0]["quad:rdiagvals1"] == 1e-3
+
+
+def test_portfolio_respects_the_space(cartpole):
+    bm, data = cartpole
+    only = portfolio(config_space(bm.system, models=["sindy", "arx"], optimizers=["ilqr", "lqr"]), _hints(bm, data))
+    assert {(c["model"], c["optimizer"]) for c in only} == {("sindy", "ilqr"), ("arx", "lqr")}
+    bounded = portfolio(config_space(bm.system, models=["mlp"], optimizers=["ilqr"],
+                                     bounds={"ilqr:horizon": (5, 30)}), _hints(bm, data))
+    assert [c["ilqr:horizon"] for c in bounded] == [20]   # the 40 variant is outside: it falls back and merges
+    control = portfolio(config_space(bm.system, kinds=("objective", "optimizer")), _hints(bm, data))
+    assert control and all("model" not in c for c in control)
