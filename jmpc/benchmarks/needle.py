@@ -379,17 +379,19 @@ def batched_insert(controller: Controller, steps: int):
 
 
 def generate_insertions(key, num: int, per_cornea: int = 4, max_steps: int = 48, settle: int = 3,
-                        speed=(70.0, 110.0), noise=(4.0, 8.0, 0.3)) -> InsertionData:
+                        speed=(70.0, 110.0), noise=(4.0, 12.0, 0.4), y_off=(0.0, 120.0)) -> InsertionData:
     """Noisy line-planner insertions (the thesis's training data came from the line planner).
 
     Insertion i is on cornea i // per_cornea (drawn by :func:`draw_cornea`), speed v ~ U(speed),
-    command noise std ``noise`` (exploration). Lengths = periods until the planner is done plus
+    command noise std ``noise`` (exploration), target height above the apex y_off ~ U(y_off)
+    (insertions aimed at different depths decorrelate the path from the dynamics). Lengths = periods until the planner is done plus
     ``settle`` periods of zero control (the needle still moves after the robot stops).
     Example: ``data = generate_insertions(jax.random.key(0), 43)``.
     """
     if num < 1 or per_cornea < 1 or max_steps < 2:
         raise JmpcError(f"generate_insertions needs num, per_cornea >= 1 and max_steps >= 2, got {num}, {per_cornea}, {max_steps}")
     kc, ks, kv, kr = jax.random.split(key, 4)
+    ky = jax.random.fold_in(kv, 1)
     n_corneas = -(-num // per_cornea)
     corneas = jax.vmap(draw_cornea)(jax.random.split(kc, n_corneas))
     idx = jnp.arange(num) // per_cornea
@@ -397,7 +399,8 @@ def generate_insertions(key, num: int, per_cornea: int = 4, max_steps: int = 48,
     s0 = jax.vmap(initial_state)(per, jax.random.split(ks, num))
     v = jax.random.uniform(kv, (num,), DEFAULT_PARAMS.thickness.dtype, speed[0], speed[1])
     ctrl = LINE_PLANNER
-    params = jax.vmap(lambda vi: line_params(v=vi, noise=noise))(v)
+    yo = jax.random.uniform(ky, (num,), v.dtype, y_off[0], y_off[1])
+    params = jax.vmap(lambda vi, yi: line_params(v=vi, y_off=yi, noise=noise))(v, yo)
     ins = batched_insert(ctrl, max_steps)(per, s0, params, jax.random.split(kr, num))
     done = np.asarray(ins.done)
     lengths = np.minimum(np.where(done.any(1), done.argmax(1) + 1, max_steps) + settle, max_steps)

@@ -16,7 +16,7 @@ def data():
 
 @pytest.fixture(scope="module")
 def quiet():
-    return nd.generate_insertions(jax.random.key(1), 6, noise=(0.0, 0.0, 0.0))
+    return nd.generate_insertions(jax.random.key(1), 6, noise=(0.0, 0.0, 0.0), y_off=(57.5, 57.5))
 
 
 def test_split_sizes_like_the_chapter(data):

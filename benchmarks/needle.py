@@ -1,0 +1,334 @@
+"""The thesis's chapter 3 (DALK needle insertion) on the SYNTHETIC plant of jmpc.benchmarks.needle.
+
+Writes docs/results/needle.md (+ PNGs): model accuracy vs horizon and the start-step x horizon
+heatmaps (Fig. 3.5), cross-simulation controller selection (Table 3.1), the "ex vivo" analogue on
+held-out synthetic corneas (Table 3.2) and the plan-tracking error (Fig. 3.8a).
+
+    python benchmarks/needle.py --quick      # a few minutes on a shared 2-core CPU
+    python benchmarks/needle.py              # full: every candidate, 100 trials, 30 corneas
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import time
+from functools import partial
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+from jmpc.benchmarks import needle as nd  # noqa: E402
+from jmpc.crosssim import cross_simulation, mean_ci  # noqa: E402
+from jmpc.needle import models as nm  # noqa: E402
+from jmpc.needle.mpc import needle_mpc, needle_params  # noqa: E402
+
+SETTLE = 3     # frames after the robot stops at which an insertion is graded (= the data's settle)
+STEPS = 48
+
+
+# ---------------------------------------------------------------------------------------------
+# Model accuracy (Fig. 3.5)
+
+@partial(jax.jit, static_argnames=("fns", "max_h", "num_starts"))
+def _tip_errors(fns, params, x, u, lengths, max_h, num_starts):
+    init, step, observe, update = fns
+    T = u.shape[1]
+    x_pad = jnp.concatenate([x, jnp.repeat(x[:, -1:], max_h, 1)], 1)
+    u_pad = jnp.concatenate([u, jnp.zeros((u.shape[0], max_h, u.shape[2]), u.dtype)], 1)
+
+    def traj(xi, ui, Li):
+        z0 = init(params, xi[0])
+        _, zs = jax.lax.scan(lambda z, t: (update(params, z, ui[t], xi[t + 1]), z), z0, jnp.arange(T))
+
+        def window(s):
+            z = jax.tree_util.tree_map(lambda a: a[s], zs)
+            us = jax.lax.dynamic_slice_in_dim(ui, s, max_h)
+            xt = jax.lax.dynamic_slice_in_dim(xi, s + 1, max_h)
+            _, xh = jax.lax.scan(lambda z, uu: (step(params, z, uu), observe(params, step(params, z, uu))), z, us)
+            err = jnp.linalg.norm(xh[:, :2] - xt[:, :2], axis=-1)
+            valid = s + 1 + jnp.arange(max_h) <= Li
+            return jnp.where(valid, err, 0.0), valid
+
+        return jax.vmap(window)(jnp.arange(num_starts))
+
+    e, v = jax.vmap(traj)(x_pad, u_pad, lengths)
+    return e.sum(0), v.sum(0)
+
+
+def tip_error_grid(model, params, ds, max_h=20, num_starts=30):
+    """(num_starts, max_h) mean needle-tip error (µm) of an open-loop prediction from start s over
+    h = 1..max_h steps (true controls, state filtered from the data up to s), and the counts."""
+    e, c = _tip_errors((model.init, model.step, model.observe, model.update), params, jnp.asarray(ds.x),
+                       jnp.asarray(ds.u), jnp.asarray(ds.lengths), max_h, num_starts)
+    e, c = np.asarray(e), np.asarray(c)
+    return np.where(c > 0, e / np.maximum(c, 1), np.nan), c
+
+
+# ---------------------------------------------------------------------------------------------
+# Grading
+
+def final_errors(xs, done, y_off=57.5, g_d=0.9):
+    """(depth error %, vertical error µm) at the insertion's end + SETTLE frames; xs (T+1, 6)."""
+    i = nd.final_index(done, SETTLE)
+    f = xs[i]
+    return 100.0 * jnp.abs(f[5] - g_d), jnp.abs(f[1] - (f[4] + y_off))
+
+
+def crosssim_score(ro):
+    d, v = final_errors(ro.xs, ro.info["done"])
+    return {"depth": d, "vertical": v}
+
+
+def plan_tracking(plans, tips, valid, max_h):
+    """Fig. 3.8a: mean over plan times t of the distance from the actual tip at t + h to the planned
+    path made at t (a polyline), for h = 1..max_h. plans (T, K, 2), tips (T+1, 2), valid (T,)."""
+    T = plans.shape[0]
+    out = np.full(max_h, np.nan)
+    for h in range(1, max_h + 1):
+        ds = []
+        for t in range(T - h + 1):
+            if not valid[t]:
+                continue
+            P, q = plans[t], tips[t + h]
+            a, b = P[:-1], P[1:]
+            ab = b - a
+            w = np.clip(((q - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12), 0, 1)
+            ds.append(np.min(np.linalg.norm(a + w[:, None] * ab - q, axis=1)))
+        if ds:
+            out[h - 1] = np.mean(ds)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+
+def machine():
+    try:
+        cpu = subprocess.run(["sh", "-c", "lscpu | grep 'Model name' | cut -d: -f2"], capture_output=True, text=True).stdout.strip()
+    except OSError:
+        cpu = platform.processor()
+    return f"{cpu or platform.processor()}, {os.cpu_count()} cores (load average {os.getloadavg()[0]:.1f} at start), {platform.system()}, jax {jax.__version__} on {jax.devices()[0].platform}"
+
+
+def fmt(mean, half, sd, digits=1):
+    return f"{mean:.{digits}f} ± {half:.{digits}f}", f"{sd:.{digits}f}"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="ARX4-NDA and one hybrid in cross-simulation, 20 trials, 6 corneas")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "docs", "results", "needle.md"))
+    args = ap.parse_args(argv)
+    t_start = time.time()
+    mach = machine()
+    outdir = os.path.dirname(os.path.abspath(args.out))
+    os.makedirs(outdir, exist_ok=True)
+    key = jax.random.key(args.seed)
+    k_data, k_fit, k_cs, k_vivo = jax.random.split(key, 4)
+    timings = {}
+    lines = []
+
+    # --- data
+    t = time.time()
+    data = nd.generate_insertions(k_data, 43)
+    train, val = nd.chapter_split(data)
+    timings["data"] = time.time() - t
+    print(f"data: {train.lengths.sum()} train / {val.lengths.sum()} validation steps ({timings['data']:.0f} s)", flush=True)
+
+    # --- models and accuracy
+    t = time.time()
+    all_models = nm.all_models()
+    acc_names = ["rigid", "ARX1-NDA", "ARX2-NDA", "ARX3-NDA", "ARX4-NDA", "ARX5-NDA", "ARX4-DA-RN", "ARX4-ND-RA", "ARX4-NA"]
+    if args.quick:
+        acc_names = ["rigid", "ARX1-NDA", "ARX4-NDA", "ARX4-NA"]
+    fitted = {n: all_models[n].fit(train, k_fit) for n in acc_names}
+    grids = {n: tip_error_grid(all_models[n], fitted[n], val) for n in acc_names}
+    timings["accuracy"] = time.time() - t
+    print(f"accuracy ({timings['accuracy']:.0f} s)", flush=True)
+
+    # --- cross-simulation (Table 3.1)
+    t = time.time()
+    cands = [("ARX3-NDA", "ARX3-NDA"), ("ARX4-NDA", "ARX4-NDA"), ("ARX5-NDA", "ARX5-NDA"),
+             ("ARX4-DA-RN", "ARX4-NDA"), ("ARX4-ND-RA", "ARX4-NDA"), ("ARX4-NA", "ARX4-NDA")]
+    trials = 100
+    if args.quick:
+        cands, trials = [("ARX4-NDA", "ARX4-NDA"), ("ARX4-NA", "ARX4-NDA")], 20
+    x0s = train.x[:, 0]
+    cs_rows = []
+    for plan_name, sim_name in cands:
+        pm = all_models[plan_name]
+        pp = fitted[plan_name] if plan_name in fitted else pm.fit(train, k_fit)
+        kw = {"Q": (1.0, 1.0, 10.0, 0.0, 0.0, 0.0), "F": (20.0, 20.0, 0.0), "G": (20.0, 20.0, 0.0)} if plan_name == "ARX4-NA" else {}
+        ctrl = needle_mpc(pm, max_steps=40, tail=SETTLE + 2, backend="osqp")
+        res = cross_simulation(all_models[sim_name], train, ctrl, needle_params(pp, **kw), x0s, STEPS, k_cs, trials, crosssim_score)
+        d, v = np.asarray(res.metrics["depth"]), np.asarray(res.metrics["vertical"])
+        cs_rows.append((plan_name, sim_name, mean_ci(d), mean_ci(v)))
+        print(f"cross-sim {plan_name}: depth {np.mean(d):.2f} %, vertical {np.mean(v):.1f} µm", flush=True)
+    timings["crosssim"] = time.time() - t
+
+    # --- "ex vivo" analogue (Table 3.2) on held-out synthetic corneas
+    t = time.time()
+    n_corneas = 6 if args.quick else 30
+    per = 8
+    kc, ks, kr = jax.random.split(k_vivo, 3)
+    corneas = jax.vmap(nd.draw_cornea)(jax.random.split(kc, n_corneas))
+    idx = np.repeat(np.arange(n_corneas), per)
+    cor = jax.tree_util.tree_map(lambda a: a[idx], corneas)
+    s0 = jax.vmap(nd.initial_state)(cor, jax.random.split(ks, n_corneas * per))
+    keys = jax.random.split(kr, n_corneas * per)
+    rng = np.random.default_rng(args.seed)
+    assign = np.concatenate([rng.permutation([True] * (per // 2) + [False] * (per - per // 2)) for _ in range(n_corneas)])
+    take = lambda tree, mask: jax.tree_util.tree_map(lambda a: a[np.flatnonzero(mask)], tree)   # noqa: E731
+    m4 = all_models["ARX4-NDA"]
+    mpc = needle_mpc(m4, max_steps=40, tail=SETTLE + 2, backend="osqp")
+    n_mpc = int(assign.sum())
+    ins_mpc = nd.batched_insert(mpc, STEPS)(take(cor, assign), take(s0, assign),
+                                            jax.vmap(lambda _: needle_params(fitted["ARX4-NDA"]))(jnp.arange(n_mpc)), keys[assign])
+    ins_line = nd.batched_insert(nd.LINE_PLANNER, STEPS)(take(cor, ~assign), take(s0, ~assign),
+                                                         jax.vmap(lambda _: nd.line_params())(jnp.arange(len(assign) - n_mpc)), keys[~assign])
+    vivo = {}
+    for name, ins in (("MPC", ins_mpc), ("Baseline", ins_line)):
+        d, v = jax.vmap(final_errors)(ins.true, ins.done)
+        fi = np.asarray(jax.vmap(lambda dn: nd.final_index(dn, SETTLE))(ins.done))
+        perf = int(np.asarray(ins.perforated)[np.arange(len(fi)), fi].sum())
+        dp, vp = jax.vmap(final_errors)(ins.xs, ins.done)            # "auto-graded": from perception
+        vivo[name] = dict(depth=np.asarray(d), vertical=np.asarray(v), perf=perf, depth_auto=np.asarray(dp), ins=ins)
+    from scipy import stats
+    p_depth = stats.ttest_ind(vivo["MPC"]["depth"], vivo["Baseline"]["depth"]).pvalue
+    p_vert = stats.ttest_ind(vivo["MPC"]["vertical"], vivo["Baseline"]["vertical"]).pvalue
+    p_auto = stats.ttest_ind(vivo["MPC"]["depth_auto"], vivo["Baseline"]["depth_auto"]).pvalue
+    timings["ex vivo"] = time.time() - t
+    print(f"ex vivo: MPC depth {vivo['MPC']['depth'].mean():.2f} % vs {vivo['Baseline']['depth'].mean():.2f} %, p = {p_depth:.3g}", flush=True)
+
+    # --- plan tracking (Fig. 3.8a)
+    max_ph = 15
+    track = {}
+    ins = vivo["MPC"]["ins"]
+    tr_mpc = []
+    for i in range(n_mpc):
+        plans = np.asarray(ins.info["plan_x"][i])[:, :, :2]
+        tr_mpc.append(plan_tracking(plans, np.asarray(ins.true[i])[:, :2], np.asarray(ins.info["replanned"][i]), max_ph))
+    track["MPC"] = np.nanmean(tr_mpc, 0)
+    ins = vivo["Baseline"]["ins"]
+    tr_line = []
+    for i in range(ins.xs.shape[0]):
+        xs = np.asarray(ins.xs[i])
+        done = np.asarray(ins.done[i])
+        goal = np.stack([xs[:-1, 3], xs[:-1, 4] + 57.5], 1)
+        lam = np.linspace(0, 1, 40)[None, :, None]
+        plans = xs[:-1, None, :2] * (1 - lam) + goal[:, None, :] * lam     # the line planner's plan at t
+        valid = ~np.concatenate([[False], done[:-1]])
+        tr_line.append(plan_tracking(plans, np.asarray(ins.true[i])[:, :2], valid, max_ph))
+    track["Baseline"] = np.nanmean(tr_line, 0)
+
+    # --- plots
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    pngs = {}
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for n in acc_names:
+        g = grids[n][0]
+        ax.plot(np.arange(1, g.shape[1] + 1), np.nanmean(g, 0), label=n, lw=2 if n in ("rigid", "ARX4-NDA") else 1)
+    ax.set_xlabel("prediction horizon H (frames)"); ax.set_ylabel("needle-tip error (µm)"); ax.legend(fontsize=7)
+    ax.set_title("synthetic plant: validation tip error (Fig. 3.5a/b analogue)")
+    fig.tight_layout(); pngs["accuracy"] = "needle_accuracy.png"; fig.savefig(os.path.join(outdir, pngs["accuracy"]), dpi=110); plt.close(fig)
+    fig, axs = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    vmax = np.nanpercentile(np.concatenate([grids["rigid"][0].ravel(), grids["ARX4-NDA"][0].ravel()]), 95)
+    for ax, n in zip(axs, ("rigid", "ARX4-NDA")):
+        im = ax.imshow(grids[n][0], aspect="auto", origin="lower", vmin=0, vmax=vmax, cmap="viridis",
+                       extent=(0.5, grids[n][0].shape[1] + 0.5, -0.5, grids[n][0].shape[0] - 0.5))
+        ax.set_title(f"{n} (Fig. 3.5{'c' if n == 'rigid' else 'd'} analogue)"); ax.set_xlabel("horizon H"); ax.set_ylabel("start step")
+    fig.colorbar(im, ax=axs, label="tip error (µm)")
+    pngs["heatmap"] = "needle_heatmaps.png"; fig.savefig(os.path.join(outdir, pngs["heatmap"]), dpi=110); plt.close(fig)
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for n, c in track.items():
+        ax.plot(np.arange(1, max_ph + 1), c, marker="o", label=n)
+    ax.set_xlabel("planning horizon (frames)"); ax.set_ylabel("plan-tracking error (µm)"); ax.legend()
+    ax.set_title("Fig. 3.8a analogue (synthetic)")
+    fig.tight_layout(); pngs["tracking"] = "needle_plan_tracking.png"; fig.savefig(os.path.join(outdir, pngs["tracking"]), dpi=110); plt.close(fig)
+
+    # --- report
+    wall = time.time() - t_start
+    both = ~np.isnan(grids["rigid"][0]) & ~np.isnan(grids["ARX4-NDA"][0])
+    frac = float(np.mean(grids["ARX4-NDA"][0][both] < grids["rigid"][0][both]))
+    H = [1, 5, 10, 15, 20]
+    cmd = "python benchmarks/needle.py" + (" --quick" if args.quick else "") + (f" --seed {args.seed}" if args.seed else "")
+    L = lines
+    L += ["# Needle insertion (thesis ch. 3) on the SYNTHETIC DALK plant", "",
+          "**Synthetic.** Every number below comes from `jmpc.benchmarks.needle`, a hand-written stand-in",
+          "(equations and parameters in `docs/needle.md`), not from corneas. The thesis's numbers are beside",
+          "ours for the *shape* of the findings only.", "",
+          f"- command: `{cmd}` ({'quick' if args.quick else 'full'} mode)",
+          f"- seed: {args.seed} (keys: data, fit, cross-simulation, ex-vivo corneas = `split(key({args.seed}), 4)`; ex-vivo assignment: `numpy.random.default_rng({args.seed})`)",
+          f"- machine: {mach}",
+          f"- wall time: {wall:.0f} s (" + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()) + "), compile time included",
+          f"- data: 43 line-planner insertions, {train.num_trajectories} train ({int(train.lengths.sum())} steps) / "
+          f"{val.num_trajectories} validation ({int(val.lengths.sum())} steps); thesis: 771 / 545 steps", ""]
+    L += ["## Model accuracy (Fig. 3.5a/b analogue)", "",
+          "Mean needle-tip error (µm) on the validation insertions, open loop from every start step under the",
+          "recorded controls, against the *perceived* positions (12 µm RMS noise and outliers included).", "",
+          "| model | " + " | ".join(f"H={h}" for h in H) + " |", "|---|" + "---|" * len(H)]
+    for n in acc_names:
+        g = np.nanmean(grids[n][0], 0)
+        L.append(f"| {n} | " + " | ".join(f"{g[h - 1]:.1f}" for h in H) + " |")
+    L += ["", f"ARX4-NDA is more accurate than rigid in {100 * frac:.0f} % of the (start step, horizon) cells "
+          "(thesis: > 90 %). The MLP and ARX4-NDAS rows of Fig. 3.5b are not built.", "",
+          f"![accuracy]({pngs['accuracy']})", "", f"![heatmaps]({pngs['heatmap']})", ""]
+    L += [f"## Cross-simulation controller selection (Table 3.1 analogue, {trials} trials each)", "",
+          "Each trial: a simulation model fitted on a bootstrap resample of the 24 training insertions,",
+          "an initial configuration drawn from their first states, the MPC (planning model fitted on the",
+          f"full training set) run for {STEPS} frames; graded {SETTLE} frames after it stops. ± = 95 % CI.", "",
+          "| controller | simulation model | depth error (%) μ | σ | vertical error (µm) μ | σ | thesis depth μ | thesis vertical μ |",
+          "|---|---|---|---|---|---|---|---|"]
+    thesis31 = {"ARX3-NDA": ("6.9 ± 1.0", "41.3 ± 8.4"), "ARX4-NDA": ("6.1 ± 0.9", "40.4 ± 8.1"), "ARX5-NDA": ("7.1 ± 1.2", "65.9 ± 12.8"),
+                "ARX4-DA-RN": ("41.5 ± 5.0", "1137.2 ± 90.1"), "ARX4-ND-RA": ("7.7 ± 1.0", "50.6 ± 8.3"), "ARX4-NA": ("7.2 ± 0.9", "36.3 ± 5.3")}
+    for plan_name, sim_name, dci, vci in cs_rows:
+        dm, ds_ = fmt(*dci, digits=2)
+        vm, vs = fmt(*vci)
+        L.append(f"| {plan_name}-MPC | {sim_name} | {dm} | {ds_} | {vm} | {vs} | {thesis31[plan_name][0]} | {thesis31[plan_name][1]} |")
+    L += ["", "ARX4-NA drops the depth costs (its model does not predict depth)." if any(c[0] == "ARX4-NA" for c in cs_rows) else "", ""]
+    L += [f"## \"Ex vivo\" analogue (Table 3.2): {n_corneas} held-out synthetic corneas × {per} insertions, half MPC half baseline", "",
+          "Graded on the plant's *true* final state (depth and vertical error); \"auto\" = graded from perception.", "",
+          "| controller | n | perforations | depth error (%) μ | σ | depth (auto, %) μ | vertical error (µm) μ | σ |", "|---|---|---|---|---|---|---|---|"]
+    for name in ("MPC", "Baseline"):
+        r = vivo[name]
+        dm, ds_ = fmt(*mean_ci(r["depth"]), digits=2)
+        am, _ = fmt(*mean_ci(r["depth_auto"]), digits=2)
+        vm, vs = fmt(*mean_ci(r["vertical"]))
+        L.append(f"| {name} | {len(r['depth'])} | {r['perf']} | {dm} | {ds_} | {am} | {vm} | {vs} |")
+    L += [f"| p-value (two-sample t-test, scipy.stats.ttest_ind) | | | {p_depth:.3g} | | {p_auto:.3g} | {p_vert:.3g} | |", "",
+          "Thesis (Table 3.2, 22 MPC / 24 baseline on 6 corneas): perforations 0 / 2; depth 3.96 ± 1.48 % vs "
+          "7.80 ± 3.37 % (p = 0.039); vertical 43.29 ± 15.78 µm vs 75.71 ± 33.90 µm (p = 0.082).", ""]
+    L += ["## Plan-tracking error (Fig. 3.8a analogue)", "",
+          "Distance from the true tip at t + h to the path planned at t (MPC: its predicted tip path; baseline:",
+          "the straight line to the goal), averaged over insertions and plan times.", "",
+          "| h | " + " | ".join(str(h) for h in (1, 2, 5, 10, 15)) + " |", "|---|" + "---|" * 5]
+    for n, c in track.items():
+        L.append(f"| {n} | " + " | ".join(f"{c[h - 1]:.1f}" for h in (1, 2, 5, 10, 15)) + " |")
+    L += ["", f"![plan tracking]({pngs['tracking']})", ""]
+    # findings
+    acc_ok = all(np.nanmean(grids["ARX4-NDA"][0], 0)[h - 1] < np.nanmean(grids["rigid"][0], 0)[h - 1] for h in H)
+    dep_ok = vivo["MPC"]["depth"].mean() < vivo["Baseline"]["depth"].mean() and p_depth < 0.05
+    perf_ok = vivo["MPC"]["perf"] < vivo["Baseline"]["perf"]
+    L += ["## The chapter's findings on this plant", "",
+          f"- ARX4-NDA more accurate than rigid at H = 1, 5, 10, 15, 20: **{'holds' if acc_ok else 'does not hold'}** "
+          "(MLP not compared: not built).",
+          f"- MPC final depth error smaller than the baseline's with p < 0.05: **{'holds' if dep_ok else 'does not hold'}** "
+          f"({vivo['MPC']['depth'].mean():.2f} % vs {vivo['Baseline']['depth'].mean():.2f} %, p = {p_depth:.3g}).",
+          f"- Fewer perforations than the baseline: **{'holds' if perf_ok else 'does not hold'}** "
+          f"({vivo['MPC']['perf']} vs {vivo['Baseline']['perf']}).", ""]
+    with open(args.out, "w") as f:
+        f.write("\n".join(L))
+    print(f"wrote {args.out} ({wall:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
