@@ -329,3 +329,75 @@ def benchmark():
 
     tune = tasks("tune")
     return Benchmark("softarm", SYSTEM, PLANT, tune[0], tune, generate, {})
+
+
+# ------------------------------------------------------------------------------------ baselines
+
+class IKParams(NamedTuple):
+    coef: Array    # (F, 4) polynomial coefficients: pressures = features(ee) @ coef
+    center: Array  # (2,) end-effector normalisation offset, cm
+    scale: Array   # () normalisation scale, cm
+
+
+def _ik_features(params: IKParams, ee: Array, degree: int) -> Array:
+    v = (ee - params.center) / params.scale
+    return jnp.stack([v[..., 0] ** i * v[..., 1] ** j for i in range(degree + 1) for j in range(degree + 1 - i)], -1)
+
+
+IK_DEGREE = 3
+
+
+def fit_ik(dataset: Dataset, max_speed: float = 0.05, ridge: float = 1e-3) -> IKParams:
+    """The learned inverse kinematics of the baselines (thesis Sec. 6.4): ridge regression of the
+    measured pressures (4,) on a cubic polynomial of the end-effector position (2,), over the
+    quasi-static samples of the data (end-effector speed < ``max_speed`` cm per period)."""
+    x = np.asarray(dataset.x)
+    ee, p = x[:, 1:, 20:22], x[:, 1:, 22:]
+    speed = np.linalg.norm(x[:, 1:, 20:22] - x[:, :-1, 20:22], axis=-1)
+    keep = (speed < max_speed) & dataset.mask()
+    ee, p = ee[keep], p[keep]
+    c, s = ee.mean(0), float(ee.std())
+    ip = IKParams(jnp.zeros((1, 4)), jnp.asarray(c), jnp.asarray(s))
+    F = np.asarray(_ik_features(ip, jnp.asarray(ee), IK_DEGREE))
+    coef = np.linalg.solve(F.T @ F + ridge * len(F) * np.eye(F.shape[1]), F.T @ p)
+    return ip._replace(coef=jnp.asarray(coef))
+
+
+def ik(params: IKParams, ee: Array) -> Array:
+    """Pressures (4,) the learned IK predicts for an end-effector target ee (2,), clipped to [0, 100]."""
+    return jnp.clip(_ik_features(params, ee, IK_DEGREE) @ params.coef, 0.0, 100.0)
+
+
+def bang_bang(p_target: Array, p: Array, deadband) -> Array:
+    """Valve pattern (8,) driving pressures p (4,) to p_target: intake below the band, outtake above."""
+    e = p_target - p
+    return jnp.stack([e > deadband, e < -deadband], -1).reshape(-1).astype(p.dtype)
+
+
+class ServoState(NamedTuple):
+    integral: Array  # (2,) integrated end-effector error, cm s
+    t: Array         # () int32 steps taken
+
+
+def ik_controller():
+    """Open-loop learned IK + bang-bang pressure control, or, with gains, the visual servo.
+
+    ``Controller(init, step)`` with params ``{"ik": IKParams, "goal": (2,), "deadband": (),
+    "kp": (), "ki": ()}``. The IK target is r = goal + kp e + ki int e dt with e = goal - ee (the
+    measured end-effector); kp = ki = 0 is the open-loop IK baseline (no marker feedback), kp, ki
+    > 0 the visual servo (PI on the end-effector error over the IK target). The integral is
+    clipped to +-20 cm s (anti-windup).
+    """
+    from jmpc.types import Controller
+
+    def init(x0, params, key):
+        return ServoState(jnp.zeros(2, x0.dtype), jnp.zeros((), jnp.int32))
+
+    def step(s, x, params):
+        e = params["goal"] - x[20:22]
+        integral = jnp.clip(s.integral + e * DT, -20.0, 20.0)
+        r = params["goal"] + params["kp"] * e + params["ki"] * integral
+        u = bang_bang(ik(params["ik"], r), x[22:], params["deadband"])
+        return u, ServoState(integral, s.t + 1), {}
+
+    return Controller(init, step)

@@ -34,12 +34,15 @@ CONTRACT = [contract.test_no_recompile_on_new_numbers, contract.test_vmap_over_x
             contract.test_bounded_and_nan_free_from_far_states]
 
 
-@pytest.mark.parametrize("check", CONTRACT, ids=[c.__name__[5:] for c in CONTRACT])
+# the vmap item compiles 3 closed loops (20-30 s here): slow
+@pytest.mark.parametrize("check", [pytest.param(c, marks=pytest.mark.slow) if "vmap" in c.__name__ else c
+                                   for c in CONTRACT], ids=[c.__name__[5:] for c in CONTRACT])
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
 def test_solver_contract_items(case, check):
     check(case)
 
 
+@pytest.mark.slow   # 20-30 s each here (a jitted closed loop and its gradient)
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
 def test_contract_outputs_are_the_two_bounds_and_gradient_is_zero(case):
     model, cost, task, ctrl, params, x0 = contract._setup(case)
