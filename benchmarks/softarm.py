@@ -210,16 +210,19 @@ def run_autompc(args, sa, data, tune_tasks, epochs, H, K, grid_best, log):
     from jmpc.tune import AutoMPC, Execution, Scoring, SearchSpace, build_pipeline, register
 
     register(binary.BMPPI)
+    # the objective's weights cannot go below 1e-3 (WEIGHT_RANGE): the grid's cost (end-effector
+    # Q 1, F 3, R r, temperature c) is scaled by 100 so that the 1e-3 floor on the other 24 dims
+    # (pressures ~50 kPa: 1e-3 x 2500 per chamber) stays small beside it
     Qv = np.full(26, 1e-3)
-    Qv[list(sa.EE)] = 1.0
+    Qv[list(sa.EE)] = 100.0
     mlp_fixed = {"mlp:numhiddenlayers": 2, "mlp:hiddensize1": 64, "mlp:hiddensize2": 64, "mlp:activation": "tanh",
                  "mlp:controlaffine": "no"}
-    fixed = {**mlp_fixed, **quad_config(Qv, 3 * Qv, np.full(8, grid_best[2])),
+    fixed = {**mlp_fixed, **quad_config(Qv, 3 * Qv, np.full(8, 100 * grid_best[2])),
              "bmppi:horizon": H, "bmppi:numtrajs": K, "bmppi:maxiter": 2}
     initial = [{"model": "mlp", "objective": "quad", "optimizer": "bmppi", **fixed, "mlp:learnrate": 3e-3,
-                "bmppi:explore": grid_best[0], "bmppi:costscale": grid_best[1], "bmppi:step": 0.8}]
+                "bmppi:explore": grid_best[0], "bmppi:costscale": 100 * grid_best[1], "bmppi:step": 0.8}]
     out = os.path.join("/tmp", f"softarm_autompc_seed{args.seed}_{os.getpid()}")
-    tuner = AutoMPC(sa.SYSTEM, list(tune_tasks), data,
+    tuner = AutoMPC(sa.SYSTEM, [sa.shared_metric(t) for t in tune_tasks], data,
                     space=SearchSpace(models=["mlp"], objectives=["quad"], optimizers=["bmppi"], fixed=fixed,
                                       bounds={"mlp:learnrate": (1e-3, 1e-2)}, initial=initial),
                     scoring=Scoring(surrogate="mlp", surrogate_config={**{k[4:]: v for k, v in mlp_fixed.items()},
@@ -303,7 +306,7 @@ def write_report(args, sa, data, ee_data, all_tasks, split, centers, counts, rms
       "seconds outside over the 10 tuning goals; the jmpc grid is (explore, costscale, R):\n")
     w("| controller | grid size | best configuration | surrogate score (s) | tuning time (s) |")
     w("|---|---|---|---|---|")
-    for n in names:
+    for n in names[:3]:
         grid, J, secs = tuning[n]
         w(f"| {n} | {len(grid)} | {best[n]} | {J.min():.2f} | {secs:.0f} |")
     w("")
@@ -336,7 +339,8 @@ def write_report(args, sa, data, ee_data, all_tasks, split, centers, counts, rms
         w(f"`jmpc.tune.AutoMPC` over the 10 tuning goals, {len(auto['trials'])} SMAC trials in {auto['seconds']:.0f} s "
           "(in-process), surrogate = 2-member bootstrap ensemble of MLPs on a 30 % holdout, aggregate = mean; "
           "MLP structure, quadratic weights and solver sizes fixed; tuned: mlp:learnrate, bmppi:explore, "
-          "bmppi:costscale, bmppi:step; the first trial is the grid incumbent. Incumbent: " +
+          "bmppi:costscale, bmppi:step; the first trial is the grid incumbent (cost and temperature x 100, "
+          "see `run_autompc`). Incumbent: " +
           ", ".join(f"`{k}={v:.3g}`" for k, v in auto["config"].items()
                     if k in ("mlp:learnrate", "bmppi:explore", "bmppi:costscale", "bmppi:step")) +
           f"; surrogate score {auto['score']:.2f} (steps outside, mean over members x goals).\n")

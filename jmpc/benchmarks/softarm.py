@@ -300,6 +300,16 @@ def goal_task(center, name: str, split: str, steps: int = TASK_STEPS):
                      props={"split": split, "center": c.tolist()})
 
 
+def shared_metric(task):
+    """``task`` with the equivalent goal-relative metric: ``threshold_metric(1, (20, 21), "inf")``
+    counts the states with max |ee - goal_ee| > 1 cm, i.e. outside the 2 x 2 cm box centred on the
+    goal, the same count as the task's goal_region metric; being the same for every goal, it lets
+    tasks be tuned together (the tuner needs one metric shared by its tasks)."""
+    from jmpc.tasks import threshold_metric
+
+    return task._replace(metric=threshold_metric(GOAL_HALF_WIDTH, list(EE), "inf"))
+
+
 def tasks(split: str):
     """The goal tasks of ``split``: ``"tune"`` (10), ``"id"`` (12 in-distribution test goals),
     ``"ood"`` (6 peripheral test goals) or ``"test"`` (id + ood, 18)."""

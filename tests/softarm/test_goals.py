@@ -29,6 +29,8 @@ def test_seconds_outside_and_task_metric_match_reference():
         task = sa.goal_task(c, "t", "tune", steps=T)
         np.testing.assert_allclose(task.score(jnp.asarray(xs), jnp.zeros((T, 8))), flags.sum())
         assert task.metric.spec == goal_region_metric([20, 21], c - 1, c + 1).spec
+        shared = sa.shared_metric(task)        # goal-relative form, the same for every goal
+        np.testing.assert_allclose(shared.score(jnp.asarray(xs), jnp.zeros((T, 8))), flags.sum())
 
 
 def test_goal_sets_and_reachability():
