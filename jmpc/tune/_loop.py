@@ -124,7 +124,8 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
     scenario = Scenario(cs, deterministic=True, n_trials=n_trials + 1, seed=seed, crash_cost=crash_cost,
                         output_directory=smac_dir)
     try:
-        extra = [Configuration(cs, values=_complete(cs, c)) for c in initial]
+        # SMAC refuses an initial design larger than the budget: the first n_trials of it
+        extra = [Configuration(cs, values=_complete(cs, c)) for c in list(initial)[:n_trials]]
     except Exception as e:  # noqa: BLE001 - ConfigSpace's own error names the value
         raise JmpcError(f"initial configuration is not in the space: {e}") from None
     design = (HPO.get_initial_design(scenario, n_configs=0, additional_configs=extra) if extra

@@ -103,3 +103,19 @@ def test_portfolio_respects_the_space(cartpole):
     assert [c["ilqr:horizon"] for c in bounded] == [20]   # the 40 variant is outside: it falls back and merges
     control = portfolio(config_space(bm.system, kinds=("objective", "optimizer")), _hints(bm, data))
     assert control and all("model" not in c for c in control)
+
+
+def test_a_budget_smaller_than_the_portfolio_runs_its_head():
+    """Two trials with seven portfolio configurations: SMAC evaluates the first two, in order."""
+    import tune_toys as T
+    from jmpc.tune import AutoMPC, Execution, Scoring, SearchSpace
+
+    data = T.dataset(jax.random.key(0))
+    from jmpc.tune._space import plain
+
+    cs = config_space(T.SYSTEM, ["toylin"], ["toyquad"], ["toygreedy"], seed=3)
+    initial = [plain(c) for c in cs.sample_configuration(7)]
+    res = AutoMPC(T.SYSTEM, T.TASK, data, space=SearchSpace(["toylin"], ["toyquad"], ["toygreedy"], initial=initial),
+                  scoring=Scoring("toylin"), execution=Execution("inprocess", imports=["tune_toys"]), plant=T.PLANT,
+                  seed=0).tune(2)
+    assert res.iterations == 2 and [r["config"] for r in res.history] == initial[:2]
