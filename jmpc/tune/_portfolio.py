@@ -21,10 +21,13 @@ from jmpc.types import Task
 #: (model, optimizer, values) in the order the portfolio tries them: nonlinear models with iLQR
 #: and MPPI first (swing-ups need them), SINDy first of all (its fit runs on the host in well
 #: under a second: on cart-pole its default trigonometric library with iLQR and the task's
-#: weights swung up on the first trial, J = 24); iLQR also at a 2 s-class horizon (the same
-#: compiled program under its padded maximum); a linear model with LQR last (a regulator)
-PAIRS: tuple = (("sindy", "ilqr", {}), ("mlp", "ilqr", {}), ("mlp", "ilqr", {"ilqr:horizon": 40}),
-                ("sindy", "mppi", {}), ("mlp", "mppi", {}), ("koopman", "ilqr", {}), ("arx", "lqr", {}))
+#: weights swung up on the first trial, J = 24); iLQR at horizon 20 and at 40 (one compiled
+#: program under its padded maximum; the torque-limited pendulum, which must pump, needs the
+#: longer one: SINDy + iLQR reached J = 126 at 40 and never came up at 20); a linear model with
+#: LQR last (a regulator)
+PAIRS: tuple = (("sindy", "ilqr", {}), ("sindy", "ilqr", {"ilqr:horizon": 40}), ("mlp", "ilqr", {}),
+                ("mlp", "ilqr", {"ilqr:horizon": 40}), ("sindy", "mppi", {}), ("mlp", "mppi", {}),
+                ("koopman", "ilqr", {}), ("arx", "lqr", {}))
 
 
 def rate_dims(data: Dataset, dt: float, r2: float = 0.9) -> set:
