@@ -11,7 +11,10 @@ ordinary trial, so SMAC learns from it like from any other and the refinement ca
 incumbent worse: it only adds a candidate.
 
 Refinable today: the quadratic weights (``qdiagvals``, ``fdiagvals``, ``rdiagvals``) of the
-``quad`` family of objectives. Other configurations are left alone (reported as not refined).
+``quad`` family of objectives, and MPPI's temperature ``costscale`` and noise magnitude
+``noisemagn`` (traced solver parameters; MPPI's output is a softmax-weighted mean of samples
+drawn as ``noisemagn`` times fixed standard normals, so both are differentiable). Other
+configurations are left alone (reported as not refined).
 """
 from __future__ import annotations
 
@@ -30,6 +33,8 @@ from jmpc.tune._space import split_config
 
 #: config name prefix of a quadratic weight -> its array in the cost parameters' ``quad`` dict
 WEIGHTS = {"qdiagvals": "Q", "fdiagvals": "F", "rdiagvals": "R"}
+#: optimizer -> its positive traced solver parameters that refinement may change
+SOLVER_KNOBS = {"mppi": ("costscale", "noisemagn")}
 
 
 class Refinement(NamedTuple):
@@ -63,7 +68,11 @@ def refinable(config: dict) -> list[str]:
     if "objective" not in parts:
         return []
     name = parts["objective"][0]
-    return [k for k in config if k.startswith(name + ":") and k.split(":", 1)[1].rstrip("0123456789") in WEIGHTS]
+    out = [k for k in config if k.startswith(name + ":") and k.split(":", 1)[1].rstrip("0123456789") in WEIGHTS]
+    if out and "optimizer" in parts:
+        opt = parts["optimizer"][0]
+        out += [f"{opt}:{p}" for p in SOLVER_KNOBS.get(opt, ()) if f"{opt}:{p}" in config]
+    return out
 
 
 def _space_bounds(space, name):
@@ -109,6 +118,10 @@ def surrogate_loss(spec, config: dict, model_params: Any, opts: Refinement):
     steps = int(opts.horizon or tasks[0].steps)
     key = key_schedule(spec.seed).rollout
     weights = {k: jnp.asarray(v) for k, v in cps[0].cost["quad"].items()}
+    opt = split_config(config)["optimizer"][0]
+    if isinstance(cps[0].solver, dict):
+        weights.update({"solver:" + p: jnp.asarray(cps[0].solver[p]) for p in SOLVER_KNOBS.get(opt, ())
+                        if p in cps[0].solver and f"{opt}:{p}" in config})
 
     data = (stacked, members, x0s, goals, key)
     static = (pipe.key, surrogate._replace(fit=None, hyper=None), json.dumps(tasks[0].metric.spec, sort_keys=True, default=str),
@@ -128,8 +141,15 @@ _REFINERS: dict = {}
 def _loss_of(surrogate, controller, dist, steps):
     def loss(w, data):
         stacked, members, x0s, goals, key = data
-        cost = {**stacked.cost, "quad": {k: jnp.broadcast_to(v, stacked.cost["quad"][k].shape) for k, v in w.items()}}
-        ro = batched_closed_loop(surrogate, members, controller, stacked._replace(cost=cost), x0s, steps, key)
+        quad = {k: v for k, v in w.items() if not k.startswith("solver:")}
+        cost = {**stacked.cost, "quad": {k: jnp.broadcast_to(v, stacked.cost["quad"][k].shape) for k, v in quad.items()}}
+        solver = stacked.solver
+        knobs = {k.split(":", 1)[1]: v for k, v in w.items() if k.startswith("solver:")}
+        if knobs:
+            solver = {**solver, **{p: jnp.broadcast_to(v, jnp.shape(solver[p])).astype(jnp.asarray(solver[p]).dtype)
+                                   for p, v in knobs.items()}}
+        ro = batched_closed_loop(surrogate, members, controller, stacked._replace(cost=cost, solver=solver), x0s,
+                                 steps, key)
         smooth = lambda xs, g: jnp.mean(jnp.log1p(dist(xs, g)))
         per = jax.vmap(jax.vmap(jax.vmap(smooth, in_axes=(0, None)), in_axes=(0, 0)), in_axes=(0, None))
         return jnp.mean(per(ro.xs, goals))
@@ -166,9 +186,15 @@ def refine(spec, config: dict, model_params: Any, opts: Refinement, space=None) 
         return Refined(None, f"no step lowered the surrogate loss {losses[0]:.4g} "
                              f"(steps: {', '.join(f'{v:.4g}' for v in losses[1:])})", losses)
     out = dict(config)
+    objective = split_config(config)["objective"][0]
     for name in names:
-        stem = name.rstrip("0123456789")
-        value = float(np.asarray(w[WEIGHTS[stem.split(":", 1)[1]]])[int(name[len(stem):]) - 1])
+        if not name.startswith(objective + ":"):      # a solver knob (``mppi:costscale``)
+            if "solver:" + name.split(":", 1)[1] not in w:
+                continue
+            value = float(np.asarray(w["solver:" + name.split(":", 1)[1]]))
+        else:
+            stem = name.rstrip("0123456789")
+            value = float(np.asarray(w[WEIGHTS[stem.split(":", 1)[1]]])[int(name[len(stem):]) - 1])
         if space is not None:
             lo, hi = _space_bounds(space, name)
             if lo is None:          # a fixed weight (a Constant) stays as it is

@@ -65,6 +65,38 @@ def test_refine_moves_only_the_weights_downhill_inside_the_space(setup):
 
 
 @pytest.mark.slow   # 30-110 s on 2 cores (docs/results/ci.md)
+@pytest.mark.slow
+def test_mppi_temperature_and_noise_are_refined_with_their_true_gradient(setup):
+    bm, data = setup
+    fix = {**{k: v for k, v in FIX.items() if k.startswith("mlp:")}, "mppi:horizon": 6, "mppi:numtrajs": 32,
+           "mppi:maxiter": 1}
+    tuner = AutoMPC(bm.system, bm.task, data, space=SearchSpace(["mlp"], ["quad"], ["mppi"], fixed=fix),
+                    scoring=Scoring(surrogate_config=SUR, ensemble=2), execution=Execution("inprocess"),
+                    plant=bm.plant, seed=0)
+    res = tuner.tune(1)
+    cfg = res.best_config
+    assert {"mppi:costscale", "mppi:noisemagn"} <= set(refinable(cfg))
+    from jmpc.tune._tuner import _Run
+    from jmpc.tune._pipeline import key_schedule
+    keys = key_schedule(0)
+    d_i, d_h = data.split((0.5, 0.5), keys.split)
+    spec = tuner._spec("end-to-end", d_i, d_h, tuner._surrogate(_Run(keys, d_i, d_h)))
+    loss, w, _ = surrogate_loss(spec, cfg, res.model_params, OPTS)
+    np.testing.assert_allclose(float(w["solver:costscale"]), cfg["mppi:costscale"], rtol=1e-6)
+    for k in ("solver:costscale", "solver:noisemagn"):   # d loss / d log knob against central differences
+        f = jax.jit(lambda lk, k=k: loss({**w, k: jnp.exp(lk)}))
+        l0, e = jnp.log(w[k]), 1e-5
+        fd = (f(l0 + e) - f(l0 - e)) / (2 * e)
+        np.testing.assert_allclose(jax.jit(jax.grad(f))(l0), fd, rtol=1e-3, atol=1e-7)
+    out = refine(spec, cfg, res.model_params, OPTS, tuner.space())
+    if out.config is not None:
+        changed = {k for k in cfg if out.config[k] != cfg[k]}
+        assert changed <= set(refinable(cfg))
+        Configuration(tuner.space(), values=out.config)
+    else:
+        assert "no step lowered" in out.message
+
+
 def test_refinement_trials_are_scored_told_and_replayed(setup, tmp_path):
     bm, data = setup
     out = str(tmp_path / "run")
