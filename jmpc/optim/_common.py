@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
+from jmpc.costs.base import Cost
 from jmpc.optim.base import Problem, ProblemParams
 
 
@@ -74,6 +75,21 @@ def mask_horizon(fp: FlatProblem, h, H: int) -> FlatProblem:
         return jnp.where(h >= H, fp.terminal(z), 0.0)
 
     return FlatProblem(fp.f, stage, terminal, fp.unravel)
+
+
+def mask_cost(cost: Cost, h, H: int) -> Cost:
+    """:func:`mask_horizon` for a :class:`~jmpc.costs.base.Cost` (of observed states), for the
+    solvers that read ``problem.cost`` (direct transcription, QP-MPC): stage t < h as is, the
+    terminal cost at step h, nothing after; the terminal term only when ``h >= H``."""
+    h = jnp.asarray(h)
+
+    def stage(p, x, u, t):
+        return jnp.where(t < h, cost.stage(p, x, u, t), jnp.where(t == h, cost.terminal(p, x), 0.0))
+
+    def terminal(p, x):
+        return jnp.where(h >= H, cost.terminal(p, x), 0.0)
+
+    return Cost(stage, terminal, cost.traits)
 
 
 def traced_horizon(params: ProblemParams, H: int):

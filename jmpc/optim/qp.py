@@ -17,6 +17,16 @@ Two backends (``backend=``): ``"jax"`` — jaxopt's BoxOSQP through :mod:`jmpc._
 ``"osqp"`` — the OSQP C solver through ``jax.pure_callback`` (``vmap_method="sequential"``;
 not differentiable).
 
+Padded horizon: with ``params.solver["horizon"] = h`` (traced, h <= H) QP-MPC solves the horizon-h
+QP inside its H-step program (one compiled program for every horizon up to H): the cost is
+masked (:func:`jmpc.optim._common.mask_cost`: the terminal cost at step h) and :func:`mask_qp`
+drops the controls and rows of the steps after h (control and state-bound rows zeroed, padded
+controls an identity block, their multipliers zero). The Ruiz scaling, the KKT inverse and
+BoxOSQP's residuals and step-size updates (infinity norms) of the real part are then those of
+``qp(horizon=h)``, so plans and implicit gradients agree to rounding wherever the ADMM converges
+(an iterate stopped unconverged at ``maxiter`` can part at the tolerance's scale). The returned
+plan and multipliers hold step h - 1 after it: the shifted warm start is the unpadded one.
+
 Tracking (thesis eq. 3.3) is a cost: :func:`tracking_cost` penalises deviation from a reference
 trajectory ``xref (H+1, n)``, ``uref (H, m)`` with full matrices Q, R, F; the QP is exact for it
 like for any quadratic (time-varying) cost.
@@ -35,6 +45,7 @@ from jmpc import _jaxopt
 from jmpc import _linalg as _la
 from jmpc.costs.base import Cost, CostTraits
 from jmpc.errors import JmpcError
+from jmpc.optim._common import hold_after, mask_cost, traced_horizon
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
 from jmpc.types import Array, Component
 
@@ -206,6 +217,24 @@ def condensed_qp(problem: Problem, params: ProblemParams, zf0: Array, U: Array, 
     return HorizonQP(0.5 * (P + P.T), q, G, l, h, jnp.zeros((H, zf0.shape[0]), dt))
 
 
+def mask_qp(qp: HorizonQP, keep_w: Array, keep_rows: Array) -> HorizonQP:
+    """The QP restricted to the variables ``keep_w`` (N,) bool and rows ``keep_rows`` (M,) bool,
+    at its full size: a dropped variable gets ``P = 1`` on its diagonal, ``q = 0`` and no other
+    coupling, a dropped row becomes the free row 0 in [-1, 1].
+
+    The KKT matrix of any splitting method is then block-diagonal between kept and dropped
+    variables (exact zeros: a Cholesky factor or inverse keeps them), so from zero starts the
+    dropped variables and multipliers stay exactly 0 and the kept ones follow the iterates of
+    the smaller QP, to rounding. This is how a padded horizon (h traced of H) solves the
+    horizon-h QP in one program of size H.
+    """
+    dt = qp.q.dtype
+    P = jnp.where(keep_w[:, None] & keep_w[None, :], qp.P, 0.0) + jnp.diag(jnp.where(keep_w, 0.0, 1.0).astype(dt))
+    G = jnp.where(keep_rows[:, None] & keep_w[None, :], qp.G, 0.0)
+    return HorizonQP(P, jnp.where(keep_w, qp.q, 0.0), G, jnp.where(keep_rows, qp.l, -1.0).astype(dt),
+                     jnp.where(keep_rows, qp.h, 1.0).astype(dt), qp.defects)
+
+
 # ----------------------------------------------------------------------------------------------
 # Backends: (P, q, G, l, h, w0, y0) -> (w, y, iterations, status as RESULT)
 
@@ -358,7 +387,8 @@ def qp(horizon: int = 10, backend: str = "jax", maxiter: int = 4000, tol: float 
     """Linear QP-MPC: the exact sparse QP of an affine model + quadratic cost, solved by OSQP.
 
     Args:
-      horizon: H (static; Table 4.1 ``horizon``).
+      horizon: H (static; Table 4.1 ``horizon``, or its padded maximum ``horizon_max`` with the
+        actual horizon traced in ``params.solver["horizon"]``, see the module docstring).
       backend: ``"jax"`` (jaxopt BoxOSQP: jit/vmap/grad by implicit differentiation) or
         ``"osqp"`` (the OSQP C library via ``jax.pure_callback``, sequential under vmap, no grad).
       maxiter, tol: ADMM iteration budget and absolute/relative tolerance (static).
@@ -389,21 +419,33 @@ def qp(horizon: int = 10, backend: str = "jax", maxiter: int = 4000, tol: float 
     def solve(problem: Problem, params: ProblemParams, state: QPState, z0):
         f, obs, zf0, _ = flat_problem(problem, z0)
         H, m = state.U.shape
-        nz = zf0.shape[0]
+        n = state.y_x.shape[1]
+        hor = traced_horizon(params, H)
+        if hor is not None:
+            problem = problem._replace(cost=mask_cost(problem.cost, hor, H))
         Z, (y_dyn, y_u, y_x) = warm_plan(state, state.Z, (state.y_dyn, state.y_u, state.y_x))
         U = jnp.clip(state.U, params.u_min, params.u_max)
         hqp = condensed_qp(problem, params, zf0, U, f, obs)
         y0 = jnp.concatenate([y_u.reshape(-1), y_x.reshape(-1)])
+        if hor is not None:   # steps from h on: no variables, no rows (block-diagonal KKT)
+            real = jnp.arange(H) < hor
+            keep_rows = jnp.concatenate([jnp.repeat(real, m), jnp.repeat(real, n)])
+            hqp = mask_qp(hqp, jnp.repeat(real, m), keep_rows)
+            y0 = jnp.where(keep_rows, y0, 0.0)
         w, y, iters, result = solve_horizon_qp(hqp, jnp.zeros_like(hqp.q), y0, backend, maxiter, tol)
         dU = w.reshape(H, m)
         U_new = jnp.clip(U + dU, params.u_min, params.u_max)
         finite = jnp.all(jnp.isfinite(U_new)) & jnp.all(jnp.isfinite(y))
         U_new = jnp.where(finite, U_new, U)
-        Z_new = rollout_states(f, params.model, zf0, U_new)
         result = jnp.where(finite, result, RESULT.NONFINITE).astype(jnp.int32)
         y = jnp.where(finite, y, y0)
         yu, yx = y[: H * m].reshape(H, m), y[H * m:].reshape(H, -1)
         yd = y_dyn
+        if hor is not None:   # the tail holds step h - 1: the shifted warm start is the unpadded one
+            U_new, yu, yx = hold_after(U_new, hor), hold_after(yu, hor), hold_after(yx, hor)
+        Z_new = rollout_states(f, params.model, zf0, U_new)
+        if hor is not None:
+            Z_new = hold_after(Z_new, hor)
         X = jnp.concatenate([obs(params.model, zf0)[None], jax.vmap(obs, in_axes=(None, 0))(params.model, Z_new)])
         info = {"cost": plan_cost(problem, params, zf0, Z_new, U_new, obs),
                 "converged": result == RESULT.SUCCESS, "iterations": iters, "result": result, "X": X}
@@ -441,15 +483,20 @@ def tracking_cost(key: str = "track") -> Cost:
 
 
 def _space(system=None):
-    """ConfigSpace (Table 4.1): horizon."""
+    """ConfigSpace (Table 4.1): horizon in 5..25, traced under the padded ``horizon_max`` 25 (one compile)."""
     from jmpc.optim._common import horizon_space
 
-    return horizon_space(5, 25, 10)
+    return horizon_space(5, 25, 10, padded=True)
 
 
 def _build(config, system=None):
-    return qp(horizon=int(config["horizon"])), None
+    from jmpc.optim._common import padded_horizon
+
+    H, sp = padded_horizon(config)
+    return qp(horizon=H), sp
 
 
+# horizon_max is static (the program's length), horizon traced; a configuration without
+# horizon_max (saved before padding) plans over its horizon, unpadded.
 COMPONENT = Component("optimizer", "qp", _space, _build, Requirements(linear_model=True, quadratic_cost=True),
-                      static=("horizon",))
+                      static=("horizon_max",))

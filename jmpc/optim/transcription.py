@@ -25,6 +25,18 @@ each other; a converged lane stops moving):
 Converged (``info["converged"]``): the full step and the largest dynamics defect below ``tol``.
 The original AutoMPC used IPOPT; this is a JAX-native replacement.
 
+Padded horizon: with ``params.solver["horizon"] = h`` (traced, h <= H) the NLP is the horizon-h
+one inside the H-step program, so one compiled program serves every horizon up to H. The cost
+is masked (:func:`jmpc.optim._common.mask_cost`: the terminal cost at step h, nothing after) and
+the QP of each SQP iteration drops the variables and rows of the steps after h
+(:func:`jmpc.optim.qp.mask_qp`: dynamics, control- and state-bound rows zeroed, padded variables
+an identity block, their multipliers zero), so the ADMM's KKT matrix is block-diagonal between
+the real and the padded variables and its iterates on the first h steps are those of
+``transcription(horizon=h)``; the padded defects and violations are out of the merit and the
+convergence test. The returned plan, states and multipliers hold step h - 1 after it, so the
+controller's shifted warm start is the unpadded one. Controls and gradients equal the unpadded
+solver's to float64 rounding (``tests/optim/test_padded_horizon.py``).
+
 Gradients through ``solve`` come from unrolling: through the SQP iterations, the selected
 line-search step (the selection itself is piecewise constant) and every ADMM iteration (the KKT
 inverse with its closed-form derivative); no implicit differentiation.
@@ -39,9 +51,10 @@ import jax.numpy as jnp
 
 from jmpc import _linalg as _la
 from jmpc.errors import JmpcError
+from jmpc.optim._common import hold_after, mask_cost, traced_horizon
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
-from jmpc.optim.qp import (QPState, flat_problem, horizon_qp, init_qp_state, plan_cost, split_duals, split_step,
-                           warm_plan)
+from jmpc.optim.qp import (QPState, flat_problem, horizon_qp, init_qp_state, mask_qp, plan_cost, split_duals,
+                           split_step, warm_plan)
 from jmpc.types import Array, Component
 
 DTState = QPState  # same fields: U, U_solved, Z, y_dyn, y_u, y_x, key, solved (see jmpc.optim.qp.QPState)
@@ -96,7 +109,8 @@ def transcription(horizon: int = 20, maxiter: int = 10, qp_maxiter: int = 50, to
     """Direct transcription solved by SQP with a fixed iteration budget.
 
     Args:
-      horizon: H (static; Table 4.1 ``horizon``). The defaults (20, ``maxiter`` 10, ``qp_maxiter``
+      horizon: H (static; Table 4.1 ``horizon``, or its padded maximum ``horizon_max`` with the
+        actual horizon traced in ``params.solver["horizon"]``, see the module docstring). The defaults (20, ``maxiter`` 10, ``qp_maxiter``
         50) swing up both true plants with the hand-set weights of ``jmpc control`` (cart-pole
         J = 23, pendulum J = 27; horizon 10 left the cart-pole at J = 147).
       maxiter: SQP iterations per solve (static, fixed budget).
@@ -131,19 +145,31 @@ def transcription(horizon: int = 20, maxiter: int = 10, qp_maxiter: int = 50, to
     def solve(problem: Problem, params: ProblemParams, state: DTState, z0):
         f, obs, zf0, _ = flat_problem(problem, z0)
         H, m = state.U.shape
-        nz = zf0.shape[0]
+        nz, n = zf0.shape[0], state.y_x.shape[1]
         dt = zf0.dtype
         mp = params.model
         alphas = jnp.asarray(alphas_py, dt)
+        hor = traced_horizon(params, H)
+        if hor is None:
+            real = None
+        else:   # padded: rows t < h (z_{t+1}, u_t) are the problem; the rest has no cost, rows or merit
+            problem = problem._replace(cost=mask_cost(problem.cost, hor, H))
+            real = jnp.arange(H) < hor
+            keep_w = jnp.concatenate([jnp.repeat(real, nz), jnp.repeat(real, m)])
+            keep_rows = jnp.concatenate([jnp.repeat(real, nz), jnp.repeat(real, m), jnp.repeat(real, n)])
         Z, (y_dyn, y_u, y_x) = warm_plan(state, state.Z, (state.y_dyn, state.y_u, state.y_x))
         U = jnp.clip(state.U, params.u_min, params.u_max).astype(dt)
         y = jnp.concatenate([y_dyn.reshape(-1), y_u.reshape(-1), y_x.reshape(-1)])
+        if real is not None:
+            y = jnp.where(keep_rows, y, 0.0)
 
         def violation(Z, U):
             Zs = jnp.concatenate([zf0[None], Z[:-1]])
             dfc = jax.vmap(f, in_axes=(None, 0, 0))(mp, Zs, U) - Z
             X = jax.vmap(obs, in_axes=(None, 0))(mp, Z)
             bnd = jax.nn.relu(X - params.x_max) + jax.nn.relu(params.x_min - X)
+            if real is not None:
+                dfc, bnd = jnp.where(real[:, None], dfc, 0.0), jnp.where(real[:, None], bnd, 0.0)
             return jnp.sum(jnp.abs(dfc)) + jnp.sum(bnd), jnp.max(jnp.abs(dfc))
 
         def merit(Z, U, nu):
@@ -160,6 +186,8 @@ def transcription(horizon: int = 20, maxiter: int = 10, qp_maxiter: int = 50, to
 
         def body(c: Carry, _):
             hqp = horizon_qp(problem, params, zf0, c.Z, c.U, f, obs, psd_floor=reg)
+            if real is not None:
+                hqp = mask_qp(hqp, keep_w, keep_rows)
             P = hqp.P + reg * jnp.eye(hqp.P.shape[0], dtype=dt)
             w, y_new, _, _ = admm_qp(P, hqp.q, hqp.G, hqp.l, hqp.h, jnp.zeros_like(hqp.q), c.y, qp_maxiter)
             dZ, dU = split_step(w, H, nz, m)
@@ -189,24 +217,33 @@ def transcription(horizon: int = 20, maxiter: int = 10, qp_maxiter: int = 50, to
         result = jnp.where(c.converged, RESULT.SUCCESS,
                            jnp.where(c.nonfinite, RESULT.NONFINITE, RESULT.MAX_ITERATIONS)).astype(jnp.int32)
         _, dmax = violation(c.Z, c.U)
-        yd, yu, yx = split_duals(c.y, H, nz, m)
-        X = jnp.concatenate([obs(mp, zf0)[None], jax.vmap(obs, in_axes=(None, 0))(mp, c.Z)])
-        info = {"cost": plan_cost(problem, params, zf0, c.Z, c.U, obs), "converged": c.converged,
+        cost = plan_cost(problem, params, zf0, c.Z, c.U, obs)
+        Zo, Uo, (yd, yu, yx) = c.Z, c.U, split_duals(c.y, H, nz, m)
+        if hor is not None:   # the tail holds step h - 1: the shifted warm start is the unpadded one
+            Zo, Uo, yd, yu, yx = (hold_after(a, hor) for a in (Zo, Uo, yd, yu, yx))
+        X = jnp.concatenate([obs(mp, zf0)[None], jax.vmap(obs, in_axes=(None, 0))(mp, Zo)])
+        info = {"cost": cost, "converged": c.converged,
                 "iterations": c.iterations, "result": result, "defect": dmax, "X": X}
-        return c.U, DTState(c.U, c.U, c.Z, yd, yu, yx, state.key, jnp.asarray(True)), info
+        return Uo, DTState(Uo, Uo, Zo, yd, yu, yx, state.key, jnp.asarray(True)), info
 
     return Solver("dt", init, solve, REQUIREMENTS)
 
 
 def _space(system=None):
-    """ConfigSpace (Table 4.1): horizon in 5..25, default 20 (10 was too short to swing up the cart-pole)."""
+    """ConfigSpace (Table 4.1): horizon in 5..25, default 20 (10 was too short to swing up the
+    cart-pole), traced under the padded ``horizon_max`` 25 (one compile for every horizon)."""
     from jmpc.optim._common import horizon_space
 
-    return horizon_space(5, 25, 20)
+    return horizon_space(5, 25, 20, padded=True)
 
 
 def _build(config, system=None):
-    return transcription(horizon=int(config["horizon"])), None
+    from jmpc.optim._common import padded_horizon
+
+    H, sp = padded_horizon(config)
+    return transcription(horizon=H), sp
 
 
-COMPONENT = Component("optimizer", "dt", _space, _build, REQUIREMENTS, static=("horizon",))
+# horizon_max is static (the program's length), horizon traced; a configuration without
+# horizon_max (saved before padding) plans over its horizon, unpadded.
+COMPONENT = Component("optimizer", "dt", _space, _build, REQUIREMENTS, static=("horizon_max",))

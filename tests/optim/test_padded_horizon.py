@@ -1,22 +1,32 @@
 """A horizon given as traced data (``params.solver["horizon"] = h`` under a solver built for H >= h)
 plans exactly like the solver built for h: the same closed-loop controls (the warm start shifted
 by the controller included) and the same gradient with respect to a cost weight, to float64
-rounding; several horizons share one compiled program."""
+rounding; several horizons share one compiled program.
+
+Direct transcription and QP-MPC solve a KKT system whose padded part is decoupled
+(:func:`jmpc.optim.qp.mask_qp`); they are checked on the contract's linear system with an active
+state bound (QP-MPC needs a linear model), DT on the cart-pole too (slow)."""
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from contract import solvers as contract
+from jmpc import _linalg as la
 from jmpc import benchmarks
 from jmpc.control import mpc, mpc_params
 from jmpc.costs import quad_transformer
-from jmpc.optim import ilqr, lqr, mppi, mppi_params
+from jmpc.optim import ilqr, lqr, mppi, mppi_params, qp, transcription
+from jmpc.optim.qp import HorizonQP, mask_qp
+from jmpc.optim.transcription import admm_qp
 from jmpc.sim import closed_loop
 from jmpc.sysid.base import known
 
 PADDED = {"ilqr": lambda H: ilqr(horizon=H, maxiter=2), "mppi": lambda H: mppi(horizon=H, numtrajs=32, maxiter=2),
           "lqr": lambda H: lqr(horizon=H, ishorizonfinite=True)}
 SOLVER_PARAMS = {"ilqr": {}, "mppi": dict(mppi_params(0.3, 5.0, 0.5, 0.5)), "lqr": {}}
+KKT = {"dt": lambda H: transcription(horizon=H, maxiter=3, qp_maxiter=50),
+       "qp": lambda H: qp(horizon=H, maxiter=2000, tol=1e-8)}
 
 
 def _setup():
@@ -78,3 +88,131 @@ def test_mppi_sample_count_as_traced_data():
     pad = _loop(bm, tt, model, mppi(horizon=16, numtrajs=64, maxiter=2), h=12, base=sp,
                 extra={"numtrajs": jnp.asarray(24)})
     np.testing.assert_allclose(jax.jit(pad)(1.0), jax.jit(ref)(1.0), rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_dt_padded_horizon_on_the_cartpole():
+    """DT on a nonlinear plant (line search and l1 merit in play), in the cart-pole loop above:
+    1.4e-13 on the controls, 1e-10 relative on the gradient measured."""
+    bm, tt, model = _setup()
+    ref = _loop(bm, tt, model, KKT["dt"](9))
+    pad = _loop(bm, tt, model, KKT["dt"](16), h=9)
+    np.testing.assert_allclose(jax.jit(pad)(1.0), jax.jit(ref)(1.0), rtol=1e-10, atol=1e-10)
+    g = lambda f: jax.jit(jax.grad(lambda r: jnp.sum(f(r)[:10] ** 2)))(1.0)
+    np.testing.assert_allclose(g(pad), g(ref), rtol=1e-7)
+
+
+# ---------------------------------------------------------------------------------------------
+# Direct transcription and QP-MPC: the contract's linear system, control weight raised to R = 1 so
+# the controls are interior, and the velocity bound v >= -0.8 active in the plans (the free loop
+# reaches -1.15). QP-MPC's ADMM converges at every step here; at v >= -0.6 it stops unconverged
+# at maxiter on two steps, and there padded and unpadded iterates part at the tolerance's scale
+# (1e-4: an unconverged iterate is no stable function of rounding), as any two BLAS would.
+
+X_MIN = jnp.asarray([-jnp.inf, -0.8])
+
+
+def _linear_params(r, sp):
+    """(model, cost, task, ProblemParams) of the linear problem, the control weight R = r."""
+    model, cost, task, mp, cp = contract.problem()
+    c = {**cp, "quad": {**cp["quad"], "R": cp["quad"]["R"] * (100.0 * r)}}
+    return model, cost, task, mpc_params(mp, c, task, sp)._replace(x_min=X_MIN)
+
+
+def _linear_loop(solver, h=None, steps=12):
+    """r -> closed-loop rollout with the control weight R = r."""
+    model, cost, task, _ = _linear_params(1.0, {})
+    ctrl = mpc(model, cost, solver)
+
+    def run(r):
+        p = _linear_params(r, {} if h is None else {"horizon": jnp.asarray(h)})[3]
+        return closed_loop(contract.linear_step, p.model, ctrl, p, jnp.asarray(task.init_states[0]), steps,
+                           jax.random.key(0))
+
+    return run
+
+
+@pytest.mark.parametrize("name", sorted(KKT))
+def test_padded_kkt_solvers_give_the_unpadded_controls_and_gradients(name, h=5):
+    ref = _linear_loop(KKT[name](h))
+    pad = _linear_loop(KKT[name](9), h=h)
+    ro_ref, ro_pad = jax.jit(ref)(1.0), jax.jit(pad)(1.0)
+    assert np.min(ro_ref.info["X"][..., 1]) < -0.799                      # the bound binds in the plans
+    assert np.all(np.asarray(ro_ref.info["converged"])) or name == "dt"
+    np.testing.assert_allclose(ro_pad.us, ro_ref.us, rtol=1e-10, atol=1e-10)
+    g = lambda f: jax.jit(jax.grad(lambda r: jnp.sum(f(r).us ** 2)))(1.0)
+    g_ref = g(ref)
+    assert abs(float(g_ref)) > 1e-3
+    np.testing.assert_allclose(g(pad), g_ref, rtol=1e-8)
+
+
+@pytest.mark.parametrize("name", sorted(KKT))
+def test_one_kkt_program_serves_every_horizon(name):
+    """First MPC step: the same control and cost, and a shifted warm start whose first h rows
+    are the unpadded one's (the tail holds step h - 1), for three horizons from one program."""
+    def first_step(solver, sp):
+        model, cost, task, p = _linear_params(1.0, sp)
+        x0 = jnp.asarray(task.init_states[0])
+        ctrl = mpc(model, cost, solver)
+        u, state, info = ctrl.step(ctrl.init(x0, p, jax.random.key(0)), x0, p)
+        return u, info["cost"], state.solver
+
+    padded = jax.jit(lambda h: first_step(KKT[name](12), {"horizon": h}))
+    for h in (5, 8, 12):
+        u, J, warm = padded(jnp.asarray(h))
+        u_ref, J_ref, warm_ref = jax.jit(lambda: first_step(KKT[name](h), {}))()   # jit: the same fusions
+        np.testing.assert_allclose(u, u_ref, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(J, J_ref, rtol=1e-10)
+        for a, b in zip(warm[:6], warm_ref[:6]):                 # U, U_solved, Z, multipliers
+            np.testing.assert_allclose(a[:h], b, rtol=1e-10, atol=1e-10)
+    assert padded._cache_size() == 1
+
+
+def _interleaved(n_real=7, n_pad=5, seed=0):
+    """A random SPD matrix (n_real,) and its embedding among n_pad padded indices (identity there)."""
+    rng = np.random.default_rng(seed)
+    L = rng.normal(size=(n_real, n_real))
+    A = L @ L.T + 0.1 * np.eye(n_real)
+    keep = np.zeros(n_real + n_pad, bool)
+    keep[rng.permutation(n_real + n_pad)[:n_real]] = True
+    big = np.eye(n_real + n_pad)
+    big[np.ix_(keep, keep)] = A
+    return A, big, keep
+
+
+def test_spd_inverse_of_a_block_diagonal_matrix_is_the_block_inverse():
+    """Real and padded indices interleaved (as dz, du of a padded horizon are): the Cholesky factor
+    and the inverse keep the exact zeros, and the real block is the inverse of the real matrix."""
+    A, big, keep = _interleaved()
+    X = np.asarray(la.spd_inverse(jnp.asarray(big)))
+    np.testing.assert_allclose(X[np.ix_(keep, keep)], la.spd_inverse(jnp.asarray(A)), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(X[np.ix_(keep, keep)], np.linalg.inv(A), rtol=1e-10)
+    assert np.all(X[np.ix_(keep, ~keep)] == 0.0) and np.all(X[np.ix_(~keep, ~keep)] == np.eye((~keep).sum()))
+
+
+def test_masked_qp_follows_the_smaller_qp():
+    """``mask_qp`` of a QP with extra variables and rows: the fixed-iteration ADMM of DT gives the
+    small QP's iterate on the kept variables and multipliers, exact zeros on the dropped ones."""
+    rng = np.random.default_rng(1)
+    A, big, keep = _interleaved(seed=1)
+    n, N = A.shape[0], keep.size
+    G = rng.normal(size=(6, n))
+    l, h = -np.abs(rng.normal(size=6)), np.abs(rng.normal(size=6))
+    l[0] = h[0]                                                    # one equality row
+    q = rng.normal(size=n)
+    rows = np.zeros(9, bool)
+    rows[[0, 2, 3, 5, 7, 8]] = True
+    Gb = rng.normal(size=(9, N))                                    # junk where dropped
+    Gb[np.ix_(rows, keep)] = G
+    qb, lb, hb = rng.normal(size=N), -np.ones(9), np.ones(9)
+    qb[keep], lb[rows], hb[rows] = q, l, h
+    Pb = rng.normal(size=(N, N)) + 5 * np.eye(N)
+    Pb[np.ix_(keep, keep)] = A
+    Pb = 0.5 * (Pb + Pb.T)
+    y0 = rng.normal(size=9)
+    m = mask_qp(HorizonQP(*map(jnp.asarray, (Pb, qb, Gb, lb, hb)), None), jnp.asarray(keep), jnp.asarray(rows))
+    w, y, _, _ = admm_qp(m.P, m.q, m.G, m.l, m.h, jnp.zeros(N), jnp.where(jnp.asarray(rows), y0, 0.0), 40)
+    w_ref, y_ref, _, _ = admm_qp(*map(jnp.asarray, (A, q, G, l, h, np.zeros(n), y0[rows])), 40)
+    np.testing.assert_allclose(w[keep], w_ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(y[rows], y_ref, rtol=1e-12, atol=1e-12)
+    assert np.all(np.asarray(w)[~keep] == 0.0) and np.all(np.asarray(y)[~rows] == 0.0)

@@ -242,9 +242,11 @@ def test_bad_arguments_and_registry():
     with pytest.raises(JmpcError):
         qp(0)
     comp = COMPONENT
-    assert comp.kind == "optimizer" and comp.name == "qp" and comp.static == ("horizon",)
+    assert comp.kind == "optimizer" and comp.name == "qp" and comp.static == ("horizon_max",)
     assert comp.meta.linear_model and comp.meta.quadratic_cost
     cs = comp.space(None)
-    solver, sp_ = comp.build(cs.get_default_configuration(), None)
-    assert solver.name == "qp" and sp_ is None
-    assert "horizon" in list(cs.keys())
+    solver, sp_ = comp.build(cs.get_default_configuration(), None)   # horizon 10 traced under 25
+    assert solver.name == "qp" and solver is qp(horizon=25) and int(sp_["horizon"]) == 10
+    assert {"horizon", "horizon_max"} <= set(cs.keys())
+    solver, sp_ = comp.build({"horizon": 10}, None)                   # saved before padding: unpadded
+    assert solver is qp(horizon=10) and sp_ == {}

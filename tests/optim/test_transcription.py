@@ -175,8 +175,12 @@ def test_dt_registry_and_bad_arguments():
 
     assert comp.kind == "optimizer" and comp.name == "dt"
     assert comp.meta.differentiable_model and comp.meta.twice_differentiable_cost
+    assert comp.static == ("horizon_max",)
     cs = comp.space(None)
-    solver, sp_ = comp.build(cs.get_default_configuration(), None)
-    assert solver.name == "dt" and "horizon" in list(cs.keys())
+    solver, sp_ = comp.build(cs.get_default_configuration(), None)   # horizon 20 traced under 25
+    assert solver.name == "dt" and solver is transcription(horizon=25) and int(sp_["horizon"]) == 20
+    assert {"horizon", "horizon_max"} <= set(cs.keys())
+    solver, sp_ = comp.build({"horizon": 20}, None)                   # saved before padding: unpadded
+    assert solver is transcription(horizon=20) and sp_ == {}
     with pytest.raises(JmpcError):
         transcription(0)
