@@ -288,7 +288,7 @@ def write_report(args, sa, data, ee_data, all_tasks, split, centers, counts, rms
     w("**The plant is synthetic** (docs/softarm.md): the thesis's robot and data are not public; these numbers "
       "say nothing about the real robot.\n")
     w(f"- command: `python benchmarks/softarm.py{' --quick' if args.quick else ''} --seed {args.seed}"
-      f"{f' --repeats {args.repeats}' if args.repeats else ''}`")
+      f"{f' --repeats {args.repeats}' if args.repeats else ''}{f' --autompc {args.autompc}' if args.autompc else ''}`")
     w(f"- seed {args.seed} (`jax.random.split(key(seed), 6)`: data, split, model fit, surrogate fit, tuning "
       f"rollouts, test noise); {repeats} noise key(s) per test goal (the table shows the median)")
     w(f"- machine: {platform.platform()}, {os.cpu_count()} CPUs ({platform.processor() or 'n/a'}), "
