@@ -68,7 +68,7 @@ def test_refine_moves_only_the_weights_downhill_inside_the_space(setup):
 @pytest.mark.slow
 def test_mppi_temperature_and_noise_are_refined_with_their_true_gradient(setup):
     bm, data = setup
-    fix = {**{k: v for k, v in FIX.items() if k.startswith("mlp:")}, "mppi:horizon": 6, "mppi:numtrajs": 32,
+    fix = {**{k: v for k, v in FIX.items() if k.startswith("mlp:")}, "mppi:horizon": 6, "mppi:numtrajs": 50,
            "mppi:maxiter": 1}
     tuner = AutoMPC(bm.system, bm.task, data, space=SearchSpace(["mlp"], ["quad"], ["mppi"], fixed=fix),
                     scoring=Scoring(surrogate_config=SUR, ensemble=2), execution=Execution("inprocess"),
