@@ -225,19 +225,9 @@ def observe(p: CorneaParams, s: NeedleState):
     return jnp.concatenate([n_obs, a_obs, d_obs[None]])
 
 
-def _plant_step(p, s, u):
-    return step(p, s, u)
-
-
-PLANT = Plant(_plant_step, DEFAULT_PARAMS)
-
-
-class NeedlePlant(NamedTuple):
-    """The plant as (init, step, observe) for :func:`jmpc.sim.closed_loop`-style loops."""
-
-    init: object
-    step: object
-    observe: object
+#: the registry's plant: ``step(CorneaParams, NeedleState, u) -> NeedleState`` (the state is a
+#: pytree with its own PRNG key; :func:`observe` gives the six features)
+PLANT = Plant(step, DEFAULT_PARAMS)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -361,7 +351,6 @@ class InsertionData(NamedTuple):
 
 def _pad_after(a, lengths, controls: bool):
     """Entries past each length: controls zero, states the last valid state (Dataset convention)."""
-    T = a.shape[1] - (0 if controls else 1)
     t = np.arange(a.shape[1])
     if controls:
         return np.where((t[None, :] < lengths[:, None])[..., None], a, 0.0)
