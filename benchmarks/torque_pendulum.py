@@ -107,6 +107,7 @@ def main(argv=None):
     ap.add_argument("--iters", type=int, default=50)
     ap.add_argument("--trajectories", type=int, default=300)
     ap.add_argument("--out", default="benchmarks/results/torque_pendulum")
+    ap.add_argument("--trial-timeout", type=float, default=None, help="jmpc tune --trial-timeout (seconds)")
     ap.add_argument("--doc", action="store_true", help="write docs/results/torque_pendulum.md and its PNG")
     ap.add_argument("--note", default="", help="a line on the run's conditions for the doc")
     args = ap.parse_args(argv)
@@ -126,7 +127,7 @@ def main(argv=None):
         run_dir = os.path.join(out, "run")
         cmd = [sys.executable, "-m", "jmpc", "tune", "--data", os.path.join(out, "data.csv"), "--task",
                os.path.join(out, "task.json"), "--iters", str(args.iters), "--seed", str(seed), "--out", run_dir,
-               "--json"] + (["--resume"] if os.path.exists(os.path.join(run_dir, "history.jsonl")) else [])
+               "--json"] + (["--trial-timeout", str(args.trial_timeout)] if args.trial_timeout else []) + (["--resume"] if os.path.exists(os.path.join(run_dir, "history.jsonl")) else [])
         t0 = time.perf_counter()
         r = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, PYTHONHASHSEED="0"))
         wall = time.perf_counter() - t0
