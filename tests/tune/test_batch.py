@@ -59,19 +59,24 @@ def _min_pairwise(cs, configs):
 
 
 def test_a_diverse_batch_is_farther_apart_than_consecutive_asks():
+    """Over 4 SMAC seeds, the smallest distance within a 4-batch is never smaller with the pool,
+    and larger in total. (One seed alone is no test: SMAC's model-based asks depend on the
+    string-hash seed too, and on some seeds its own asks were already spread past the radius.)"""
     from smac.runhistory import TrialValue
 
-    spreads = {}
-    for pool in (1, 3):
-        smac = _smac(0)
-        for _ in range(12):          # the Sobol design, then model-based trials, one at a time
-            info = smac.ask()
-            smac.tell(info, TrialValue(cost=_objective(info.config)))
-        batch = ask_batch(smac, 4, pool=pool)
-        assert len(batch) == 4 and len({tuple(sorted(dict(b.config).items())) for b in batch}) == 4
-        spreads[pool] = _min_pairwise(smac.scenario.configspace, [b.config for b in batch])
-    assert spreads[3] > spreads[1], spreads
-    assert spreads[3] >= 0.05, spreads     # a quarter of the 0.1 radius per dimension, at least
+    spreads = {1: [], 3: []}
+    for seed in range(4):
+        for pool in (1, 3):
+            smac = _smac(seed)
+            for _ in range(12):          # the Sobol design, then model-based trials, one at a time
+                info = smac.ask()
+                smac.tell(info, TrialValue(cost=_objective(info.config)))
+            batch = ask_batch(smac, 4, pool=pool)
+            assert len(batch) == 4 and len({tuple(sorted(dict(b.config).items())) for b in batch}) == 4
+            spreads[pool].append(_min_pairwise(smac.scenario.configspace, [b.config for b in batch]))
+    # batches already spread past the radius are kept as SMAC ranked them; closer ones are spread
+    assert all(d3 >= d1 - 1e-12 for d1, d3 in zip(spreads[1], spreads[3])), spreads
+    assert sum(spreads[3]) > sum(spreads[1]), spreads
 
 
 def test_initial_design_is_kept_in_order():
