@@ -21,10 +21,9 @@ from jmpc.types import Task
 #: (model, optimizer, values) in the order the portfolio tries them: nonlinear models with iLQR
 #: and MPPI first (swing-ups need them), SINDy first of all (its fit runs on the host in well
 #: under a second: on cart-pole its default trigonometric library with iLQR and the task's
-#: weights swung up on the first trial, J = 24); iLQR at horizon 20 and at 40 (one compiled
-#: program under its padded maximum; the torque-limited pendulum, which must pump, needs the
-#: longer one: SINDy + iLQR reached J = 126 at 40 and never came up at 20); a linear model with
-#: LQR last (a regulator)
+#: weights swung up on the first trial, docs/results/tuning.md); iLQR at horizon 20 and at 40
+#: (one compiled program under its padded maximum; a plant that must pump its swing-up, like the
+#: torque-limited pendulum, needs a longer horizon); a linear model with LQR last (a regulator)
 PAIRS: tuple = (("sindy", "ilqr", {}), ("sindy", "ilqr", {"ilqr:horizon": 40}), ("mlp", "ilqr", {}),
                 ("mlp", "ilqr", {"ilqr:horizon": 40}), ("sindy", "mppi", {}), ("mlp", "mppi", {}),
                 ("koopman", "ilqr", {}), ("arx", "lqr", {}))
@@ -46,7 +45,6 @@ def rate_dims(data: Dataset, dt: float, r2: float = 0.9) -> set:
     if len(X) < 3:
         return set()
     D = (X1 - X) / dt
-    Z = (X - X.mean(0)) / np.maximum(X.std(0), 1e-12)
 
     def r2_of(a, b):
         a, b = a - a.mean(), b - b.mean()
@@ -61,7 +59,7 @@ def rate_dims(data: Dataset, dt: float, r2: float = 0.9) -> set:
             rates.add(best[1])
             continue
         prod = [(r2_of(D[:, i], X[:, j] * X[:, k]), j, k) for j in range(n) for k in range(j + 1, n)]
-        prod = [p for p in prod if p[0] > r2 and np.std(Z[:, p[1]] * Z[:, p[2]]) > 0]
+        prod = [p for p in prod if p[0] > r2]
         if prod:
             products.append(max(prod)[1:])
     counts = {}

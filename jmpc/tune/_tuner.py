@@ -222,14 +222,12 @@ class AutoMPC:
         if not (s.portfolio if s.portfolio is not None else free):
             return []
         hints = dict(s.hints)
-        objectives = list(cs["objective"].choices) if "objective" in cs else []
-        if self.tasks and not any(":qdiagvals" in k for k in hints):
-            for name in objectives:
-                hints.update(task_weights(self.tasks[0], train, name=name))
-        else:   # hand-set weights given for "quad" serve every quadratic objective
-            for name in objectives:
-                hints.update({name + k[k.index(":"):]: v for k, v in s.hints.items()
-                              if k.startswith("quad:") and name + k[k.index(":"):] not in s.hints})
+        weights = hints if any(":qdiagvals" in k for k in hints) else (
+            task_weights(self.tasks[0], train) if self.tasks else {})
+        for name in (list(cs["objective"].choices) if "objective" in cs else []):
+            # weights named for "quad" (given or derived) serve every quadratic objective
+            hints.update({name + k[4:]: v for k, v in weights.items()
+                          if k.startswith("quad:") and name + k[4:] not in s.hints})
         return portfolio(cs, hints)
 
     def _phase(self, phase: Phase, train: Dataset | None = None) -> PhaseResult:
