@@ -7,8 +7,11 @@ Example::
 """
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
+import os
+import tempfile
 from typing import Any
 
 import jax
@@ -54,12 +57,30 @@ def _decode(d, leaves):
     return leaves[d["leaf"]]
 
 
+@contextlib.contextmanager
+def atomic_open(path: str, mode: str = "w", **kw):
+    """Open a temporary file beside ``path``; on a clean exit it is flushed, fsynced and renamed onto
+    ``path``. A process killed mid-write leaves the old file (or none), never a truncated one."""
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), prefix=".tmp-", suffix=os.path.basename(path))
+    try:
+        with os.fdopen(fd, mode, **kw) as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
 def save_pytree(path: str, tree: Any) -> None:
-    """Write ``tree`` to ``path`` (.npz with leaves ``leaf_i`` and the structure as JSON)."""
+    """Write ``tree`` to ``path`` (.npz with leaves ``leaf_i`` and the structure as JSON), atomically."""
     leaves: list = []
     struct = _encode(tree, leaves)
-    np.savez(path, __structure__=np.frombuffer(json.dumps(struct).encode(), dtype=np.uint8),
-             **{f"leaf_{i}": a for i, a in enumerate(leaves)})
+    with atomic_open(path, "wb") as fh:   # a file object: NumPy would append ".npz" to a bare name
+        np.savez(fh, __structure__=np.frombuffer(json.dumps(struct).encode(), dtype=np.uint8),
+                 **{f"leaf_{i}": a for i, a in enumerate(leaves)})
 
 
 def load_pytree(path: str) -> Any:

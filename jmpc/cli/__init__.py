@@ -31,6 +31,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _log_to_stderr() -> None:
+    """jmpc's warnings go to stderr as ``jmpc: warning: ...``, on their own handler: SMAC reconfigures the
+    root logger (level ERROR, a handler on stdout), which would otherwise drop them or mix them into --json."""
+    import logging
+
+    log = logging.getLogger("jmpc")
+    if not any(getattr(h, "_jmpc", False) for h in log.handlers):
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter("jmpc: %(levelname)s: %(message)s"))
+        h._jmpc = True
+        log.addHandler(h)
+    log.setLevel(logging.WARNING)
+    log.propagate = False
+
+
 def main(argv=None) -> int:
     from jmpc import runtime
     from jmpc.errors import JmpcError
@@ -41,6 +56,7 @@ def main(argv=None) -> int:
         print(f"jmpc: error: {e}", file=sys.stderr)
         return 2
     args = build_parser().parse_args(argv)
+    _log_to_stderr()
     try:
         rc = args.func(args)
     except JmpcError as e:

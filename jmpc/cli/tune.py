@@ -85,6 +85,7 @@ def run(args):
     import importlib
 
     from jmpc.errors import JmpcError
+    from jmpc.io import atomic_open
 
     fixed_hash_seed()
 
@@ -138,7 +139,7 @@ def run(args):
     os.makedirs(args.out, exist_ok=True)
     if not args.resume:
         keep = {k: v for k, v in vars(args).items() if k != "func"}
-        with open(_meta_path(args.out), "w") as fh:
+        with atomic_open(_meta_path(args.out)) as fh:
             json.dump(keep, fh, indent=1)
     space = SearchSpace(_names(args.model), _names(args.objective), _names(args.optimizer), fixed=fixed,
                         portfolio=False if getattr(args, "no_portfolio", False) else None)

@@ -140,8 +140,12 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
     model_path = os.path.join(out, phase.name + "_" + INCUMBENT_MODEL) if out else None
     if model_path and os.path.exists(model_path) and recorded:
         from jmpc.io import load_pytree
-        saved = load_pytree(model_path)
-        kept = {"best": recorded.get(int(saved["index"])), "params": saved["params"]}
+        try:
+            saved = load_pytree(model_path)
+            kept = {"best": recorded.get(int(saved["index"])), "params": saved["params"]}
+        except Exception as e:  # noqa: BLE001 - e.g. a file cut short by an older jmpc killed mid-write
+            _log.warning("resume: %s is unreadable (%s); the incumbent's model is refitted at the end",
+                         model_path, e)
     backend, bar = None, None
     if ex.progress:
         from tqdm import tqdm

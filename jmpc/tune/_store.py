@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jmpc.errors import JmpcError
-from jmpc.io import load_pytree, save_pytree
+from jmpc.io import atomic_open, load_pytree, save_pytree
 from jmpc.types import System
 
 
@@ -40,7 +40,7 @@ def save_controller(directory: str, config: dict, system: System, task_dicts: li
     meta = {"config": config, "system": {"state_names": list(system.state_names),
                                          "control_names": list(system.control_names), "dt": system.dt},
             "tasks": task_dicts, "seed": int(seed), "imports": list(imports), **(extra or {})}
-    with open(os.path.join(d, "controller.json"), "w") as fh:
+    with atomic_open(os.path.join(d, "controller.json")) as fh:
         json.dump(meta, fh, indent=1)
     save_pytree(os.path.join(d, "model_params.npz"), model_params)
     return d
@@ -116,11 +116,11 @@ def load_controller(directory: str, task: int = 0) -> LoadedController:
 
 def write_history(out: str, history: list) -> None:
     """``history.json`` (list of records) and ``history.csv`` (one row per trial, config as JSON)."""
-    with open(os.path.join(out, "history.json"), "w") as fh:
+    with atomic_open(os.path.join(out, "history.json")) as fh:
         json.dump(history, fh, indent=1)
     cols = ["index", "phase", "status", "cost", "score", "shaped", "true_score", "band_p20", "band_p80",
             "seconds", "config", "message"]
-    with open(os.path.join(out, "history.csv"), "w", newline="") as fh:
+    with atomic_open(os.path.join(out, "history.csv"), newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
         for r in history:

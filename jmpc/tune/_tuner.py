@@ -22,7 +22,7 @@ import numpy as np
 from jmpc.data import Dataset
 from jmpc.errors import JmpcError
 from jmpc.tune._backends import Execution, check_execution
-from jmpc.io import load_pytree, save_pytree
+from jmpc.io import atomic_open, load_pytree, save_pytree
 from jmpc.plots import plot_tuning_curve
 from jmpc.tasks import check_aggregate, integer_valued, task_to_dict
 from jmpc.tune._evaluate import ProblemSpec, fit_surrogates, new_token
@@ -297,7 +297,7 @@ class AutoMPC:
 
     def _save(self, res: TuneResult, d_i: Dataset):
         write_history(self.out, res.history)
-        with open(os.path.join(self.out, "incumbent.json"), "w") as fh:
+        with atomic_open(os.path.join(self.out, "incumbent.json")) as fh:
             json.dump({"best_config": res.best_config, "surrogate_score": res.surrogate_score,
                        "true_score": res.true_score, "iterations": res.iterations, "mode": self.mode}, fh, indent=1)
         if not res.best_config:

@@ -66,3 +66,32 @@ def test_sigkill_then_resume(tmp_path):
     assert [x["config"] for x in got] == [x["config"] for x in ref]
     np.testing.assert_allclose([x["cost"] for x in got], [x["cost"] for x in ref], rtol=1e-9)
     assert final["best_config"] == json.loads(r2.stdout.strip().splitlines()[-1])["best_config"]
+
+
+def test_resume_survives_a_truncated_incumbent_model(tmp_path):
+    """A run killed while an older jmpc was writing ``end-to-end_incumbent_model.npz`` left a file cut
+    short (CI, cartpole-multitask); the resume must warn, refit the incumbent and finish."""
+    ds = T.dataset(jax.random.key(0))
+    data, task = str(tmp_path / "d.npz"), str(tmp_path / "task.json")
+    save_npz(data, ds)
+    json.dump(task_to_dict(T.TASK), open(task, "w"))
+    out = str(tmp_path / "run")
+    env = dict(os.environ, PYTHONPATH=HERE + os.pathsep + os.environ.get("PYTHONPATH", ""), JAX_ENABLE_X64="1")
+    args = ["--data", data, "--task", task, "--import", "tune_toys", "--model", "toylin", "--objective", "toyquad",
+            "--optimizer", "toygreedy", "--surrogate", "toylin", "--inprocess", "--iters", "3", "--seed", "3",
+            "--out", out, "--json"]
+    r = subprocess.run([sys.executable, "-m", "jmpc", "tune", *args], env=env, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    first = json.loads(r.stdout.strip().splitlines()[-1])
+    model = [f for f in os.listdir(out) if f.endswith("incumbent_model.npz")]
+    assert model, os.listdir(out)
+    with open(os.path.join(out, model[0]), "r+b") as fh:
+        fh.truncate(0)
+    r = subprocess.run([sys.executable, "-m", "jmpc", "tune", "--out", out, "--resume", "--json"], env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "unreadable" in r.stderr
+    final = json.loads(r.stdout.strip().splitlines()[-1])
+    assert final["iterations"] == 3 and final["best_config"] == first["best_config"]
+    assert os.path.getsize(os.path.join(out, "controller", "model_params.npz")) > 0
