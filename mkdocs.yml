@@ -1,0 +1,110 @@
+site_name: jmpc
+site_description: Automatic synthesis of data-driven MPC controllers, in JAX
+repo_name: jmpc
+docs_dir: docs
+site_dir: site
+strict: true
+exclude_docs: |
+  *.py
+
+theme:
+  name: material
+  features:
+    - content.code.copy
+    - navigation.sections
+    - navigation.top
+    - search.highlight
+  palette:
+    - scheme: default
+      toggle: {icon: material/brightness-7, name: dark mode}
+    - scheme: slate
+      toggle: {icon: material/brightness-4, name: light mode}
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - def_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.details
+  - pymdownx.highlight
+  - pymdownx.inlinehilite
+  - pymdownx.superfences:
+      custom_fences:
+        - name: mermaid
+          class: mermaid
+          format: !!python/name:pymdownx.superfences.fence_code_format
+
+plugins:
+  - search
+  - autorefs
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            extensions: [docs/api/sphinx_roles.py:SphinxRoles]
+            docstring_style: google
+            docstring_options:
+              ignore_init_summary: true
+              warn_unknown_params: false
+              warn_missing_types: false
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            show_symbol_type_heading: true
+            show_signature_annotations: false
+            separate_signature: true
+            members_order: source
+            filters: ["!^_"]
+            merge_init_into_class: true
+            heading_level: 2
+
+nav:
+  - Home: index.md
+  - Quickstart: quickstart.md
+  - Concepts: concepts.md
+  - Guides:
+      - Bring your own data and task: guides/own-data.md
+      - Tuning modes: guides/tuning-modes.md
+      - Ensembles and multi-task: guides/ensembles-multitask.md
+      - Risk-aware aggregation: guides/aggregation.md
+      - Running on a Dask cluster: guides/dask.md
+      - Running on a GPU: guides/gpu.md
+      - Deploying a saved controller: guides/deploy.md
+  - Extending:
+      - Overview and contract tests: extending/index.md
+      - Add a model: extending/model.md
+      - Add an objective: extending/objective.md
+      - Add an optimizer: extending/optimizer.md
+  - API reference:
+      - Overview: api/index.md
+      - jmpc: api/jmpc.md
+      - jmpc.types: api/types.md
+      - jmpc.data: api/data.md
+      - jmpc.tasks: api/tasks.md
+      - jmpc.benchmarks: api/benchmarks.md
+      - jmpc.sysid: api/sysid.md
+      - jmpc.costs: api/costs.md
+      - jmpc.optim: api/optim.md
+      - jmpc.control: api/control.md
+      - jmpc.sim: api/sim.md
+      - jmpc.parallel: api/parallel.md
+      - jmpc.tune: api/tune.md
+      - jmpc.runtime: api/runtime.md
+      - jmpc.io and jmpc.errors: api/io.md
+  - Results:
+      - Design notes: design.md
+      - Speed: results/speed.md
+      - SysID (Table 5.1): results/sysid.md
+      - End-to-end tuning: results/tuning.md
+      - Torque-limited pendulum: results/torque_pendulum.md
+      - Needle insertion: needle.md
+      - Needle results: results/needle.md
+      - Soft arm: softarm.md
+      - Soft arm results: results/softarm.md
+      - perf.py comparison (W1, W3, W4): results/perf_compare.md
+      - perf.py comparison (W3): results/perf_compare_w3.md
+      - CI time: results/ci.md
