@@ -6,6 +6,11 @@ site_dir: site
 strict: true
 exclude_docs: |
   *.py
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
 
 theme:
   name: material
