@@ -35,4 +35,5 @@ def test_shapes_dtype_and_shared_step(pendulum_data):
 
 def test_config_space():
     cs = config_space()
-    assert set(cs) == {"inducingcount"}
+    assert set(cs) == {"inducingcount", "inducingcount_max"}
+    assert cs["inducingcount_max"].value == 0    # padding off by default
