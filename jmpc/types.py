@@ -112,6 +112,10 @@ class Component(NamedTuple):
       meta: ``ModelTraits`` | ``CostTraits`` | ``Requirements`` (compatibility in the joint space).
       static: names of the hyperparameters that fix the compiled structure (shapes, branches);
         every other hyperparameter is a traced number or only changes the fit.
+      padded_by: ``{static name: padded maximum}`` (optional): the static hyperparameter is traced
+        data, and no part of the structure, where the configuration declares that maximum nonzero
+        (e.g. SINDy's ``usetrigbasis`` under ``trigfreq_max``). A size ``w`` (or ``w1``, ``w2``, ...)
+        under ``w_max`` needs no entry.
     """
 
     kind: str
@@ -120,6 +124,7 @@ class Component(NamedTuple):
     build: Callable[..., Any]
     meta: Any = None
     static: tuple = ()
+    padded_by: Any = None   # Mapping[str, str] | None
 
 
 class Controller(NamedTuple):

@@ -8,6 +8,19 @@ x_{t+1} = Xi Theta([x_t, u_t]) with Theta the concatenation of
 and Xi found by pysindy's ``DiscreteSINDy`` with sequentially thresholded least squares (STLSQ,
 ``threshold``). ``fit`` runs pysindy (NumPy, not jittable); ``step`` rebuilds Theta in JAX in
 pysindy's feature order, so predictions match pysindy's own ``predict``.
+
+Padded basis (issue 11): with declared maxima ``polydegree_max`` and/or ``trigfreq_max``
+(Constants in the tuning space, 0 = off), the step evaluates the *maximal* library (polynomial
+degree ``polydegree_max`` over [x, u]; Fourier up to ``trigfreq_max`` on x with the interaction
+products), and the coefficients pysindy fits on the chosen library (unchanged) are scattered into
+the maximal library's columns by feature identity (:func:`jmpc.sysid._features.embedding`), zeros
+elsewhere. The params' shape then depends only on the maxima, so every basis up to them shares one
+step function and one compiled controller; the chosen flags and sizes (``usepolybasis``,
+``polydegree``, ``usetrigbasis``, ``trigfreq``, ``triginteraction``) only change the fit.
+Predictions, rollouts and Jacobians equal the unpadded model's to rounding. Caveat: an unchosen
+feature still gets evaluated, so where it overflows (a high-degree monomial in a diverging
+rollout) its zero coefficient gives 0 * inf = NaN where the unpadded model would be finite (or
+inf) — such a rollout has diverged anyway.
 """
 from __future__ import annotations
 
@@ -20,7 +33,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jmpc.errors import JmpcError
-from jmpc.sysid._features import basis_space, flag, fourier, polynomial, polynomial_powers, tensor
+from jmpc.sysid._features import (PADDED_BY, basis_space, check_maxima, embedding, flag, fourier, fourier_ids,
+                                  polynomial, polynomial_ids, polynomial_powers, tensor, tensor_ids)
 from jmpc.sysid.base import Model, ModelTraits, markov_model
 from jmpc.types import Component
 
@@ -61,6 +75,24 @@ def pysindy_library(lib: Library):
                                  exclude_libraries=[2] if tensors else [])
 
 
+def feature_ids(lib: Library) -> list:
+    """Hashable ids of the columns of :func:`theta` (``_build(lib)[0]``), in its order."""
+    d = lib.n + lib.m
+    ids = polynomial_ids(d, lib.polydegree, include_bias=True)
+    if lib.trigfreq:
+        tf = fourier_ids(lib.n, lib.trigfreq)
+        ids += tf
+        if lib.interaction:
+            ids += tensor_ids(tf, [("poly", tuple(int(i == j) for i in range(d))) for j in range(d)])
+    return ids
+
+
+@functools.lru_cache(maxsize=None)
+def columns(chosen: Library, maximal: Library) -> np.ndarray:
+    """Column of each feature of the ``chosen`` library in the ``maximal`` one (by identity)."""
+    return embedding(feature_ids(chosen), feature_ids(maximal))
+
+
 @functools.lru_cache(maxsize=None)
 def _build(lib: Library):
     powers = polynomial_powers(lib.n + lib.m, lib.polydegree, include_bias=True)
@@ -83,7 +115,7 @@ def _build(lib: Library):
 
 def sindy(usepolybasis: bool = False, polydegree: int = 2, usetrigbasis: bool = False,
           trigfreq: int = 1, triginteraction: bool = True, threshold: float = 1e-3,
-          n: int | None = None, m: int | None = None) -> Model:
+          n: int | None = None, m: int | None = None, polydegree_max: int = 0, trigfreq_max: int = 0) -> Model:
     """SINDy model (fit by pysindy's DiscreteSINDy + STLSQ; JAX step).
 
     Args:
@@ -93,15 +125,28 @@ def sindy(usepolybasis: bool = False, polydegree: int = 2, usetrigbasis: bool = 
       threshold: STLSQ sparsity threshold.
       n, m: state/control sizes; if None they are read from the data at fit time, and ``step``
         is built for those sizes (the same function object for equal structure).
+      polydegree_max: 0 (off) or the padded polynomial degree (module docstring): the step
+        evaluates polynomials up to it and every ``usepolybasis``/``polydegree`` up to it shares
+        one step function.
+      trigfreq_max: 0 (off) or the padded Fourier frequency (with interaction products): every
+        ``usetrigbasis``/``trigfreq``/``triginteraction`` up to it shares one step function.
     Returns:
-      Markov Model, params :class:`SINDyParams`.
+      Markov Model, params :class:`SINDyParams` (``coef`` (n, F) over the maximal library when padded).
+    Raises:
+      ValueError: ``polydegree`` or ``trigfreq`` in use beyond its declared maximum.
     Example:
       >>> m = sindy(usetrigbasis=True, trigfreq=1); p = m.fit(ds, key); m.step(p, x, u)
+      >>> m = sindy(usetrigbasis=True, trigfreq=1, polydegree_max=3, trigfreq_max=2)  # one program for all
     """
     D = int(polydegree) if usepolybasis else 1
     F = int(trigfreq) if usetrigbasis else 0
     inter = bool(triginteraction) and F > 0
     threshold = float(threshold)
+    pmax, tmax = int(polydegree_max or 0), int(trigfreq_max or 0)
+    check_maxima(D, F, pmax, tmax)
+    padded = bool(pmax or tmax)
+    # the library the step evaluates: a padded part at its maximum, an unpadded part as chosen
+    Dm, Fm, im = (pmax or D), (tmax or F), (True if tmax else inter)
 
     def fit(dataset, key):
         del key
@@ -121,13 +166,22 @@ def sindy(usepolybasis: bool = False, polydegree: int = 2, usetrigbasis: bool = 
         coef = np.asarray(model.coefficients())
         if not np.all(np.isfinite(coef)):
             raise JmpcError("SINDy fit produced non-finite coefficients")
+        if padded:   # the chosen coefficients in the maximal library's columns, zeros elsewhere
+            top = Library(dataset.n, dataset.m, Dm, Fm, im)
+            full = np.zeros((coef.shape[0], len(feature_ids(top))), coef.dtype)
+            full[:, columns(lib, top)] = coef
+            coef = full
         return SINDyParams(jnp.asarray(coef, dtype=jnp.asarray(X[:1, :1]).dtype))
 
     if n is not None and m is not None:
-        _, step = _build(Library(int(n), int(m), D, F, inter))
+        _, step = _build(Library(int(n), int(m), Dm, Fm, im))
     else:  # dispatch on static shapes to the memoized builder
-        step = _dispatch_step(D, F, inter)
-    return markov_model(f"sindy(p{D},t{F}{',i' if inter else ''})", fit, step, TRAITS)
+        step = _dispatch_step(Dm, Fm, im)
+    if padded:
+        name = f"sindy-padded(p{pmax or D},t{tmax or F}{',i' if im else ''})"
+    else:
+        name = f"sindy(p{D},t{F}{',i' if inter else ''})"
+    return markov_model(name, fit, step, TRAITS)
 
 
 @functools.lru_cache(maxsize=None)
@@ -139,7 +193,10 @@ def _dispatch_step(D, F, inter):
 
 def config_space(system=None):
     """Table 4.1 (usepolybasis, polydegree | usepolybasis, usetrigbasis, trigfreq | usetrigbasis)
-    plus ``triginteraction`` (| usetrigbasis) and ``threshold`` (log, 1e-6..1e-1)."""
+    plus ``triginteraction`` (| usetrigbasis), ``threshold`` (log, 1e-6..1e-1) and the padded
+    maxima ``polydegree_max``, ``trigfreq_max`` (Constants, 0 = off; e.g. ``--fix
+    sindy:polydegree_max=3 --fix sindy:trigfreq_max=2``: one program for every basis up to them,
+    polydegree and trigfreq bounded by them)."""
     from ConfigSpace import Categorical, EqualsCondition, Float
     ti = Categorical("triginteraction", ["false", "true"], default="true")
     th = Float("threshold", (1e-6, 1e-1), default=1e-3, log=True)
@@ -151,12 +208,15 @@ def config_space(system=None):
 
 
 def build(config, system=None) -> Model:
-    """Model for a configuration of :func:`config_space`."""
+    """Model for a configuration of :func:`config_space` (a missing maximum reads as 0: unpadded)."""
     return sindy(flag(config.get("usepolybasis", False)), int(config.get("polydegree", 2)),
                  flag(config.get("usetrigbasis", False)), int(config.get("trigfreq", 1)),
                  flag(config.get("triginteraction", False)), float(config.get("threshold", 1e-3)),
-                 n=None if system is None else system.n, m=None if system is None else system.m)
+                 n=None if system is None else system.n, m=None if system is None else system.m,
+                 polydegree_max=int(config.get("polydegree_max") or 0), trigfreq_max=int(config.get("trigfreq_max") or 0))
 
 
 COMPONENT = Component("model", "sindy", config_space, build, TRAITS,
-                      static=("usepolybasis", "polydegree", "usetrigbasis", "trigfreq", "triginteraction"))
+                      static=("usepolybasis", "polydegree", "usetrigbasis", "trigfreq", "triginteraction",
+                              "polydegree_max", "trigfreq_max"),
+                      padded_by={**PADDED_BY, "triginteraction": "trigfreq_max"})

@@ -102,14 +102,19 @@ def structure_key(config: Mapping) -> tuple:
     """
     out = []
     for kind, (name, cfg) in sorted(split_config(config).items()):
-        static = [h for h in _catalog.get(kind, name).static if not _padded(h, cfg)]
+        comp = _catalog.get(kind, name)
+        static = [h for h in comp.static if not _padded(h, cfg, getattr(comp, "padded_by", None))]
         out.append((kind, name, tuple((h, cfg.get(h)) for h in static)))
     return tuple(out)
 
 
-def _padded(name: str, cfg: Mapping) -> bool:
-    """Whether size ``name`` (``w`` or ``w1``, ``w2``, ...) is traced data: a nonzero ``w_max`` is declared."""
-    return not name.endswith("_max") and bool(cfg.get(name + "_max") or cfg.get(name.rstrip("0123456789") + "_max"))
+def _padded(name: str, cfg: Mapping, padded_by: Mapping | None = None) -> bool:
+    """Whether size ``name`` (``w`` or ``w1``, ``w2``, ...) is traced data: a nonzero ``w_max`` is
+    declared, or the maximum that ``padded_by`` (:attr:`Component.padded_by`) names for it."""
+    if name.endswith("_max"):
+        return False
+    top = (padded_by or {}).get(name)
+    return bool(cfg.get(name + "_max") or cfg.get(name.rstrip("0123456789") + "_max") or (top and cfg.get(top)))
 
 
 def default_config(system: System, models: Sequence[str] | None, objectives: Sequence[str],

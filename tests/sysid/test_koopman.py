@@ -48,7 +48,8 @@ def test_linearize_and_float32(linear_data):
 
 def test_config_space_conditionals():
     cs = config_space()
-    assert set(cs) == {"usepolybasis", "polydegree", "usetrigbasis", "trigfreq"}
+    assert set(cs) == {"usepolybasis", "polydegree", "usetrigbasis", "trigfreq", "polydegree_max", "trigfreq_max"}
+    assert cs["polydegree_max"].value == cs["trigfreq_max"].value == 0    # padding off by default
     assert (cs["polydegree"].lower, cs["polydegree"].upper) == (2, 8)
     assert (cs["trigfreq"].lower, cs["trigfreq"].upper) == (1, 8)
     parents = {c.child.name: c.parent.name for c in cs.conditions}
