@@ -9,7 +9,8 @@ trains an ensemble in one call. The network is a plain tuple of (W, b) arrays; `
 few matmuls.
 
 Padded structure (issue 11): with declared maxima (``numhiddenlayers_max``,
-``hiddensize{i}_max`` in the tuning space, :func:`mlp_padded`), depth and widths are traced data:
+``hiddensize{i}_max`` in the tuning space, :func:`mlp_padded`), depth, widths and the activation
+(an index, ``lax.switch``) are traced data:
 every layer is allocated at its maximum width, units beyond a layer's width are masked to zero
 (their weights get zero gradients, so Adam never moves them), and one output head per possible
 depth reads the last active layer. One compiled fit and one compiled controller then serve every
@@ -32,6 +33,13 @@ from jmpc.types import Component
 TRAITS = ModelTraits(markov=True, linear=False, differentiable=True, jittable_fit=True, shardable_fit=True)
 
 ACTIVATIONS = {"relu": jax.nn.relu, "selu": jax.nn.selu, "tanh": jnp.tanh, "sigmoid": jax.nn.sigmoid}
+_ACT_NAMES = tuple(ACTIVATIONS)   # a padded MLP's activation is an index into this (traced data)
+
+
+def _activate(index, h):
+    """The activation ``_ACT_NAMES[index]`` of ``h``, ``index`` traced (``lax.switch``; under ``vmap``
+    a select of the four, so configurations with different activations share one program)."""
+    return jax.lax.switch(index, [ACTIVATIONS[a] for a in _ACT_NAMES], h)
 
 
 class MLPParams(NamedTuple):
@@ -102,11 +110,15 @@ def _init_padded(key, d_in: int, d_out: int, widths, maxima: tuple, dtype):
     return hidden, heads
 
 
-def _net_padded(p, v, act):
-    """The padded network: masked hidden layers, the head of layer ``p.depth`` read out."""
+def _net_padded(p, v, act=None):
+    """The padded network: masked hidden layers with activation ``p.act``, the head of layer
+    ``p.depth`` read out."""
+    del act   # the activation is p.act (traced)
+    if p.act is None:
+        raise ValueError("these padded MLP parameters carry no activation (saved by an older jmpc): refit the model")
     h, out = v, None
     for i, ((W, b), (Wo, bo), mask) in enumerate(zip(p.hidden, p.heads, p.units)):
-        h = act(h @ W + b) * mask
+        h = _activate(p.act, h @ W + b) * mask
         y = h @ Wo + bo
         out = y if out is None else jnp.where(p.depth == i + 1, y, out)
     return out
@@ -123,6 +135,7 @@ class PaddedMLPParams(NamedTuple):
     v_std: jax.Array
     d_mean: jax.Array
     d_std: jax.Array
+    act: jax.Array = None   # () int: the activation, an index into ``_ACT_NAMES``
 
 
 @functools.lru_cache(maxsize=None)
@@ -218,24 +231,22 @@ def _build_cached(hidden: tuple, activation: str, epochs: int, batch_size: int, 
 
 
 @functools.lru_cache(maxsize=None)
-def _step_padded(activation: str, affine: bool = False):
-    act = ACTIVATIONS[activation]
-
+def _step_padded(affine: bool = False):
     def step(params, x, u):
         v = (jnp.concatenate([x, u.astype(x.dtype)]) - params.v_mean) / params.v_std
-        return x + _delta(params, v, act, x.shape[-1], affine, _net_padded) * params.d_std + params.d_mean
+        return x + _delta(params, v, None, x.shape[-1], affine, _net_padded) * params.d_std + params.d_mean
 
     return step
 
 
 @functools.lru_cache(maxsize=None)
-def _build_padded(maxima: tuple, activation: str, epochs: int, batch_size: int, schedule: str, affine: bool,
-                  unroll: int = 1):
-    act = ACTIVATIONS[activation]
+def _build_padded(maxima: tuple, epochs: int, batch_size: int, schedule: str, affine: bool, unroll: int = 1):
+    """(step, jitted ``train(dataset, key, learnrate, widths, depth, act)``) for every network up to
+    ``maxima`` and every activation (``act``: an index into ``_ACT_NAMES``)."""
     L = len(maxima)
 
     @jax.jit
-    def train(dataset, key, learnrate, widths, depth):
+    def train(dataset, key, learnrate, widths, depth, act):
         n = dataset.x.shape[-1]
         widths = jnp.asarray(widths, jnp.int32)
         units = tuple((jnp.arange(M) < widths[i]).astype(dataset.x.dtype) for i, M in enumerate(maxima))
@@ -244,16 +255,18 @@ def _build_padded(maxima: tuple, activation: str, epochs: int, batch_size: int, 
             d_in, d_out = _out_size(n, m, affine)
             return _init_padded(key, d_in, d_out, widths, maxima, dtype)
 
+        act = jnp.asarray(act, jnp.int32)
+
         def delta(weights, v):
-            p = PaddedMLPParams(*weights, units, depth, None, None, None, None)
-            return _delta(p, v, act, n, affine, _net_padded)
+            p = PaddedMLPParams(*weights, units, depth, None, None, None, None, act)
+            return _delta(p, v, None, n, affine, _net_padded)
 
         (hidden, heads), vm, vs, dm, ds = _train(dataset, key, learnrate, init, delta, epochs, batch_size,
                                                  schedule, unroll)
-        return PaddedMLPParams(hidden, heads, units, jnp.asarray(depth, jnp.int32), vm, vs, dm, ds)
+        return PaddedMLPParams(hidden, heads, units, jnp.asarray(depth, jnp.int32), vm, vs, dm, ds, act)
 
     assert L >= 1
-    return _step_padded(activation, affine), train
+    return _step_padded(affine), train
 
 
 def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128, hiddensize3: int = 128,
@@ -274,7 +287,8 @@ def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128
         speed only, results equal to rounding; 1 was fastest on CPU and on an H200
         (benchmarks/fit_speed.py, docs/results/speed.md).
       pad: ``(depth_max, width_max)``: allocate ``depth_max`` layers of ``width_max`` units and
-        treat ``numhiddenlayers`` and the widths as traced data (masked): every size up to the
+        treat ``numhiddenlayers``, the widths and the activation as traced data (masked; the
+        activation an index): every size and activation up to the
         maxima shares one compiled fit and one compiled controller (params
         :class:`PaddedMLPParams`). It costs the run time of the maximal network.
       init_width: draw the initial weights as a padded network of this width would (the
@@ -297,10 +311,11 @@ def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128
         depth_max, width_max = int(pad[0]), int(pad[1])
         if not 1 <= len(sizes) <= depth_max or max(sizes) > width_max or min(sizes) < 1:
             raise ValueError(f"MLP {sizes} does not fit the padded maxima: {depth_max} layers of {width_max} units")
-        step, train = _build_padded((width_max,) * depth_max, activation, int(epochs), int(batch_size), schedule,
+        step, train = _build_padded((width_max,) * depth_max, int(epochs), int(batch_size), schedule,
                                     bool(controlaffine), max(int(unroll), 1))
         widths = jnp.asarray(sizes + (width_max,) * (depth_max - len(sizes)), jnp.int32)
-        hyper = (jnp.asarray(learnrate), widths, jnp.asarray(len(sizes), jnp.int32))
+        hyper = (jnp.asarray(learnrate), widths, jnp.asarray(len(sizes), jnp.int32),
+                 jnp.asarray(_ACT_NAMES.index(activation), jnp.int32))
     else:
         step, train = _build(sizes, activation, int(epochs), int(batch_size), schedule, bool(controlaffine), unroll,
                              init_width)
@@ -309,7 +324,9 @@ def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128
     def fit(dataset, key):
         return train(dataset, key, *hyper)
 
-    name = f"mlp-padded{pad[0]}x{pad[1]}{tag}" if pad is not None else f"mlp{sizes}{tag}"
+    # the name is part of the compiled closed loop's key: a padded one leaves the activation out
+    affine = "-affine" if controlaffine else ""
+    name = f"mlp-padded{pad[0]}x{pad[1]}{affine}" if pad is not None else f"mlp{sizes}{tag}"
     return markov_model(name, fit, step, TRAITS, _fit_with(train), hyper)
 
 
@@ -362,4 +379,5 @@ def builder(epochs: int = 30, batch_size: int = 256, schedule: str = "cosine"):
 
 COMPONENT = Component("model", "mlp", config_space, builder(), TRAITS,
                       static=("numhiddenlayers", "hiddensize1", "hiddensize2", "hiddensize3", "hiddensize4",
-                              "numhiddenlayers_max", "hiddensize_max", "activation", "controlaffine"))
+                              "numhiddenlayers_max", "hiddensize_max", "activation", "controlaffine"),
+                      padded_by={"activation": "hiddensize_max"})   # padded: the activation is an index

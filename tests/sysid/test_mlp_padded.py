@@ -47,7 +47,7 @@ def test_padded_model_gives_ilqr_the_same_controls_and_gradients(data):
 
 
 def test_one_compiled_fit_serves_every_size(data):
-    train = _build_padded((PAD[1],) * PAD[0], "relu", 2, 128, "constant", False, 1)[1]
+    train = _build_padded((PAD[1],) * PAD[0], 2, 128, "constant", False, 1)[1]
     before = train._cache_size()
     for sizes in [(8,), (16, 32), (32, 4, 9)]:
         m = mlp(len(sizes), *sizes, *(1,) * (4 - len(sizes)), activation="relu", epochs=2, batch_size=128, pad=PAD)
@@ -77,3 +77,22 @@ def test_population_fit_equals_one_fit_each(data):
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
     with pytest.raises(ValueError, match="share one fit_with"):
         fit_population([models[0], mlp(1, 8, **KW)], data, jax.random.key(4))
+
+
+def test_the_activation_is_traced_data(data):
+    """Under declared maxima the activation is an index, not a structure: every activation trains with
+    one compiled fit to the network the unpadded MLP of that activation trains to."""
+    from jmpc.sysid.mlp import ACTIVATIONS
+
+    train = _build_padded((PAD[1],) * PAD[0], 2, 128, "constant", False, 1)[1]
+    x, u = jnp.asarray(data.x[2, 5]), jnp.asarray(data.u[2, 5])
+    steps, sizes = [], []
+    for act in ACTIVATIONS:
+        kw = dict(activation=act, epochs=2, batch_size=128, schedule="constant")
+        ref, pad = mlp(2, 12, 20, **kw, init_width=PAD[1]), mlp(2, 12, 20, **kw, pad=PAD)
+        pr, pp = ref.fit(data, jax.random.key(3)), pad.fit(data, jax.random.key(3))
+        np.testing.assert_allclose(pad.step(pp, x, u), ref.step(pr, x, u), rtol=1e-10, atol=1e-12)
+        steps.append(pad.step)
+        sizes.append(train._cache_size())   # an earlier test may have compiled it already: no growth after the first
+    assert len(set(sizes)) == 1 and sizes[0] >= 1
+    assert all(s is steps[0] for s in steps)   # one step function for every activation

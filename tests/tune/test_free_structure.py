@@ -30,8 +30,8 @@ def test_free_horizons_compile_once(optimizer, sizes):
 
 @pytest.mark.parametrize("batch", [1, 3])
 def test_free_mlp_sizes_compile_once(batch):
-    """Depth and widths free under declared maxima: one compiled fit and one compiled closed loop
-    for three different networks; the sizes' ranges shrink to the maxima. With ``batch=3`` the
+    """Depth, widths and activation free under declared maxima: one compiled fit and one compiled
+    closed loop for three different networks; the sizes' ranges shrink to the maxima. With ``batch=3`` the
     three are fitted in one vmapped call and scored in one closed-loop call."""
     from jmpc.sysid.mlp import _build_padded
     from jmpc.tune import config_space
@@ -41,19 +41,19 @@ def test_free_mlp_sizes_compile_once(batch):
     top = {"mlp:numhiddenlayers_max": 2, "mlp:hiddensize_max": 24}
     cs = config_space(bm.system, ["mlp"], ["quad"], ["ilqr"], fixed={**top, "ilqr:horizon": 6})
     assert (cs["mlp:numhiddenlayers"].upper, cs["mlp:hiddensize1"].upper, cs["mlp:hiddensize2"].upper) == (2, 24, 24)
-    nets = [{"mlp:numhiddenlayers": 1, "mlp:hiddensize1": 16}, {"mlp:numhiddenlayers": 2, "mlp:hiddensize1": 24,
-            "mlp:hiddensize2": 17}, {"mlp:numhiddenlayers": 1, "mlp:hiddensize1": 20}]
-    base = default_config(bm.system, ["mlp"], ["quad"], ["ilqr"], {"ilqr:horizon": 6, "mlp:activation": "tanh"})
+    nets = [{"mlp:numhiddenlayers": 1, "mlp:hiddensize1": 16, "mlp:activation": "tanh"},
+            {"mlp:numhiddenlayers": 2, "mlp:hiddensize1": 24, "mlp:hiddensize2": 17, "mlp:activation": "relu"},
+            {"mlp:numhiddenlayers": 1, "mlp:hiddensize1": 20, "mlp:activation": "sigmoid"}]
+    base = default_config(bm.system, ["mlp"], ["quad"], ["ilqr"], {"ilqr:horizon": 6})
     base = {k: v for k, v in base.items() if not k.startswith("mlp:hiddensize") and k != "mlp:numhiddenlayers"}
     initial = [{**base, **top, **n} for n in nets]
-    space = SearchSpace(["mlp"], ["quad"], ["ilqr"], fixed={**top, "ilqr:horizon": 6, "mlp:activation": "tanh"},
-                        initial=initial)
+    space = SearchSpace(["mlp"], ["quad"], ["ilqr"], fixed={**top, "ilqr:horizon": 6}, initial=initial)
     scoring = Scoring(surrogate_config={"numhiddenlayers": 1, "hiddensize1": 16, "activation": "tanh",
                                         "learnrate": 1e-2})
     from jmpc.sysid.base import population_fit
     from jmpc.sysid.mlp import _fit_with
 
-    train = _build_padded((24, 24), "tanh", 30, 256, "cosine", False, 1)[1]
+    train = _build_padded((24, 24), 30, 256, "cosine", False, 1)[1]
     fits = (train, population_fit(_fit_with(train)))
     before = [f._cache_size() for f in fits]
     res = AutoMPC(bm.system, bm.task, data, space=space, scoring=scoring,
