@@ -39,6 +39,9 @@ def add_parser(sub):
     p.add_argument("--no-portfolio", action="store_true",
                    help="start from SMAC's Sobol design even when classes are free (default: a portfolio of "
                         "robust model/optimizer pairs weighted from the task and the data)")
+    p.add_argument("--no-pad", action="store_true",
+                   help="with the model class free, compile every model size separately (default: sizes are "
+                        "padded to moderate maxima, one program per class pair; see jmpc.tune._portfolio.AUTO_MAXIMA)")
     p.add_argument("--plausible", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"))
     p.add_argument("--no-tie-break", action="store_true", help="report J alone (no shaped secondary score)")
     p.add_argument("--import", dest="imports", action="append", default=[], help="module registering components")
@@ -142,7 +145,8 @@ def run(args):
         with atomic_open(_meta_path(args.out)) as fh:
             json.dump(keep, fh, indent=1)
     space = SearchSpace(_names(args.model), _names(args.objective), _names(args.optimizer), fixed=fixed,
-                        portfolio=False if getattr(args, "no_portfolio", False) else None)
+                        portfolio=False if getattr(args, "no_portfolio", False) else None,
+                        pad=False if getattr(args, "no_pad", False) else None)
     scoring = Scoring(args.surrogate, ensemble=args.ensemble, aggregate=args.aggregate, holdout=args.holdout,
                       plausible=tuple(args.plausible) if args.plausible else None, tie_break=not args.no_tie_break,
                       kstep=args.kstep)

@@ -29,6 +29,42 @@ PAIRS: tuple = (("sindy", "ilqr", {}), ("sindy", "ilqr", {"ilqr:horizon": 40}), 
                 ("koopman", "ilqr", {}), ("arx", "lqr", {}))
 
 
+#: padded maxima auto mode declares (issue 11: one compiled program per class pair): every size
+#: up to them is traced data. They also bound the sizes SMAC may propose: the maximal network or
+#: library is what every trial of that class runs, so the maxima are the moderate end of Table 4.1's
+#: ranges (an MLP of 3 x 128; SINDy/Koopman polynomials to degree 3 and Fourier terms to frequency
+#: 2 -- session 7's auto runs spent 287-739 s on degree-8 libraries that never scored better; a GP
+#: of 64 inducing points; ARX windows to 10, its whole range). A name a component does not declare
+#: is skipped.
+AUTO_MAXIMA: dict = {"mlp:numhiddenlayers_max": 3, "mlp:hiddensize_max": 128, "arx:history_max": 10,
+                     "sindy:polydegree_max": 3, "sindy:trigfreq_max": 2, "koopman:polydegree_max": 3,
+                     "koopman:trigfreq_max": 2, "gp:inducingcount_max": 64}
+
+
+def auto_maxima(system, models, fixed: Mapping, bounds: Mapping, maxima: Mapping = AUTO_MAXIMA) -> dict:
+    """The ``maxima`` that apply: of an allowed model class (``models``: None = every one), declared
+    by its space, and of a component whose padded sizes the user neither fixes nor bounds (a fixed
+    or bounded size, or maximum, is the user's structure: padding it to another maximum would only
+    cost run time)."""
+    from jmpc.tune import _catalog
+
+    allowed = set(models) if models else set(_catalog.names("model"))
+    if "model" in fixed:
+        allowed = {fixed["model"]}
+    user = set(fixed) | set(bounds)
+    ours: dict = {}
+    for name, top in maxima.items():
+        comp, hp = name.split(":", 1)
+        if comp in allowed and hp in _catalog.get("model", comp).space(system):
+            ours.setdefault(comp, {})[name] = top
+    out = {}
+    for comp, tops in ours.items():   # a component's maxima go together (an MLP pads depth and width)
+        bases = [name[:-4] for name in tops]
+        if not any(k.startswith(b) for k in user for b in bases):
+            out.update(tops)
+    return out
+
+
 def rate_dims(data: Dataset, dt: float, r2: float = 0.9) -> set:
     """State dimensions that are rates of others, found in the data.
 

@@ -28,7 +28,7 @@ from jmpc.tasks import check_aggregate, integer_valued, task_to_dict
 from jmpc.tune._evaluate import ProblemSpec, fit_surrogates, new_token
 from jmpc.tune._loop import HISTORY, Phase, PhaseResult, read_history, run_phase
 from jmpc.tune._pipeline import KeySchedule, build_model, key_schedule
-from jmpc.tune._portfolio import portfolio, task_weights
+from jmpc.tune._portfolio import auto_maxima, portfolio, task_weights
 from jmpc.tune._refine import Refinement
 from jmpc.tune._space import CLASS_KEYS, config_space, plain, split_config
 from jmpc.tune._store import plot_trajectory, save_controller, write_history
@@ -53,6 +53,9 @@ class SearchSpace(NamedTuple):
       hints: flat values the portfolio's configurations take where they apply (a benchmark's
         hand-set ``CONTROL_DEFAULTS``); without quadratic weights among them the portfolio's
         weights come from the task and the data (:func:`jmpc.tune._portfolio.task_weights`).
+      pad: declare the padded maxima of :data:`jmpc.tune._portfolio.AUTO_MAXIMA` (model sizes as
+        traced data: one compiled program per class pair; the maxima also bound the sizes); None =
+        when the model class is free. Sizes or maxima in ``fixed``/``bounds`` take precedence.
     """
 
     models: Sequence[str] | None = None
@@ -64,6 +67,7 @@ class SearchSpace(NamedTuple):
     initial: Sequence[dict] = ()
     portfolio: bool | None = None
     hints: Mapping = {}
+    pad: bool | None = None
 
 
 class Scoring(NamedTuple):
@@ -185,8 +189,12 @@ class AutoMPC:
     def space(self, kinds: Sequence[str] = CLASS_KEYS, fixed: Mapping | None = None):
         """The joint ConfigSpace (see :func:`jmpc.tune.config_space`)."""
         s = self.space_options
-        return config_space(self.system, s.models, s.objectives, s.optimizers, fixed if fixed is not None else s.fixed,
-                            s.bounds, s.freeze, self.seed, kinds)
+        fixed = dict(fixed if fixed is not None else s.fixed)
+        free = "model" not in fixed and (s.models is None or len(s.models) > 1)
+        if "model" in kinds and (s.pad if s.pad is not None else free):
+            fixed = {**auto_maxima(self.system, s.models, fixed, s.bounds), **fixed}
+        return config_space(self.system, s.models, s.objectives, s.optimizers, fixed, s.bounds, s.freeze, self.seed,
+                            kinds)
 
     def _surrogate(self, run: _Run) -> tuple:
         """((name, config), stacked member params), cached in ``out`` for resumed runs."""

@@ -119,3 +119,38 @@ def test_a_budget_smaller_than_the_portfolio_runs_its_head():
                   scoring=Scoring("toylin"), execution=Execution("inprocess", imports=["tune_toys"]), plant=T.PLANT,
                   seed=0).tune(2)
     assert res.iterations == 2 and [r["config"] for r in res.history] == initial[:2]
+
+
+def test_auto_mode_pads_model_sizes_to_one_structure_per_class(cartpole):
+    """With the model class free, the auto space declares AUTO_MAXIMA: each class's sizes become
+    traced data (configurations of one class pair differing only in sizes share a structure key),
+    and the maxima bound the ranges SMAC samples. A user's own size or maximum, a fixed class, or
+    ``pad=False`` keeps that component's structure static."""
+    from jmpc.tune import AutoMPC, SearchSpace
+    from jmpc.tune._pipeline import structure_key
+    from jmpc.tune._portfolio import AUTO_MAXIMA
+    from jmpc.tune._space import plain
+
+    bm, data = cartpole
+    auto = lambda **kw: AutoMPC(bm.system, bm.task, data, space=SearchSpace(**kw)).space()
+    cs = auto()
+    for name, top in AUTO_MAXIMA.items():
+        assert cs[name].value == top, name
+    assert (cs["mlp:numhiddenlayers"].upper, cs["mlp:hiddensize1"].upper, cs["arx:history"].upper) == (3, 128, 10)
+
+    def model_structures(space):
+        keys = {}
+        for c in map(plain, space.sample_configuration(300)):
+            keys.setdefault(c["model"], set()).add(structure_key(c)[0])   # the model's part
+        return {m: len(k) for m, k in keys.items()}
+
+    # only the MLP's controlaffine (a different network output) stays static
+    builtin = {"arx": 1, "gp": 1, "koopman": 1, "sindy": 1, "mlp": 2}   # (other tests register toy classes)
+    assert {m: k for m, k in model_structures(cs).items() if m in builtin} == builtin
+    unpadded = model_structures(auto(pad=False))
+    assert all(unpadded[m] > 2 for m in ("arx", "sindy", "koopman", "mlp")), unpadded
+    assert "mlp:hiddensize_max" not in auto(pad=False)
+    mine = auto(fixed={"mlp:hiddensize1": 32})
+    assert "mlp:hiddensize_max" not in mine and mine["arx:history_max"].value == 10
+    assert "arx:history_max" not in auto(fixed={"model": "arx"})
+    assert "sindy:polydegree_max" not in auto(bounds={"sindy:polydegree": (2, 5)})
