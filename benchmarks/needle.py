@@ -4,8 +4,13 @@ Writes docs/results/needle.md (+ PNGs): model accuracy vs horizon and the start-
 heatmaps (Fig. 3.5), cross-simulation controller selection (Table 3.1), the "ex vivo" analogue on
 held-out synthetic corneas (Table 3.2) and the plan-tracking error (Fig. 3.8a).
 
+    python benchmarks/needle.py --smoke --out /tmp/needle/needle.md   # < 1 min: the default suite's smoke test
     python benchmarks/needle.py --quick      # a few minutes on a shared 2-core CPU
     python benchmarks/needle.py              # full: every candidate, 100 trials, 30 corneas
+
+``--smoke`` runs every stage (data, model fits and accuracy grids, cross-simulation, the "ex vivo"
+comparison with its t-tests, plan tracking, plots, the report) at toy sizes; its numbers mean
+nothing and it never writes docs/results unless ``--out`` says so.
 """
 from __future__ import annotations
 
@@ -31,6 +36,18 @@ from jmpc.needle.mpc import needle_mpc, needle_params  # noqa: E402
 
 SETTLE = 3     # frames after the robot stops at which an insertion is graded (= the data's settle)
 STEPS = 48
+ALL_ACC = ["rigid", "ARX1-NDA", "ARX2-NDA", "ARX3-NDA", "ARX4-NDA", "ARX5-NDA", "ARX4-DA-RN", "ARX4-ND-RA", "ARX4-NA"]
+ALL_CANDS = [("ARX3-NDA", "ARX3-NDA"), ("ARX4-NDA", "ARX4-NDA"), ("ARX5-NDA", "ARX5-NDA"),
+             ("ARX4-DA-RN", "ARX4-NDA"), ("ARX4-ND-RA", "ARX4-NDA"), ("ARX4-NA", "ARX4-NDA")]
+
+#: sizes per mode: accuracy models, cross-simulation candidates (planning, simulation model) and
+#: trials, held-out corneas x insertions each, the accuracy grid (horizons, start steps)
+MODES = {
+    "full": dict(acc=ALL_ACC, cands=ALL_CANDS, trials=100, corneas=30, per=8, max_h=20, starts=30),
+    "quick": dict(acc=["rigid", "ARX1-NDA", "ARX4-NDA", "ARX4-NA"], cands=[ALL_CANDS[1], ALL_CANDS[5]], trials=20,
+                  corneas=6, per=8, max_h=20, starts=30),
+    "smoke": dict(acc=["rigid", "ARX4-NDA"], cands=[ALL_CANDS[1]], trials=4, corneas=2, per=4, max_h=20, starts=30),
+}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -86,6 +103,27 @@ def crosssim_score(ro):
     return {"depth": d, "vertical": v}
 
 
+@partial(jax.jit, static_argnames=("n_corneas", "per"))
+def held_out_insertions(key, n_corneas, per):
+    """(corneas, starts, run keys), each stacked over n_corneas x per insertions (cornea-major):
+    the "ex vivo" corneas, drawn apart from the data's."""
+    kc, ks, kr = jax.random.split(key, 3)
+    corneas = jax.vmap(nd.draw_cornea)(jax.random.split(kc, n_corneas))
+    cor = jax.tree_util.tree_map(lambda a: jnp.repeat(a, per, axis=0), corneas)
+    s0 = jax.vmap(nd.initial_state)(cor, jax.random.split(ks, n_corneas * per))
+    return cor, s0, jax.random.split(kr, n_corneas * per)
+
+
+@jax.jit
+def grade(ins):
+    """Per insertion: true depth error (%), true vertical error (µm), depth error graded from
+    perception ("auto", %), perforated at the graded frame."""
+    d, v = jax.vmap(final_errors)(ins.true, ins.done)
+    dp, _ = jax.vmap(final_errors)(ins.xs, ins.done)
+    fi = jax.vmap(lambda dn: nd.final_index(dn, SETTLE))(ins.done)
+    return d, v, dp, ins.perforated[jnp.arange(fi.shape[0]), fi]
+
+
 def plan_tracking(plans, tips, valid, max_h):
     """Fig. 3.8a: mean over plan times t of the distance from the actual tip at t + h to the planned
     path made at t (a polyline), for h = 1..max_h. plans (T, K, 2), tips (T+1, 2), valid (T,)."""
@@ -122,10 +160,21 @@ def fmt(mean, half, sd, digits=1):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="ARX4-NDA and one hybrid in cross-simulation, 20 trials, 6 corneas")
+    size = ap.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_true", help="ARX4-NDA and one hybrid in cross-simulation, 20 trials, 6 corneas")
+    size.add_argument("--smoke", action="store_true", help="every stage at toy sizes (< 1 min; numbers meaningless); "
+                      "writes to a temporary folder unless --out is given")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "docs", "results", "needle.md"))
+    ap.add_argument("--out", default=None, help="the report's path (default docs/results/needle.md; --smoke: a temporary folder)")
     args = ap.parse_args(argv)
+    mode = "smoke" if args.smoke else "quick" if args.quick else "full"
+    cfg = MODES[mode]
+    if args.out is None:
+        if args.smoke:
+            import tempfile
+            args.out = os.path.join(tempfile.mkdtemp(prefix="needle-smoke-"), "needle.md")
+        else:
+            args.out = os.path.join(os.path.dirname(__file__), "..", "docs", "results", "needle.md")
     t_start = time.time()
     mach = machine()
     outdir = os.path.dirname(os.path.abspath(args.out))
@@ -145,21 +194,15 @@ def main(argv=None):
     # --- models and accuracy
     t = time.time()
     all_models = nm.all_models()
-    acc_names = ["rigid", "ARX1-NDA", "ARX2-NDA", "ARX3-NDA", "ARX4-NDA", "ARX5-NDA", "ARX4-DA-RN", "ARX4-ND-RA", "ARX4-NA"]
-    if args.quick:
-        acc_names = ["rigid", "ARX1-NDA", "ARX4-NDA", "ARX4-NA"]
+    acc_names = cfg["acc"]
     fitted = {n: all_models[n].fit(train, k_fit) for n in acc_names}
-    grids = {n: tip_error_grid(all_models[n], fitted[n], val) for n in acc_names}
+    grids = {n: tip_error_grid(all_models[n], fitted[n], val, cfg["max_h"], cfg["starts"]) for n in acc_names}
     timings["accuracy"] = time.time() - t
     print(f"accuracy ({timings['accuracy']:.0f} s)", flush=True)
 
     # --- cross-simulation (Table 3.1)
     t = time.time()
-    cands = [("ARX3-NDA", "ARX3-NDA"), ("ARX4-NDA", "ARX4-NDA"), ("ARX5-NDA", "ARX5-NDA"),
-             ("ARX4-DA-RN", "ARX4-NDA"), ("ARX4-ND-RA", "ARX4-NDA"), ("ARX4-NA", "ARX4-NDA")]
-    trials = 100
-    if args.quick:
-        cands, trials = [("ARX4-NDA", "ARX4-NDA"), ("ARX4-NA", "ARX4-NDA")], 20
+    cands, trials = cfg["cands"], cfg["trials"]
     x0s = train.x[:, 0]
     cs_rows = []
     for plan_name, sim_name in cands:
@@ -175,31 +218,24 @@ def main(argv=None):
 
     # --- "ex vivo" analogue (Table 3.2) on held-out synthetic corneas
     t = time.time()
-    n_corneas = 6 if args.quick else 30
-    per = 8
-    kc, ks, kr = jax.random.split(k_vivo, 3)
-    corneas = jax.vmap(nd.draw_cornea)(jax.random.split(kc, n_corneas))
-    idx = np.repeat(np.arange(n_corneas), per)
-    cor = jax.tree_util.tree_map(lambda a: a[idx], corneas)
-    s0 = jax.vmap(nd.initial_state)(cor, jax.random.split(ks, n_corneas * per))
-    keys = jax.random.split(kr, n_corneas * per)
+    n_corneas, per = cfg["corneas"], cfg["per"]
+    cor, s0, keys = held_out_insertions(k_vivo, n_corneas, per)
     rng = np.random.default_rng(args.seed)
     assign = np.concatenate([rng.permutation([True] * (per // 2) + [False] * (per - per // 2)) for _ in range(n_corneas)])
     take = lambda tree, mask: jax.tree_util.tree_map(lambda a: a[np.flatnonzero(mask)], tree)   # noqa: E731
     m4 = all_models["ARX4-NDA"]
     mpc = needle_mpc(m4, max_steps=40, tail=SETTLE + 2, backend="osqp")
     n_mpc = int(assign.sum())
-    ins_mpc = nd.batched_insert(mpc, STEPS)(take(cor, assign), take(s0, assign),
-                                            jax.vmap(lambda _: needle_params(fitted["ARX4-NDA"]))(jnp.arange(n_mpc)), keys[assign])
-    ins_line = nd.batched_insert(nd.LINE_PLANNER, STEPS)(take(cor, ~assign), take(s0, ~assign),
-                                                         jax.vmap(lambda _: nd.line_params())(jnp.arange(len(assign) - n_mpc)), keys[~assign])
+    stack = lambda p, n: jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (n,) + jnp.shape(a)), p)   # noqa: E731
+    ins_mpc = nd.insert_chunked(mpc, STEPS, take(cor, assign), take(s0, assign),
+                                stack(needle_params(fitted["ARX4-NDA"]), n_mpc), keys[assign], chunk=None)
+    # the baseline through the data's compiled program (nd.CHUNK insertions a call)
+    ins_line = nd.insert_chunked(nd.LINE_PLANNER, STEPS, take(cor, ~assign), take(s0, ~assign),
+                                 stack(nd.line_params(noise=(0.0, 0.0, 0.0)), len(assign) - n_mpc), keys[~assign])
     vivo = {}
     for name, ins in (("MPC", ins_mpc), ("Baseline", ins_line)):
-        d, v = jax.vmap(final_errors)(ins.true, ins.done)
-        fi = np.asarray(jax.vmap(lambda dn: nd.final_index(dn, SETTLE))(ins.done))
-        perf = int(np.asarray(ins.perforated)[np.arange(len(fi)), fi].sum())
-        dp, vp = jax.vmap(final_errors)(ins.xs, ins.done)            # "auto-graded": from perception
-        vivo[name] = dict(depth=np.asarray(d), vertical=np.asarray(v), perf=perf, depth_auto=np.asarray(dp), ins=ins)
+        d, v, dp, perf = (np.asarray(a) for a in grade(ins))
+        vivo[name] = dict(depth=d, vertical=v, perf=int(perf.sum()), depth_auto=dp, ins=ins)
     from scipy import stats
     p_depth = stats.ttest_ind(vivo["MPC"]["depth"], vivo["Baseline"]["depth"]).pvalue
     p_vert = stats.ttest_ind(vivo["MPC"]["vertical"], vivo["Baseline"]["vertical"]).pvalue
@@ -260,13 +296,13 @@ def main(argv=None):
     both = ~np.isnan(grids["rigid"][0]) & ~np.isnan(grids["ARX4-NDA"][0])
     frac = float(np.mean(grids["ARX4-NDA"][0][both] < grids["rigid"][0][both]))
     H = [1, 5, 10, 15, 20]
-    cmd = "python benchmarks/needle.py" + (" --quick" if args.quick else "") + (f" --seed {args.seed}" if args.seed else "")
+    cmd = "python benchmarks/needle.py" + {"full": "", "quick": " --quick", "smoke": " --smoke"}[mode] + (f" --seed {args.seed}" if args.seed else "")
     L = lines
     L += ["# Needle insertion (thesis ch. 3) on the SYNTHETIC DALK plant", "",
           "**Synthetic.** Every number below comes from `jmpc.benchmarks.needle`, a hand-written stand-in",
           "(equations and parameters in `docs/needle.md`), not from corneas. The thesis's numbers are beside",
           "ours for the *shape* of the findings only.", "",
-          f"- command: `{cmd}` ({'quick' if args.quick else 'full'} mode)",
+          f"- command: `{cmd}` ({mode} mode)" + (" — **smoke run: toy sizes, the numbers mean nothing**" if mode == "smoke" else ""),
           f"- seed: {args.seed} (keys: data, fit, cross-simulation, ex-vivo corneas = `split(key({args.seed}), 4)`; ex-vivo assignment: `numpy.random.default_rng({args.seed})`)",
           f"- machine: {mach}",
           f"- wall time: {wall:.0f} s (" + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()) + "), compile time included",

@@ -361,10 +361,50 @@ def _pad_after(a, lengths, controls: bool):
 @functools.lru_cache(maxsize=None)
 def batched_insert(controller: Controller, steps: int):
     """The jitted ``vmap`` of :func:`insert` over (corneas, starts, params, keys); one program per
-    controller and length."""
+    controller, length and batch size."""
     return jax.jit(jax.vmap(lambda p, s, cp, k: insert(p, s, controller, cp, steps, k)))
 
 
+#: the batch of :func:`insert_chunked` by default: the data's 43 insertions and any evaluation
+#: batch run through one compiled program per controller
+CHUNK = 48
+
+
+def insert_chunked(controller: Controller, steps: int, p: CorneaParams, s0: NeedleState, ctrl_params, keys,
+                   chunk: int | None = CHUNK) -> Insertion:
+    """:func:`batched_insert` over N insertions in chunks of ``chunk`` (the last one padded by
+    repeating its last insertion, the padding dropped): one compiled program for every N.
+
+    Every argument is stacked on axis 0 (N); ``chunk=None`` runs the N in one batch. The results
+    are those of ``batched_insert(controller, steps)(p, s0, ctrl_params, keys)``.
+    """
+    num = jax.tree_util.tree_leaves(s0)[0].shape[0]
+    run = batched_insert(controller, int(steps))
+    if chunk is None:
+        return run(p, s0, ctrl_params, keys)
+    parts = []
+    for lo in range(0, num, int(chunk)):
+        idx = np.minimum(np.arange(lo, lo + int(chunk)), num - 1)
+        take = lambda tree: jax.tree_util.tree_map(lambda a: a[idx], tree)   # noqa: E731
+        parts.append(run(take(p), take(s0), take(ctrl_params), take(keys)))
+    whole = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a)[:num], *parts)
+    return whole
+
+
+@functools.partial(jax.jit, static_argnames=("num", "per_cornea"))
+def _data_setup(key, num, per_cornea, speed, noise, y_off):
+    """Corneas, starts, line-planner params and run keys of :func:`generate_insertions` (one program)."""
+    kc, ks, kv, kr = jax.random.split(key, 4)
+    ky = jax.random.fold_in(kv, 1)
+    n_corneas = -(-num // per_cornea)
+    corneas = jax.vmap(draw_cornea)(jax.random.split(kc, n_corneas))
+    idx = jnp.arange(num) // per_cornea
+    per = jax.tree_util.tree_map(lambda a: a[idx], corneas)
+    s0 = jax.vmap(initial_state)(per, jax.random.split(ks, num))
+    v = jax.random.uniform(kv, (num,), DEFAULT_PARAMS.thickness.dtype, speed[0], speed[1])
+    yo = jax.random.uniform(ky, (num,), v.dtype, y_off[0], y_off[1])
+    params = jax.vmap(lambda vi, yi: line_params(v=vi, y_off=yi, noise=noise))(v, yo)
+    return per, s0, params, jax.random.split(kr, num)
 
 
 def generate_insertions(key, num: int, per_cornea: int = 4, max_steps: int = 48, settle: int = 3,
@@ -379,18 +419,9 @@ def generate_insertions(key, num: int, per_cornea: int = 4, max_steps: int = 48,
     """
     if num < 1 or per_cornea < 1 or max_steps < 2:
         raise JmpcError(f"generate_insertions needs num, per_cornea >= 1 and max_steps >= 2, got {num}, {per_cornea}, {max_steps}")
-    kc, ks, kv, kr = jax.random.split(key, 4)
-    ky = jax.random.fold_in(kv, 1)
-    n_corneas = -(-num // per_cornea)
-    corneas = jax.vmap(draw_cornea)(jax.random.split(kc, n_corneas))
-    idx = jnp.arange(num) // per_cornea
-    per = jax.tree_util.tree_map(lambda a: a[idx], corneas)
-    s0 = jax.vmap(initial_state)(per, jax.random.split(ks, num))
-    v = jax.random.uniform(kv, (num,), DEFAULT_PARAMS.thickness.dtype, speed[0], speed[1])
-    ctrl = LINE_PLANNER
-    yo = jax.random.uniform(ky, (num,), v.dtype, y_off[0], y_off[1])
-    params = jax.vmap(lambda vi, yi: line_params(v=vi, y_off=yi, noise=noise))(v, yo)
-    ins = batched_insert(ctrl, max_steps)(per, s0, params, jax.random.split(kr, num))
+    f = lambda v: tuple(float(a) for a in v)   # noqa: E731
+    per, s0, params, keys = _data_setup(key, int(num), int(per_cornea), f(speed), f(noise), f(y_off))
+    ins = insert_chunked(LINE_PLANNER, max_steps, per, s0, params, keys)
     done = np.asarray(ins.done)
     lengths = np.minimum(np.where(done.any(1), done.argmax(1) + 1, max_steps) + settle, max_steps)
     xs = _pad_after(np.asarray(ins.xs), lengths, False)

@@ -1,0 +1,26 @@
+"""``benchmarks/needle.py --smoke`` runs every stage of the chapter-3 report (data, accuracy grids,
+cross-simulation, the "ex vivo" comparison with its t-tests, plan tracking, plots) at toy sizes
+and writes the report where ``--out`` says, never into docs/results (issue 13: the benchmark in
+the default suite; the full and ``--quick`` runs take minutes)."""
+import os
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def test_needle_benchmark_smoke_writes_every_section(tmp_path):
+    docs = os.path.join(ROOT, "docs", "results", "needle.md")
+    before = os.stat(docs).st_mtime if os.path.exists(docs) else None
+    out = tmp_path / "needle.md"
+    p = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "needle.py"), "--smoke", "--out", str(out)],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    text = out.read_text()
+    for section in ("## Model accuracy", "## Cross-simulation controller selection", '## "Ex vivo" analogue',
+                    "## Plan-tracking error", "## The chapter's findings"):
+        assert section in text, section
+    assert "smoke run" in text and "--smoke" in text
+    for png in ("needle_accuracy.png", "needle_heatmaps.png", "needle_plan_tracking.png"):
+        assert (tmp_path / png).stat().st_size > 1000, png
+    assert (os.stat(docs).st_mtime if os.path.exists(docs) else None) == before
