@@ -36,9 +36,12 @@ def _log_to_stderr() -> None:
     root logger (level ERROR, a handler on stdout), which would otherwise drop them or mix them into --json."""
     import logging
 
+    class Stderr(logging.StreamHandler):   # the sys.stderr of the moment (a caller may have swapped it)
+        stream = property(lambda self: sys.stderr, lambda self, value: None)
+
     log = logging.getLogger("jmpc")
     if not any(getattr(h, "_jmpc", False) for h in log.handlers):
-        h = logging.StreamHandler(sys.stderr)
+        h = Stderr()
         h.setFormatter(logging.Formatter("jmpc: %(levelname)s: %(message)s"))
         h._jmpc = True
         log.addHandler(h)

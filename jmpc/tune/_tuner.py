@@ -239,6 +239,12 @@ class AutoMPC:
         return portfolio(cs, hints)
 
     def _phase(self, phase: Phase, train: Dataset | None = None) -> PhaseResult:
+        if os.environ.get("PYTHONHASHSEED") is None and not getattr(self, "_hash_warned", False):
+            # here, once the space is built: bad input fails with its own one-line error first
+            self._hash_warned = True
+            logging.getLogger("jmpc.tune").warning(
+                "PYTHONHASHSEED is not set: SMAC's model-based asks then differ between processes "
+                "(the same seed reproduces only within one process; `jmpc tune` sets it)")
         refine = self.refine if phase.spec.mode != "sysid" else Refinement()
         initial = self._initial(phase, train) if train is not None else list(self.space_options.initial)
         return run_phase(phase, self.execution, self.seed, self.scoring.crash_cost, initial, self.out, refine)
@@ -275,10 +281,6 @@ class AutoMPC:
     def tune(self, iters: int, resume: bool = False) -> TuneResult:
         """Run (or, with ``resume``, continue) ``iters`` trials and save the results in ``out``."""
         t_start = time.perf_counter()
-        if os.environ.get("PYTHONHASHSEED") is None:
-            logging.getLogger("jmpc.tune").warning(
-                "PYTHONHASHSEED is not set: SMAC's model-based asks then differ between processes "
-                "(the same seed reproduces only within one process; `jmpc tune` sets it)")
         if iters < 1:
             raise JmpcError(f"--iters must be positive, got {iters}")
         if self.out:

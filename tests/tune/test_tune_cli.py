@@ -1,5 +1,6 @@
 """CLI input errors: one clear line, exit code 2, no traceback."""
 import json
+import sys
 
 import pytest
 
@@ -52,3 +53,19 @@ def test_auto_tune_first_trial_swings_up(benchmark, tmp_path, capsys):
     assert rc == 0 and out["iterations"] == 1
     assert out["best_config"]["model"] == "sindy" and out["best_config"]["optimizer"] == "ilqr"
     assert out["true_score"] < 60, out    # 201 = never upright
+
+
+def test_cli_warnings_go_to_the_current_stderr(monkeypatch):
+    """jmpc's log handler writes to whatever sys.stderr is when it emits (a handler bound to the
+    stream of its creation wrote to a closed one in the suite: 'Logging error' and a traceback)."""
+    import io
+    import logging
+
+    from jmpc.cli import _log_to_stderr
+
+    _log_to_stderr()
+    for _ in range(2):
+        buf = io.StringIO()
+        monkeypatch.setattr(sys, "stderr", buf)
+        logging.getLogger("jmpc.tune").warning("a warning")
+        assert buf.getvalue() == "jmpc: WARNING: a warning\n"
