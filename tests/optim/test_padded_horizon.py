@@ -51,6 +51,7 @@ def _loop(bm, tt, model, solver, h=None, steps=20, base=None, extra=None):
     return run
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 @pytest.mark.parametrize("name", sorted(PADDED))
 def test_padded_horizon_gives_the_unpadded_controls_and_gradients(name, h=9):
     bm, tt, model = _setup()
@@ -132,6 +133,7 @@ def _linear_loop(solver, h=None, steps=12):
     return run
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 @pytest.mark.parametrize("name", sorted(KKT))
 def test_padded_kkt_solvers_give_the_unpadded_controls_and_gradients(name, h=5):
     ref = _linear_loop(KKT[name](h))
@@ -146,6 +148,7 @@ def test_padded_kkt_solvers_give_the_unpadded_controls_and_gradients(name, h=5):
     np.testing.assert_allclose(g(pad), g_ref, rtol=1e-8)
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 @pytest.mark.parametrize("name", sorted(KKT))
 def test_one_kkt_program_serves_every_horizon(name):
     """First MPC step: the same control and cost, and a shifted warm start whose first h rows

@@ -15,6 +15,7 @@ def _outside_reference(ee, low, high):
     return np.array([0.0 if (low[0] <= e[0] <= high[0] and low[1] <= e[1] <= high[1]) else 1.0 for e in ee])
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 def test_seconds_outside_and_task_metric_match_reference():
     rng = np.random.default_rng(0)
     for _ in range(10):

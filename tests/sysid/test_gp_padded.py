@@ -47,6 +47,7 @@ def _assert_padded_equals_unpadded(data, M):
     np.testing.assert_allclose(jac(pad, pp), jac(ref, pr), rtol=1e-9, atol=1e-11)
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 def test_padded_fit_and_step_equal_the_unpadded_gp(data):
     _assert_padded_equals_unpadded(data, 9)
 

@@ -39,6 +39,7 @@ def test_padded_fit_and_step_equal_the_unpadded_network(data, sizes, affine):
     np.testing.assert_allclose(jac(pad, pp), jac(ref, pr), rtol=1e-9, atol=1e-11)
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 def test_padded_model_gives_ilqr_the_same_controls_and_gradients(data):
     ref = mlp(2, 16, 24, **KW, controlaffine=True, init_width=PAD[1])
     pad = mlp(2, 16, 24, **KW, controlaffine=True, pad=PAD)

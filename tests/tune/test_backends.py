@@ -44,6 +44,7 @@ def test_inprocess_refuses_a_time_limit(tmp_path, capsys, monkeypatch):
     assert rc == 2 and "cannot honour --trial-timeout" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 def test_process_watchdog_turns_a_hang_into_a_failed_trial(tmp_path):
     """A trial stuck at 0 % CPU (the jaxlib LAPACK deadlock looks like this; here: a sleep) with no
     time limit set is killed by the stall watchdog; the run goes on."""
@@ -77,6 +78,7 @@ def test_dask_timeout_then_healthy_trials_succeed(workers, tmp_path):
     _dask_timeout_run(workers, tmp_path)
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 def test_dask_compiles_once_per_structure_per_worker(tmp_path):
     pytest.importorskip("distributed")
     ex = Execution("dask", workers=2, imports=["tune_toys"], sys_path=[HERE])
@@ -108,6 +110,7 @@ def external_cluster(tmp_path):
             p.wait(30)
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 def test_external_scheduler_is_joined_from_the_cli(external_cluster, tmp_path):
     pytest.importorskip("distributed")
     env = dict(os.environ, PYTHONPATH=HERE + os.pathsep + os.environ.get("PYTHONPATH", ""), JAX_ENABLE_X64="1")

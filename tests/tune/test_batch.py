@@ -3,6 +3,7 @@ selection rule, and on a real SMAC run a batch farther apart than SMAC's own con
 import itertools
 
 import numpy as np
+import pytest
 from ConfigSpace import Categorical, Configuration, ConfigurationSpace, EqualsCondition, Float
 
 from jmpc.tune._batch import ask_batch, config_distance, diverse_select
@@ -58,6 +59,7 @@ def _min_pairwise(cs, configs):
     return min(config_distance(cs, a, b) for a, b in itertools.combinations(configs, 2))
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 def test_a_diverse_batch_is_farther_apart_than_consecutive_asks():
     """Over 4 SMAC seeds, the smallest distance within a 4-batch is never smaller with the pool,
     and larger in total. (One seed alone is no test: SMAC's model-based asks depend on the

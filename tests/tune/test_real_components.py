@@ -25,6 +25,7 @@ def _run(bm, data, space, iters=2, scoring=Scoring(surrogate_config={"numhiddenl
     return res
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 def test_mlp_ilqr(cartpole):
     bm, data = cartpole
     res = _run(bm, data, SearchSpace(["mlp"], ["quad"], ["ilqr"], fixed={
@@ -32,12 +33,14 @@ def test_mlp_ilqr(cartpole):
     assert 0 <= res.true_score <= 201 and res.best_config["optimizer"] == "ilqr"
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 def test_arx_lqr(cartpole):
     bm, data = cartpole
     res = _run(bm, data, SearchSpace(["arx"], ["quad"], ["lqr"]))
     assert res.best_config["model"] == "arx" and res.model_params.coef.shape[0] == res.best_config["arx:history"]
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 def test_auto_space_with_a_gp_first(cartpole):
     bm, data = cartpole
     gp_first = {"model": "gp", "gp:inducingcount": 16, "objective": "quad", "optimizer": "mppi",

@@ -97,6 +97,7 @@ def test_mppi_temperature_and_noise_are_refined_with_their_true_gradient(setup):
         assert "no step lowered" in out.message
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 def test_refinement_trials_are_scored_told_and_replayed(setup, tmp_path):
     bm, data = setup
     out = str(tmp_path / "run")

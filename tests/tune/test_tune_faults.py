@@ -2,6 +2,7 @@
 trial with a finite crash cost, in an isolated worker process, and tuning goes on."""
 import jax
 import numpy as np
+import pytest
 
 import tune_toys as T
 from jmpc.tune import AutoMPC, Execution, Scoring, SearchSpace
@@ -14,6 +15,7 @@ BASE = {"model": "toylin", "objective": "toyfault", "optimizer": "toygreedy", "t
 TIMEOUT = 30.0  # generous: the first trial in a fresh worker compiles on a shared 2-core machine
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 def test_crash_nan_timeout_are_failed_trials(tmp_path):
     faults = ("abort", "nan", "sleep", "segv", "none")
     initial = [dict(BASE, **{"toyfault:fault": f}) for f in faults]

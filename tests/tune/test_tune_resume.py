@@ -9,6 +9,7 @@ import time
 
 import jax
 import numpy as np
+import pytest
 
 import tune_toys as T
 from jmpc.data import save_npz
@@ -22,6 +23,7 @@ def _cli(args, env):
     return [sys.executable, "-m", "jmpc", "tune", *args], env
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 def test_sigkill_then_resume(tmp_path):
     ds = T.dataset(jax.random.key(0))
     data, task = str(tmp_path / "d.npz"), str(tmp_path / "task.json")

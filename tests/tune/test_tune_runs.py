@@ -39,12 +39,14 @@ def _summary(res):
     return [(r["config"], r["status"], r["cost"], r["true_score"]) for r in res.history]
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 def test_same_seed_same_result(run_a, data):
     b = AutoMPC(T.SYSTEM, T.TASK, data, execution=_ex("inprocess"), **KW).tune(ITERS)
     assert _summary(b) == _summary(run_a)
     assert b.best_config == run_a.best_config
 
 
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 def test_dask_local_cluster_matches_inprocess(run_a, data):
     pytest.importorskip("distributed")
     d = AutoMPC(T.SYSTEM, T.TASK, data, execution=_ex("dask", workers=2), **KW).tune(ITERS)
