@@ -80,3 +80,73 @@ def rollout_rmse(model: Model, params, dataset: Dataset, k: int, stride: int | N
 def one_step_rmse(model: Model, params, dataset: Dataset):
     """1-step RMSE over every valid transition (model state filtered from true data)."""
     return rollout_rmse(model, params, dataset, 1, 1)
+
+
+@partial(jax.jit, static_argnames=("fns", "horizon"))
+def _grid_errors(fns, params, x, u, lengths, horizon: int):
+    # (K, T) sums of squared errors of the k-step-ahead prediction from start s, and the
+    # number of trajectories with s + k <= length; fns as in _sq_errors
+    model = Model("", None, *fns, None)
+    N, T = u.shape[0], u.shape[1]
+    K = horizon
+    # pad so that every window slice stays in bounds; padded steps are masked out below
+    up = jnp.concatenate([u, jnp.zeros((N, K, u.shape[2]), u.dtype)], axis=1)
+    xp = jnp.concatenate([x, jnp.repeat(x[:, -1:], K, axis=1)], axis=1)
+
+    def traj(xi, ui, upi, Li):
+        z0 = model.init(params, xi[0])
+
+        def filt(z, t):
+            return model.update(params, z, ui[t], xi[t + 1]), z
+
+        _, zs = jax.lax.scan(filt, z0, jnp.arange(T))   # zs[s] = model state filtered up to s
+
+        def window(s):
+            us = jax.lax.dynamic_slice_in_dim(upi, s, K)
+            xt = jax.lax.dynamic_slice_in_dim(xi, s + 1, K)
+
+            def body(z, uu):
+                zn = model.step(params, z, uu)
+                return zn, model.observe(params, zn)
+
+            _, xh = jax.lax.scan(body, jax.tree.map(lambda a: a[s], zs), us)   # (K, n)
+            err = jnp.where(jnp.isfinite(xh), xh - xt, jnp.inf)
+            valid = s + jnp.arange(1, K + 1) <= Li                                # (K,)
+            return jnp.where(valid, (err ** 2).sum(-1), 0.0), valid
+
+        return jax.vmap(window)(jnp.arange(T))                                   # (T, K) each
+
+    se, valid = jax.vmap(traj)(xp, u, up, lengths)                                # (N, T, K)
+    return se.sum(0).T, valid.sum(0).T
+
+
+def kstep_rmse_grid(model: Model, params, dataset: Dataset, horizon: int):
+    """RMSE of the k-step-ahead open-loop prediction from every start step (thesis Fig. 3.5).
+
+    For start s (0 <= s < T) and horizon k (1 <= k <= K) the model state z_s is filtered from the
+    true data (module docstring) and the model runs open loop under the true controls
+    u_s .. u_{s+k-1}; the cell is
+
+        E[k-1, s] = sqrt( sum_{i: s+k <= L_i} sum_d (xhat^{(s)}_{s+k,d} - x_{i,s+k,d})^2 / (#{i: s+k <= L_i} n) ),
+
+    the error of the k-th predicted state alone (not averaged over steps 1..k), over every
+    trajectory long enough and every state dimension (unnormalised state units). One jitted
+    function, vmapped over trajectories and start steps.
+
+    Args:
+      model, params: a SysID model and its fitted parameters.
+      dataset: held-out trajectories, x (N, T+1, n), u (N, T, m), lengths (N,).
+      horizon: K, the longest prediction horizon (rows of the grid).
+    Returns:
+      (K, T) array: row k-1 is the k-step horizon, column s the start step; NaN where no
+      trajectory has s + k <= its length, inf where the prediction diverged.
+    Example::
+
+        E = kstep_rmse_grid(m, p, test, horizon_steps(system.dt))   # (20, T)
+    """
+    if horizon < 1:
+        raise ValueError(f"horizon must be >= 1, got {horizon}")
+    x = jnp.asarray(dataset.x)
+    se, cnt = _grid_errors((model.init, model.step, model.observe, model.update), params, x,
+                           jnp.asarray(dataset.u, x.dtype), jnp.asarray(dataset.lengths), int(horizon))
+    return jnp.where(cnt > 0, jnp.sqrt(se / (jnp.maximum(cnt, 1) * dataset.n)), jnp.nan)
