@@ -20,7 +20,7 @@ _LAZY = {
     "Controller": ("jmpc.types", "Controller"), "Metric": ("jmpc.types", "Metric"), "Plant": ("jmpc.types", "Plant"),
     "System": ("jmpc.types", "System"), "Task": ("jmpc.types", "Task"), "Component": ("jmpc.types", "Component"),
     "Dataset": ("jmpc.data", "Dataset"), "load_dataset": ("jmpc.data", "load_dataset"),
-    "make_dataset": ("jmpc.data", "make_dataset"),
+    "make_dataset": ("jmpc.data", "make_dataset"), "evaluate_in_env": ("jmpc.data", "evaluate_in_env"),
     "load_task": ("jmpc.tasks", "load_task"), "make_task": ("jmpc.tasks", "make_task"),
     "Rollout": ("jmpc.sim", "Rollout"), "closed_loop": ("jmpc.sim", "closed_loop"),
     "batched_closed_loop": ("jmpc.sim", "batched_closed_loop"),
