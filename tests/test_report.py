@@ -102,3 +102,48 @@ def test_kstep_grid_arx_equals_stepwise_loop():
     np.testing.assert_array_equal(np.isnan(E), np.isnan(ref))
     np.testing.assert_allclose(E, ref, rtol=1e-9, atol=1e-12)
     assert np.nanmin(E) > 1e-3     # noisy data: the fitted ARX predicts with error
+
+
+def _synthetic_history(n=60, seed=0):
+    """Trials where only ``opt:lr`` matters (cost = (log10 lr + 2)^2 + small noise); the others are
+    random: a float, a 10-level int, a 3-level categorical, a conditional float and a constant."""
+    rng = np.random.default_rng(seed)
+    recs = []
+    for i in range(n):
+        lr = 10 ** rng.uniform(-5, 1)
+        cfg = {"opt:lr": lr, "opt:decay": rng.uniform(0, 1), "model:size": int(rng.integers(1, 11)),
+               "model:act": str(rng.choice(["tanh", "relu", "elu"])), "opt:max": 100}
+        if rng.uniform() < 0.5:
+            cfg["opt:momentum"] = rng.uniform(0, 1)
+        cost = (np.log10(lr) + 2) ** 2 + 0.3 * rng.normal()
+        recs.append({"index": i, "status": "success", "cost": cost, "score": cost, "config": cfg})
+    return recs
+
+
+def test_importance_ranks_the_one_that_matters_first():
+    from jmpc.plots import hyperparameter_importance
+
+    for seed in range(3):
+        imp = hyperparameter_importance(_synthetic_history(seed=seed))
+        names = [n for n, _ in imp]
+        assert names[0] == "opt:lr", imp
+        assert "opt:max" not in names                      # constant: left out
+        assert imp[0][1] > 0.5 and all(v < 0.15 for _, v in imp[1:]), imp
+        assert all(0.0 <= v <= 1.0 for _, v in imp)
+
+
+def test_importance_categorical_and_failed_trials():
+    """A categorical that decides the cost ranks first; crash costs (failed trials) count by rank."""
+    from jmpc.plots import hyperparameter_importance
+
+    rng = np.random.default_rng(1)
+    recs = []
+    for i in range(40):
+        cls = ["a", "b"][i % 2]
+        cfg = {"model": cls, "x": rng.uniform(), f"{cls}:y": rng.uniform()}
+        cost = 1e6 if cls == "b" else rng.uniform()
+        recs.append({"index": i, "status": "crashed" if cls == "b" else "success", "cost": cost, "config": cfg})
+    imp = dict(hyperparameter_importance(recs))
+    assert max(imp, key=imp.get) in ("model", "a:y", "b:y")   # conditional ones carry the class effect
+    assert imp["model"] > 0.8 and imp["x"] < imp["model"] / 3   # ranks: 20 tied crashes above 20 spread successes
+    assert hyperparameter_importance(recs[:2]) == []           # too few trials

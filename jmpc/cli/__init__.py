@@ -9,7 +9,7 @@ import argparse
 import importlib
 import sys
 
-SUBCOMMANDS = ("data", "sysid", "control", "tune", "evaluate", "demo")
+SUBCOMMANDS = ("data", "sysid", "control", "tune", "evaluate", "report", "demo")
 
 
 class _Parser(argparse.ArgumentParser):
