@@ -73,6 +73,7 @@ nav:
   - Concepts: concepts.md
   - Guides:
       - Bring your own data and task: guides/own-data.md
+      - Gymnasium and Minari: guides/gymnasium.md
       - Tuning modes: guides/tuning-modes.md
       - Ensembles and multi-task: guides/ensembles-multitask.md
       - Risk-aware aggregation: guides/aggregation.md

@@ -1,4 +1,5 @@
-"""Datasets of trajectories: validation, loading (.npz, CSV), splits and bootstrap by trajectory."""
+"""Datasets of trajectories: validation, loading (.npz, CSV), splits and bootstrap by trajectory;
+collection from gymnasium envs and Minari datasets (the optional extra ``jmpc[gym]``)."""
 from __future__ import annotations
 
 import csv
