@@ -12,6 +12,7 @@ Steps (every number is written to docs/results/softarm.md):
 
 Usage::
 
+    python benchmarks/softarm.py --smoke --out /tmp/softarm   # every stage at toy sizes (~1 min; the default suite's test)
     python benchmarks/softarm.py --quick      # about 4-5 min on the shared 2-core CPU of this project
     python benchmarks/softarm.py              # full: longer fit, H 12 / K 96, larger grids, 3 noise repeats
 """
@@ -32,9 +33,12 @@ sys.path.insert(0, ROOT)
 
 def parse(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="small fits and grids (minutes)")
+    size = p.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_true", help="small fits and grids (minutes)")
+    size.add_argument("--smoke", action="store_true", help="every stage at toy sizes (numbers meaningless); "
+                      "writes to a temporary folder unless --out is given")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default=os.path.join(ROOT, "docs", "results"))
+    p.add_argument("--out", default=None, help="report folder (default docs/results; --smoke: a temporary folder)")
     p.add_argument("--repeats", type=int, default=None, help="noise keys per test goal (quick 1, full 3)")
     p.add_argument("--autompc", type=int, default=0, metavar="ITERS",
                    help="also tune jmpc by jmpc.tune.AutoMPC (SMAC, multi-task over the 10 tuning goals, "
@@ -57,17 +61,20 @@ def main(argv=None):
     from jmpc.sysid.base import rollout
     from jmpc.sysid.mlp import mlp
 
-    quick = args.quick
+    if args.out is None:
+        import tempfile
+        args.out = tempfile.mkdtemp(prefix="softarm-smoke-") if args.smoke else os.path.join(ROOT, "docs", "results")
+    quick = args.quick or args.smoke
     repeats = args.repeats or (1 if quick else 3)
-    epochs = 20 if quick else 60
-    H, K = (10, 64) if quick else (12, 96)
+    epochs = 2 if args.smoke else 20 if quick else 60
+    H, K = (4, 8) if args.smoke else (10, 64) if quick else (12, 96)
     log = lambda *a: print(f"[{time.perf_counter() - t_start:7.1f}s]", *a, flush=True)
     os.makedirs(args.out, exist_ok=True)
     key = jax.random.key(args.seed)
     k_data, k_split, k_fit, k_sur, k_tune, k_test = jax.random.split(key, 6)
 
     # 1. data and coverage ----------------------------------------------------------------------
-    data = sa.generate(k_data)
+    data = sa.generate(k_data, 12, 60) if args.smoke else sa.generate(k_data)
     ee_data = data.x[:, :, 20:22].reshape(-1, 2)
     tasks = {s: sa.tasks(s) for s in ("tune", "id", "ood")}
     all_tasks = tasks["tune"] + tasks["id"] + tasks["ood"]
@@ -151,7 +158,9 @@ def main(argv=None):
         return best, J, time.perf_counter() - t0
 
     # 3. tuning on the surrogate ----------------------------------------------------------------
-    if quick:
+    if args.smoke:
+        g_mpc, g_ik, g_vs = [(0.25, 1.0, 0.01)], [(2.0, 0.0, 0.0)], [(2.0, 0.1, 0.05), (1.0, 0.0, 0.0)]
+    elif quick:
         g_mpc = list(itertools.product([0.1, 0.25], [1.0], [0.01]))
         g_ik = [(d, 0.0, 0.0) for d in (1.0, 2.0, 3.0, 4.0)]
         g_vs = list(itertools.product([1.0, 2.0, 3.0], [0.0, 0.1, 0.3], [0.0, 0.05, 0.2]))
@@ -287,7 +296,10 @@ def write_report(args, sa, data, ee_data, all_tasks, split, centers, counts, rms
     w("# Soft arm (thesis Sec. 6.4) on a SYNTHETIC plant: jmpc vs open-loop IK vs visual servo\n")
     w("**The plant is synthetic** (docs/softarm.md): the thesis's robot and data are not public; these numbers "
       "say nothing about the real robot.\n")
-    w(f"- command: `python benchmarks/softarm.py{' --quick' if args.quick else ''} --seed {args.seed}"
+    mode = " --smoke" if args.smoke else " --quick" if args.quick else ""
+    if args.smoke:
+        w("**Smoke run: toy sizes, the numbers mean nothing.**\n")
+    w(f"- command: `python benchmarks/softarm.py{mode} --seed {args.seed}"
       f"{f' --repeats {args.repeats}' if args.repeats else ''}{f' --autompc {args.autompc}' if args.autompc else ''}`")
     w(f"- seed {args.seed} (`jax.random.split(key(seed), 6)`: data, split, model fit, surrogate fit, tuning "
       f"rollouts, test noise); {repeats} noise key(s) per test goal (the table shows the median)")

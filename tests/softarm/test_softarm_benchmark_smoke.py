@@ -1,0 +1,26 @@
+"""``benchmarks/softarm.py --smoke`` runs every stage of the Sec. 6.4 report (data and coverage,
+the model and surrogate fits, k-step accuracy, the three controllers' grids on the surrogate, the
+test on the true plant, the accuracy PNG, the report) at toy sizes, into ``--out`` and never into
+docs/results (issue 14: the benchmark in the default suite; ``--quick`` takes minutes)."""
+import os
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def test_softarm_benchmark_smoke_writes_the_report(tmp_path):
+    docs = os.path.join(ROOT, "docs", "results", "softarm.md")
+    before = os.stat(docs).st_mtime if os.path.exists(docs) else None
+    p = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "softarm.py"), "--smoke", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    text = (tmp_path / "softarm.md").read_text()
+    assert "Smoke run" in text and "--smoke" in text
+    for section in ("## Seconds outside", "## Summaries"):
+        assert section in text, section
+    for name in ("jmpc", "open-loop IK", "visual servo"):
+        assert name in text, name
+    for png in ("softarm_coverage.png", "softarm_accuracy.png"):
+        assert (tmp_path / png).stat().st_size > 1000, png
+    assert (os.stat(docs).st_mtime if os.path.exists(docs) else None) == before
