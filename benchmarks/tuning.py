@@ -46,6 +46,8 @@ def main():
     ap.add_argument("--hidden", type=int, default=64, help="MLP width (structure fixed: one compile)")
     ap.add_argument("--horizon", type=int, default=20, help="iLQR horizon (fixed: one compile)")
     ap.add_argument("--backend", default="inprocess")
+    ap.add_argument("--trial-timeout", type=float, default=None,
+                    help="seconds per configuration (process/dask backends; a timed-out trial is a failed one)")
     ap.add_argument("--surrogate-lr", type=float, default=None,
                     help="surrogate MLP learning rate (default: the MLP component's default config)")
     ap.add_argument("--ensemble", type=int, default=1, help="surrogate members (bootstrap of D_H)")
@@ -95,7 +97,7 @@ def main():
         t0 = time.perf_counter()
         res = AutoMPC(bm.system, bm.task, data, space=space,
                       scoring=Scoring("mlp", surrogate_cfg, ensemble=args.ensemble, aggregate=args.aggregate),
-                      execution=Execution(args.backend, progress=True), plant=bm.plant, seed=seed,
+                      execution=Execution(args.backend, trial_timeout=args.trial_timeout, progress=True), plant=bm.plant, seed=seed,
                       refine=Refinement(args.refine, args.refine_steps, members=args.refine_members,
                                         horizon=args.refine_horizon),
                       out=out).tune(args.iters, resume=resume)
