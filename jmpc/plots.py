@@ -212,9 +212,7 @@ def plot_kstep_heatmap(grid, dt: float, path: str, title: str = "") -> str:
     else:
         norm = Normalize(0.0, 1.0)
     E = np.where(np.isposinf(E), norm.vmax * 10, E)   # above the colour range: the "over" colour
-    cmap = plt.get_cmap("viridis").copy()
-    cmap.set_bad("0.85")
-    cmap.set_over("red")
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.85", over="red")
     fig, ax = plt.subplots(figsize=(7, 4))
     im = ax.imshow(np.ma.masked_invalid(E), origin="lower", aspect="auto", cmap=cmap, norm=norm,
                    extent=(-0.5 * dt, (T - 0.5) * dt, 0.5, K + 0.5), interpolation="nearest")

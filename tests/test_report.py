@@ -147,3 +147,77 @@ def test_importance_categorical_and_failed_trials():
     assert max(imp, key=imp.get) in ("model", "a:y", "b:y")   # conditional ones carry the class effect
     assert imp["model"] > 0.8 and imp["x"] < imp["model"] / 3   # ranks: 20 tied crashes above 20 spread successes
     assert hyperparameter_importance(recs[:2]) == []           # too few trials
+
+
+PNGS = ("tuning_curve.png", "importance.png", "trajectory.png", "kstep_heatmap.png")
+
+
+@pytest.fixture
+def _absl_keeps_pytest_stderr(monkeypatch):
+    """absl's log handler holds the sys.stderr of its import (pytest's global capture when a test module
+    imported optax at collection) and SMAC's logging setup closes it, unless it is the sys.stderr of the
+    moment: then pytest fails at teardown ('I/O operation on closed file'). Point it at capsys's."""
+    import sys
+
+    absl = sys.modules.get("absl.logging")
+    if absl is not None:
+        monkeypatch.setattr(absl.get_absl_handler().python_handler, "stream", sys.stderr)
+
+
+def test_report_on_a_tiny_tuning_run(tmp_path, capsys, _absl_keeps_pytest_stderr):
+    """`jmpc tune` (2 trials, ARX + LQR, ARX surrogate, 10 trajectories of 30 steps), then `jmpc report`
+    into the run directory (data rebuilt from run.json) and into another one with --data FILE."""
+    from jmpc import benchmarks
+    from jmpc.data import save_npz
+
+    t0 = time.perf_counter()
+    run = str(tmp_path / "run")
+    assert main(["tune", "--benchmark", "pendulum", "--model", "arx", "--optimizer", "lqr", "--objective", "quad",
+                 "--surrogate", "arx", "--fix", "arx:history=2", "--iters", "2", "--trajectories", "10",
+                 "--length", "30", "--inprocess", "--json", "--out", run]) == 0
+    capsys.readouterr()
+    for p in PNGS:                       # the tuner's own plots go, so that report must write them
+        if os.path.exists(os.path.join(run, p)):
+            os.remove(os.path.join(run, p))
+    assert main(["report", run]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 5 and all(line.startswith("wrote ") for line in lines), lines
+    for p in PNGS:
+        assert os.path.getsize(os.path.join(run, p)) > 1000, p
+    assert "held-out split (5 trajectories)" in lines[-1]      # holdout 0.5 of the 10 regenerated
+    imp = json.load(open(os.path.join(run, "importance.json")))
+    assert imp["trials"] == 2 and isinstance(imp["importance"], dict)
+
+    data = str(tmp_path / "d.npz")
+    save_npz(data, benchmarks.get("pendulum").generate(jax.random.key(7), 3, 12))
+    other = str(tmp_path / "elsewhere")
+    assert main(["report", run, "--out", other, "--data", data, "--horizon", "5"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 5 and "horizons 1..5 x 12 start steps on d.npz" in lines[-1], lines
+    for p in PNGS:
+        assert os.path.getsize(os.path.join(other, p)) > 1000, p
+    assert not os.path.exists(os.path.join(run, "controller", "trajectory.png"))
+    assert time.perf_counter() - t0 < 120
+
+
+@pytest.mark.parametrize("make, extra, needle", [
+    (None, [], "directory not found"),
+    ("empty", [], "is not a tuning run"),
+    ("garbage", [], "is not a tuning run"),
+    ("run", ["--data", "nosuch.npz"], "data file not found"),
+    ("run", ["--horizon", "0"], "--horizon must be positive"),
+    ("run", ["--benchmark", "nosuch"], "unknown benchmark"),
+])
+def test_report_bad_input_is_one_line_exit_2(make, extra, needle, tmp_path, capsys):
+    d = tmp_path / "d"
+    if make is not None:
+        d.mkdir()
+    if make == "garbage":
+        (d / "history.jsonl").write_text("not json\n")
+    if make == "run":    # a history that parses, as a tuning run leaves it
+        (d / "history.jsonl").write_text(json.dumps({"index": 0, "phase": "sysid", "status": "success", "cost": 1.0,
+                                                    "score": 1.0, "config": {"model": "arx"}}) + "\n")
+    rc = main(["report", str(d), *extra])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert needle in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err

@@ -111,12 +111,9 @@ def _heldout(run: _Run, args, system, bm):
 
     from jmpc import benchmarks
     from jmpc.data import load_dataset
-    from jmpc.errors import JmpcError
     from jmpc.tune import key_schedule
 
     if args.data:
-        if not os.path.exists(args.data):
-            raise JmpcError(f"data file not found: {args.data}")
         return load_dataset(args.data, system), os.path.basename(args.data)
     m, seed = run.meta, int(run.meta.get("seed", 0))
     full = None
@@ -169,6 +166,8 @@ def run(args):
     rn = _Run(args.dir)
     if args.horizon is not None and args.horizon < 1:
         raise JmpcError(f"--horizon must be positive, got {args.horizon}")
+    if args.data and not os.path.exists(args.data):
+        raise JmpcError(f"data file not found: {args.data}")
     for mod in list(rn.meta.get("imports") or []) + list((rn.controller or {}).get("imports") or []):
         try:
             importlib.import_module(mod)   # user components (and benchmarks) the run registered
@@ -201,10 +200,16 @@ def run(args):
     if rn.controller is None:
         _log.warning("no saved controller in %s (a SysID-only run?): trajectory plot skipped", args.dir)
     else:
-        path = _trajectory(rn, out, bm.plant if bm is not None else None)
+        try:
+            path = _trajectory(rn, out, bm.plant if bm is not None else None)
+        except JmpcError:
+            raise
+        except Exception as e:  # noqa: BLE001 - as the tuner does: one failed plot costs only itself
+            path = False
+            _log.warning("trajectory plot failed: %s: %s", type(e).__name__, e)
         if path is None:
             _log.warning("no plant (pass --benchmark NAME) and no surrogate: trajectory plot skipped")
-        else:
+        elif path:
             wrote(path, "incumbent closed loop on the " + ("true plant" if bm is not None else "surrogate"))
 
     model, why = _incumbent_model(rn)
