@@ -177,10 +177,8 @@ def run(args):
     bm = benchmarks.get(name) if name else None
     out = args.out or args.dir
     os.makedirs(out, exist_ok=True)
-    written = []
 
     def wrote(path, what):
-        written.append(path)
         print(f"wrote {path}: {what}", flush=True)
 
     label = "validation RMSE" if rn.mode == "sysid" else "surrogate score"
