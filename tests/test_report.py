@@ -164,9 +164,11 @@ def _absl_keeps_pytest_stderr(monkeypatch):
         monkeypatch.setattr(absl.get_absl_handler().python_handler, "stream", sys.stderr)
 
 
+@pytest.mark.slow
 def test_report_on_a_tiny_tuning_run(tmp_path, capsys, _absl_keeps_pytest_stderr):
     """`jmpc tune` (2 trials, ARX + LQR, ARX surrogate, 10 trajectories of 30 steps), then `jmpc report`
-    into the run directory (data rebuilt from run.json) and into another one with --data FILE."""
+    into the run directory (data rebuilt from run.json) and into another one with --data FILE.
+    28 s here on a quiet moment, 44 s under load: a tuner run, marked slow like the others."""
     from jmpc import benchmarks
     from jmpc.data import save_npz
 
@@ -198,6 +200,25 @@ def test_report_on_a_tiny_tuning_run(tmp_path, capsys, _absl_keeps_pytest_stderr
         assert os.path.getsize(os.path.join(other, p)) > 1000, p
     assert not os.path.exists(os.path.join(run, "controller", "trajectory.png"))
     assert time.perf_counter() - t0 < 120
+
+
+def test_report_on_a_history_alone(tmp_path, capsys):
+    """A run directory with a trial history only (no controller, model or data): the tuning curve and
+    the importance are written, the other plots skipped with one warning each, exit 0."""
+    d = tmp_path / "run"
+    d.mkdir()
+    with open(d / "history.jsonl", "w") as fh:
+        for r in _synthetic_history(n=30):
+            fh.write(json.dumps({**r, "phase": "sysid", "true_score": None, "band": None}) + "\n")
+    assert main(["report", str(d), "--out", str(tmp_path / "o")]) == 0
+    out, err = capsys.readouterr()
+    assert [line.split(":")[0] for line in out.strip().splitlines()] == [
+        f"wrote {tmp_path / 'o' / f}" for f in ("tuning_curve.png", "importance.json", "importance.png")]
+    assert "most important: opt:lr" in out
+    assert len(err.strip().splitlines()) == 2 and "trajectory plot skipped" in err and "heatmap skipped" in err
+    for f in ("tuning_curve.png", "importance.png"):
+        assert os.path.getsize(tmp_path / "o" / f) > 1000
+    assert json.load(open(tmp_path / "o" / "importance.json"))["importance"]["opt:lr"] > 0.5
 
 
 @pytest.mark.parametrize("make, extra, needle", [
