@@ -80,6 +80,7 @@ nav:
       - Running on a Dask cluster: guides/dask.md
       - Running on a GPU: guides/gpu.md
       - Deploying a saved controller: guides/deploy.md
+      - Reporting a tuning run: guides/report.md
   - Extending:
       - Overview and contract tests: extending/index.md
       - Add a model: extending/model.md
