@@ -114,9 +114,19 @@ def restrict(space: ConfigurationSpace, prefix: str, fixed: Mapping, bounds: Map
              if not (isinstance(c, CS.conditions.Condition) and (c.parent.name in fix or c.child.name in removed))]
     conds = [c for c in conds if not (getattr(c, "child", None) is not None and c.child.name in unconditional)]
     new.add(ConfigurationSpace.substitute_hyperparameters_in_conditions(conds, new))
-    forb = ConfigurationSpace.substitute_hyperparameters_in_forbiddens(space.forbidden_clauses, new)
+    kept = [f for f in space.forbidden_clauses if not (_forbidden_names(f) & removed)]   # a removed child's rule goes too
+    forb = ConfigurationSpace.substitute_hyperparameters_in_forbiddens(kept, new)
     new.add(forb)
     return new
+
+
+def _forbidden_names(clause) -> set:
+    """Names of the hyperparameters a forbidden clause, relation or conjunction mentions."""
+    if hasattr(clause, "components"):
+        return set().union(*(_forbidden_names(c) for c in clause.components))
+    if hasattr(clause, "left"):
+        return {clause.left.name, clause.right.name}
+    return {clause.hyperparameter.name}
 
 
 def space_size(space) -> int | None:

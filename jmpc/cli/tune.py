@@ -62,7 +62,7 @@ def _value(s):
             return cast(s)
         except ValueError:
             pass
-    return {"true": True, "false": False}.get(s.lower(), s)
+    return s   # categorical choices are strings ("true"/"false", "yes"/"no"): no bool cast
 
 
 def _meta_path(out):

@@ -69,3 +69,17 @@ def test_cli_warnings_go_to_the_current_stderr(monkeypatch):
         monkeypatch.setattr(sys, "stderr", buf)
         logging.getLogger("jmpc.tune").warning("a warning")
         assert buf.getvalue() == "jmpc: WARNING: a warning\n"
+
+
+def test_fixed_categorical_values_from_the_command_line_are_legal():
+    """``--fix lqr:ishorizonfinite=false`` keeps the choice's string (a bool cast made it illegal), and the
+    horizon it removes takes its forbidden relation to horizon_max with it (KeyError before)."""
+    from jmpc import benchmarks
+    from jmpc.cli.tune import _value
+    from jmpc.tune import config_space
+
+    bm = benchmarks.get("cartpole")
+    fixed = {"lqr:ishorizonfinite": _value("false"), "mlp:controlaffine": _value("yes"), "lqr:horizon_max": _value("30")}
+    cs = config_space(bm.system, ["mlp"], ["quad"], ["lqr"], fixed=fixed)
+    assert cs["lqr:ishorizonfinite"].value == "false" and cs["mlp:controlaffine"].value == "yes"
+    assert cs["lqr:horizon_max"].value == 30
