@@ -196,13 +196,18 @@ class AutoMPC:
         return config_space(self.system, s.models, s.objectives, s.optimizers, fixed, s.bounds, s.freeze, self.seed,
                             kinds)
 
-    def _surrogate(self, run: _Run) -> tuple:
-        """((name, config), stacked member params), cached in ``out`` for resumed runs."""
+    def _surrogate_config(self) -> tuple:
+        """(name, config) of the surrogate: ``Scoring``'s, its config defaulting to the component's."""
         from jmpc.tune import _catalog
 
         name, cfg = self.scoring.surrogate, self.scoring.surrogate_config
         if cfg is None:
             cfg = plain(_catalog.get("model", name).space(self.system).get_default_configuration())
+        return name, dict(cfg)
+
+    def _surrogate(self, run: _Run) -> tuple:
+        """((name, config), stacked member params), cached in ``out`` for resumed runs."""
+        name, cfg = self._surrogate_config()
         path = os.path.join(self.out, "surrogate.npz") if self.out else None
         if path and os.path.exists(path):
             return (name, dict(cfg)), load_pytree(path)
@@ -315,10 +320,9 @@ class AutoMPC:
         if self.mode == "sysid":
             plot_tuning_curve(res.history, "validation RMSE", os.path.join(self.out, "tuning_curve.png"))
             return
-        sc = self.scoring
         d = save_controller(self.out, res.best_config, self.system, [task_to_dict(t) for t in self.tasks],
                             res.model_params, self.seed, self.execution.imports,
-                            {"surrogate": [sc.surrogate, dict(sc.surrogate_config or {})], "mode": self.mode})
+                            {"surrogate": list(self._surrogate_config()), "mode": self.mode})
         save_pytree(os.path.join(d, "stats.npz"), list(d_i.statistics()))
         plot_tuning_curve(res.history, "surrogate score", os.path.join(self.out, "tuning_curve.png"))
         try:

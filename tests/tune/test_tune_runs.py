@@ -103,3 +103,15 @@ def test_numeric_only_configs_do_not_recompile(run_a, data):
     assert ev.programs_compiled() == 2
     assert r1[0].compiles == 1 and r2[0].compiles == 1 and r2[1].compiles == 0
     assert r2[1].cost == pytest.approx(r1[0].cost, rel=1e-12)
+
+
+def test_trajectory_plot_without_a_plant_rebuilds_the_default_surrogate(tmp_path):
+    """No true plant and the surrogate's default config: controller.json records the resolved config
+    (it recorded {} and the surrogate-side trajectory plot failed with KeyError 'ridge')."""
+    data = T.dataset(jax.random.key(0))
+    AutoMPC(T.SYSTEM, T.TASK, data, space=SearchSpace(["toylin"], ["toyquad"], ["toygreedy"]), scoring=Scoring("toylin"),
+            execution=Execution("inprocess", imports=["tune_toys"]), seed=0, out=str(tmp_path)).tune(2)
+    with open(tmp_path / "controller" / "controller.json") as fh:
+        name, cfg = json.load(fh)["surrogate"]
+    assert name == "toylin" and "ridge" in cfg
+    assert (tmp_path / "trajectory.png").stat().st_size > 1000
