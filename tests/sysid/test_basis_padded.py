@@ -8,12 +8,10 @@ give an MPC closed loop the same controls (iLQR on SINDy, DARE-LQR on Koopman; w
 gradients and iLQR on Koopman in the ``slow`` tests), float64 rounding, share one step function and
 program per maxima, and leave the bases out of ``structure_key``.
 """
-import warnings
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pysindy as ps
 import pytest
 
 from jmpc import benchmarks
@@ -21,7 +19,8 @@ from jmpc.optim import ilqr, lqr
 from jmpc.sysid import koopman, rollout, sindy
 from jmpc.sysid.base import fit_population
 from jmpc.sysid.koopman import columns as koopman_columns
-from jmpc.sysid.sindy import Library, build as build_sindy, columns as sindy_columns, feature_ids, pysindy_library
+from jmpc.sysid.sindy import Library, build as build_sindy, columns as sindy_columns, feature_ids
+from sindy_reference import pysindy_reference
 from closed_loop_check import assert_same_closed_loop
 
 jax.config.update("jax_enable_x64", True)
@@ -52,18 +51,6 @@ def cartpole():
     return benchmarks.get("cartpole").generate(jax.random.key(0), 6, 50)
 
 
-def _pysindy(ds, cfg, threshold):
-    """pysindy fitted on the chosen library, independently of jmpc's fit."""
-    lib = Library(ds.n, ds.m, cfg.get("polydegree", 2) if cfg.get("usepolybasis") else 1,
-                  cfg.get("trigfreq", 1) if cfg.get("usetrigbasis") else 0,
-                  bool(cfg.get("triginteraction", True)) and bool(cfg.get("usetrigbasis")))
-    xs = [ds.x[i] for i in range(ds.num_trajectories)]
-    us = [np.concatenate([ds.u[i], ds.u[i, -1:]]) for i in range(ds.num_trajectories)]
-    model = ps.DiscreteSINDy(feature_library=pysindy_library(lib), optimizer=ps.STLSQ(threshold=threshold))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model.fit(xs, t=1.0, u=us)
-    return model
 
 
 def _jac(model, params, x, u):
@@ -87,7 +74,7 @@ def test_padded_sindy_predicts_like_the_unpadded_and_pysindy(pendulum, cfg):
     X, U = rng.uniform(-2, 2, size=(40, 2)), rng.uniform(-2, 2, size=(40, 1))
     one = lambda m, p: np.asarray(jax.vmap(m.step, (None, 0, 0))(p, jnp.asarray(X), jnp.asarray(U)))
     np.testing.assert_allclose(one(pad, pp), one(ref, pr), rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(one(pad, pp), _pysindy(pendulum, cfg, 1e-4).predict(X, u=U), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(one(pad, pp), pysindy_reference(pendulum, cfg, 1e-4).predict(X, u=U), rtol=1e-9, atol=1e-9)
     us = jnp.asarray(rng.uniform(-2, 2, size=(30, 1)))
     np.testing.assert_allclose(rollout(pad, pp, jnp.asarray(X[0]), us), rollout(ref, pr, jnp.asarray(X[0]), us),
                                rtol=1e-10, atol=1e-11)

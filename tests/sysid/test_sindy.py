@@ -3,11 +3,11 @@ import warnings
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pysindy as ps
 import pytest
 
 from jmpc.sysid import linearize, rollout, sindy
-from jmpc.sysid.sindy import Library, _build, config_space, pysindy_library
+from jmpc.sysid.sindy import _build, config_space
+from sindy_reference import pysindy_reference
 
 CONFIGS = [
     dict(usepolybasis=True, polydegree=3),
@@ -17,18 +17,6 @@ CONFIGS = [
 ]
 
 
-def _fit_reference(ds, cfg, threshold):
-    """pysindy fitted independently of jmpc's fit wrapper (same library, same data)."""
-    lib = Library(ds.n, ds.m, cfg.get("polydegree", 2) if cfg.get("usepolybasis") else 1,
-                  cfg.get("trigfreq", 1) if cfg.get("usetrigbasis") else 0,
-                  bool(cfg.get("triginteraction", True)) and bool(cfg.get("usetrigbasis")))
-    xs = [ds.x[i] for i in range(ds.num_trajectories)]
-    us = [np.concatenate([ds.u[i], ds.u[i, -1:]]) for i in range(ds.num_trajectories)]
-    model = ps.DiscreteSINDy(feature_library=pysindy_library(lib), optimizer=ps.STLSQ(threshold=threshold))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model.fit(xs, t=1.0, u=us)
-    return model
 
 
 @pytest.mark.parametrize("cfg", CONFIGS)
@@ -37,7 +25,7 @@ def test_jax_step_matches_pysindy_predict_and_simulate(pendulum_data, cfg):
     ds = ds.take(np.arange(8))
     m = sindy(**cfg, threshold=1e-4)
     p = m.fit(ds, jax.random.key(0))
-    ref = _fit_reference(ds, cfg, 1e-4)
+    ref = pysindy_reference(ds, cfg, 1e-4)
     np.testing.assert_allclose(np.asarray(p.coef), ref.coefficients(), rtol=1e-10, atol=1e-12)
     rng = np.random.default_rng(0)
     X = rng.uniform(-2, 2, size=(50, 2))
