@@ -64,12 +64,16 @@ def plot_tuning_curve(history: list, label: str, path: str, trials: bool = False
         ok = [(r["index"] + 1, r["score"]) for r in history if r["status"] == "success" and r.get("score") is not None]
         if ok:
             ax.plot(*zip(*ok), ".", color="0.6", label="trial score")
-    ax.step(c["iteration"], c["score"], where="post", label=f"incumbent {label}")
+    # each value holds until the next trial: the last one is drawn over one more trial, so an
+    # improvement at the final trial shows as a level, not only as a vertical drop
+    it = np.append(c["iteration"], c["iteration"][-1] + 1) if len(c["iteration"]) else c["iteration"]
+    held = lambda a: np.concatenate([a, a[-1:]]) if len(a) else a   # noqa: E731
+    ax.step(it, held(c["score"]), where="post", label=f"incumbent {label}")
     if np.any(np.isfinite(c["band"])):
-        ax.fill_between(c["iteration"], c["band"][:, 0], c["band"][:, 1], step="post", alpha=0.25,
+        ax.fill_between(it, held(c["band"][:, 0]), held(c["band"][:, 1]), step="post", alpha=0.25,
                         label="surrogate 20-80 percentile")
     if np.any(np.isfinite(c["true_score"])):
-        ax.step(c["iteration"], c["true_score"], where="post", label="incumbent true score")
+        ax.step(it, held(c["true_score"]), where="post", label="incumbent true score")
     ax.set_xlabel("tuning iteration")
     ax.set_ylabel("score (lower is better)")
     ax.legend()
