@@ -32,6 +32,7 @@ import numpy as np
 
 from jmpc import benchmarks
 from jmpc.tune import AutoMPC, Execution, Refinement, Scoring, SearchSpace
+from jmpc.tune._pipeline import structure_key
 from jmpc.plots import incumbent_curve
 
 TARGET = {"cartpole": 21.0, "pendulum": 31.0}
@@ -110,6 +111,8 @@ def main():
                "median_trial_s": float(np.median(rest)) if rest else None,
                "failed": sum(r["status"] != "success" for r in res.history),
                "programs_compiled": int(sum(r.get("compiles", 0) for r in res.history)),
+               "programs_loaded": int(sum(r.get("loaded", 0) for r in res.history)),
+               "structure_keys": len({repr(structure_key(r["config"])) for r in res.history}),
                "refined": [{"index": r["index"], "true_score": r["true_score"], "score": r["score"]}
                            for r in res.history if r.get("origin") == "refine"],
                "class_pairs": sorted({f'{r["config"].get("model")}-{r["config"].get("optimizer")}'

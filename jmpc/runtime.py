@@ -91,6 +91,33 @@ def use_compile_cache(default_on: bool) -> str | None:
     return path
 
 
+def worker_cache_env() -> tuple[dict, str | None]:
+    """Environment for the tuner's worker processes: JAX's persistent compilation cache.
+
+    A worker killed at a trial's time limit is replaced by a fresh process, which would compile
+    every structure again; with the cache it loads them. The cache is this process's (an explicit
+    ``JAX_COMPILATION_CACHE_DIR``, the one :func:`use_compile_cache` set, or
+    ``jax.config.jax_compilation_cache_dir``), else a private temporary directory for the pool's
+    lifetime. ``JMPC_COMPILE_CACHE=0`` turns it off.
+
+    Returns:
+      (variables to set in each worker, the temporary directory the caller removes, or None).
+    """
+    want = os.environ.get("JMPC_COMPILE_CACHE", "").strip().lower()
+    if want in ("0", "off", "no", "false"):
+        return {}, None
+    path = os.environ.get(CACHE_ENV)
+    if not path and "jax" in sys.modules:
+        path = getattr(sys.modules["jax"].config, "jax_compilation_cache_dir", None)
+    tmp = None
+    if not path:
+        import tempfile
+
+        path = tmp = tempfile.mkdtemp(prefix="jmpc-xla-")
+    return {CACHE_ENV: path, "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS":
+            os.environ.get("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")}, tmp
+
+
 #: XLA flags jmpc adds (unless XLA_FLAGS already names the flag). Triton GEMM fusions cost more to
 #: compile than the tiny matmuls of MPC and SysID gain from them: on an H200 the surrogate fit of
 #: the Table 6.1 workload compiled in 3.8 s instead of 6.4 s and ran 0.48 s instead of 0.41 s; W1

@@ -10,7 +10,9 @@ and the next jobs run normally.
   parent makes forked children hang), the payload sent once per worker. A worker that dies, passes
   its deadline (``timeout`` per item, counted from when its job starts) or makes no CPU progress
   for ``stall_timeout`` seconds (a deadlock: 0 % CPU) is killed and replaced; a job of several
-  items that fails is re-run one item at a time so only the culprit fails.
+  items that fails is re-run one item at a time so only the culprit fails. ``env`` is set in
+  every worker's environment before it starts (the tuner points JAX's persistent compilation
+  cache there, so a replacement loads the programs its killed predecessor compiled).
 - :class:`DaskPool`: a LocalCluster or an external scheduler. The payload reaches every worker,
   restarted ones included, through a worker plugin; each worker loads one evaluator per problem.
   Jobs are submitted no faster than workers take them, so a deadline counts from a job's start; a
@@ -108,14 +110,16 @@ class ProcessPool:
         ``timeout`` or ``hung``).
       workers: W; timeout: seconds per item of a job, from its start (None: no limit);
       stall_timeout: seconds without CPU progress that count as a hang.
+      env: environment variables of every worker (set before it starts, so before it imports JAX).
     """
 
     name = "process"
 
     def __init__(self, load: Callable, payload: bytes, fail: Callable, workers: int = 1,
                  timeout: float | None = None, stall_timeout: float = 120.0, start_method: str = "spawn",
-                 startup_timeout: float = 300.0):
+                 startup_timeout: float = 300.0, env: dict | None = None):
         self.load, self.payload, self.fail = load, payload, fail
+        self.env = dict(env or {})
         self.W, self.timeout, self.stall = max(1, int(workers)), timeout, stall_timeout
         self.ctx = mp.get_context(start_method)
         self.startup_timeout = startup_timeout
@@ -125,17 +129,19 @@ class ProcessPool:
         # each spawned worker sees its share of the cores as XLA host devices (jmpc.runtime)
         from jmpc.runtime import FLAG, usable_cores
 
-        old = os.environ.get("XLA_FLAGS")
-        kept = [f for f in (old or "").split() if not f.startswith(FLAG)]
+        kept = [f for f in os.environ.get("XLA_FLAGS", "").split() if not f.startswith(FLAG)]
         n = max(1, usable_cores() // self.W)
-        os.environ["XLA_FLAGS"] = " ".join(kept + ([f"{FLAG}={n}"] if n > 1 else []))
+        env = {**self.env, "XLA_FLAGS": " ".join(kept + ([f"{FLAG}={n}"] if n > 1 else []))}
+        old = {k: os.environ.get(k) for k in env}
+        os.environ.update(env)
         try:
             return _Worker(self.ctx, self.load, self.payload)
         finally:
-            if old is None:
-                os.environ.pop("XLA_FLAGS", None)
-            else:
-                os.environ["XLA_FLAGS"] = old
+            for k, v in old.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
 
     def _await_ready(self, w: _Worker):
         if not w.conn.poll(self.startup_timeout):

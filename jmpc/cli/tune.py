@@ -162,10 +162,12 @@ def run(args):
     res = tuner.tune(args.iters, resume=args.resume)
     new = max(0, res.iterations - before)
     # programs_compiled: XLA programs compiled over the whole run, all workers (each trial record
-    # counts those its evaluation compiled); trials_per_second: trials evaluated by this call / its wall time
+    # counts those its evaluation compiled); programs_loaded: those a worker loaded from the
+    # persistent compilation cache instead (a replacement worker, a second run); trials_per_second: trials evaluated by this call / its wall time
     out = {"best_config": res.best_config, "surrogate_score": res.surrogate_score, "true_score": res.true_score,
            "iterations": res.iterations, "seconds": round(res.seconds, 3),
            "programs_compiled": int(sum(r.get("compiles", 0) for r in res.history)),
+           "programs_loaded": int(sum(r.get("loaded", 0) for r in res.history)),
            "trials_per_second": round(new / res.seconds, 4) if res.seconds > 0 else None}
     if args.json:
         print(json.dumps(out))

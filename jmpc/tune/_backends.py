@@ -5,7 +5,8 @@ A job is a list of configurations of one declared structure (evaluated in one vm
 Every backend gives the same fault semantics: a configuration that raises, dies, passes its time
 limit or hangs costs that configuration (status ``crashed``/``timeout``/``hung``, the finite crash
 cost), never the run, and the next trials run normally. The process and Dask backends are the
-generic pools of :mod:`jmpc.workers` holding an :class:`Evaluator` per worker; in-process
+generic pools of :mod:`jmpc.workers` holding an :class:`Evaluator` per worker (process workers share
+a persistent compilation cache, :func:`jmpc.runtime.worker_cache_env`); in-process
 evaluation has no isolation and refuses ``trial_timeout`` (a running XLA computation cannot be
 stopped from Python).
 """
@@ -101,6 +102,15 @@ def make_backend(spec: ProblemSpec, ex: Execution):
     if ex.backend == "inprocess":
         return InProcessBackend(spec, ex)
     payload, fail = cloudpickle.dumps(spec), functools.partial(failed, spec.crash_cost)
-    if ex.backend == "process":
-        return ProcessPool(_load_problem, payload, fail, ex.workers, ex.trial_timeout, ex.stall_timeout)
+    if ex.backend == "process":   # a worker replaced after a timeout loads its predecessor's programs
+        from jmpc.runtime import worker_cache_env
+
+        env, tmp = worker_cache_env()
+        pool = ProcessPool(_load_problem, payload, fail, ex.workers, ex.trial_timeout, ex.stall_timeout, env=env)
+        if tmp is not None:
+            import shutil
+            import weakref
+
+            weakref.finalize(pool, shutil.rmtree, tmp, True)
+        return pool
     return DaskPool(_load_problem, payload, spec.token, fail, ex.workers, ex.scheduler, ex.trial_timeout)

@@ -71,6 +71,7 @@ class TrialResult(NamedTuple):
     message: str = ""
     model_params: Any = None        # the fitted model (NumPy pytree) of a successful trial: kept, not refitted
     compiles: int = 0               # XLA programs this evaluation compiled
+    loaded: int = 0                 # programs it loaded from the persistent compilation cache instead
 
 
 def failed(crash_cost: float, status: str, seconds: float, message: str) -> TrialResult:
@@ -85,6 +86,20 @@ def match_precision(spec: ProblemSpec) -> None:
     """
     if bool(jax.config.jax_enable_x64) != spec.x64:
         jax.config.update("jax_enable_x64", spec.x64)
+
+
+_CACHE_HITS = [0]   # persistent-compilation-cache hits in this process (jax.monitoring)
+
+
+def _count_cache_hits() -> int:
+    """Persistent-cache hits so far in this process (a listener is registered on first use)."""
+    if not getattr(_count_cache_hits, "registered", False):
+        def listen(event, **kw):
+            if event == "/jax/compilation_cache/cache_hits":
+                _CACHE_HITS[0] += 1
+        jax.monitoring.register_event_listener(listen)
+        _count_cache_hits.registered = True
+    return _CACHE_HITS[0]
 
 
 def _numpy(tree):
@@ -156,7 +171,8 @@ class Evaluator:
         return fn
 
     def programs_compiled(self) -> int:
-        """Distinct XLA programs compiled by this evaluator's scorers."""
+        """Distinct XLA programs this evaluator's scorers hold (compiled here or loaded from the
+        persistent compilation cache: :meth:`evaluate` tells them apart)."""
         return sum(f._cache_size() for f in self._programs.values())
 
     # --- public
@@ -183,7 +199,7 @@ class Evaluator:
             except Exception:   # shapes differ within the structure: one call each
                 batches = [([it], it[2]) for it in items]
             for batch, cps in batches:
-                ts, before = time.perf_counter(), self.programs_compiled()
+                ts, before, hits = time.perf_counter(), self.programs_compiled(), _count_cache_hits()
                 try:
                     out = self._run(batch[0][1], cps, len(batch))
                 except Exception as e:
@@ -191,11 +207,13 @@ class Evaluator:
                         results[it[0]] = failed(self.spec.crash_cost, "crashed", time.perf_counter() - ts,
                                                 f"{type(e).__name__}: {e}")
                     continue
-                dt, compiles = (time.perf_counter() - ts) / len(batch), self.programs_compiled() - before
+                dt, made = (time.perf_counter() - ts) / len(batch), self.programs_compiled() - before
+                loaded = min(made, _count_cache_hits() - hits)   # a restarted worker loads, not compiles
                 for c, (i, _, _, mp, tb) in enumerate(batch):
                     r = self._score({k: v[..., c, :, :] for k, v in out.items()}, tb + dt)
                     keep = _numpy(mp) if r.status == STATUS_OK and self.fixed is None else None
-                    results[i] = r._replace(model_params=keep, compiles=compiles if c == 0 else 0)
+                    results[i] = r._replace(model_params=keep, compiles=made - loaded if c == 0 else 0,
+                                            loaded=loaded if c == 0 else 0)
         return results
 
     def _fit_all(self, configs, results) -> dict:

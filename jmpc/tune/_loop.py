@@ -71,7 +71,8 @@ def _record(index: int, phase: str, config: dict, tr: TrialResult) -> dict:
     return {"index": int(index), "phase": phase, "config": config, "status": tr.status, "cost": float(tr.cost),
             "score": tr.score, "shaped": tr.shaped, "true_score": tr.true_score,
             "band": list(tr.band) if tr.band is not None else None, "seconds": float(tr.seconds),
-            "message": tr.message, "compiles": int(tr.compiles)}
+            "message": tr.message, "compiles": int(tr.compiles),
+            "loaded": int(tr.loaded)}
 
 
 def _complete(cs, config: dict) -> dict:

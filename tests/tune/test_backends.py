@@ -127,3 +127,20 @@ def test_external_scheduler_is_joined_from_the_cli(external_cluster, tmp_path):
     # one worker: one compile per structure (the grid size is the toy optimizer's static hyperparameter)
     structures = len({h["config"]["toygreedy:candidates"] for h in hist})
     assert sum(h["compiles"] for h in hist) == structures == summary["programs_compiled"]
+
+
+@pytest.mark.slow   # ~25 s each (two worker starts; session 10)
+@pytest.mark.parametrize("cache", ["on", "off"])
+def test_a_replaced_worker_loads_the_programs_its_predecessor_compiled(cache, tmp_path, monkeypatch):
+    """A worker killed by a crash is replaced by a fresh process; with the pool's persistent
+    compilation cache (the default) the replacement loads the structure instead of compiling it."""
+    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
+    monkeypatch.setenv("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")   # the toy compiles in ms
+    monkeypatch.setenv("JMPC_COMPILE_CACHE", "1" if cache == "on" else "0")
+    initial = [HEALTHY, dict(HEALTHY, **{"toyfault:fault": "abort"}), *_variants(1)]
+    hist = _tuner(Execution("process", imports=["tune_toys"], sys_path=[HERE]), initial, str(tmp_path)).tune(3).history
+    assert [r["status"] for r in hist] == ["success", "crashed", "success"]
+    assert (hist[0]["compiles"], hist[0]["loaded"]) == (1, 0)
+    # the same structure in the replacement worker: loaded from the cache, or compiled again
+    assert (hist[2]["compiles"], hist[2]["loaded"]) == ((0, 1) if cache == "on" else (1, 0))
+    assert hist[2]["score"] is not None
