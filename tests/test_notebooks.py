@@ -87,3 +87,68 @@ def test_ensemble_evaluation_notebook(tmp_path, monkeypatch):
     # members differ (bootstrap resamples + keys), so the spread is not degenerate
     assert not np.allclose(xs[0], xs[1])
     print(f"notebook ran in {seconds:.1f} s wall, kernel CPU {summary['kernel_cpu_s']} s")
+
+
+def _summary(nb):
+    """The cells ran without an error output, and the last code cell's last JSON line."""
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert all(o.get("output_type") != "error" for c in code for o in c.get("outputs", []))
+    last = [ln for ln in _stdout(code[-1]).splitlines() if ln.startswith("{")]
+    assert last, _stdout(code[-1])
+    return json.loads(last[-1])
+
+
+def _is_png(path):
+    import matplotlib.image
+
+    p = pathlib.Path(path)
+    return p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and matplotlib.image.imread(p).shape[0] > 100
+
+
+def _cartpole_step(x, u, g=9.8, m=1.0, L=1.0, b=1.0, dt=0.05):
+    """BENCHMARKS.md cart-pole, one explicit Euler step, in NumPy (x (..., 4), u (..., 1))."""
+    th, om, dx = x[..., 0], x[..., 1], x[..., 3]
+    dom = g * np.sin(th) / L - b * om / (m * L**2) + u[..., 0] * np.cos(th) / L
+    return x + dt * np.stack([om, dom, dx, u[..., 0]], -1)
+
+
+def _replays_on_cartpole(xs, us):
+    np.testing.assert_allclose(xs[1:], _cartpole_step(xs[:-1].astype(float), us.astype(float)), rtol=1e-4, atol=1e-4)
+
+
+def test_quickstart_notebook(tmp_path, monkeypatch):
+    import csv
+
+    nb, out, seconds = _run("quickstart.ipynb", tmp_path, monkeypatch)
+    s = _summary(nb)
+    run = pathlib.Path(s["run"])
+    assert run.parent == out and (run / "controller" / "controller.json").is_file()
+    assert all(_is_png(p) for p in s["pngs"])
+
+    # the saved controller's closed loop really ran on the cart-pole (NumPy replay of the equations), in bounds
+    arr = np.load(s["npz"])
+    xs, us, T = arr["xs"], arr["us"], s["steps"]
+    assert xs.shape == (T + 1, 4) and us.shape == (T, 1) and np.all(np.isfinite(xs))
+    np.testing.assert_allclose(xs[0], [3.1, 0.0, 0.0, 0.0], rtol=1e-6)
+    assert np.all(np.abs(us) <= 20.0 + 1e-5)
+    _replays_on_cartpole(xs, us)
+    # its swing-up J recounted in NumPy = the notebook's = the true score the tuner recorded for the incumbent
+    J = int(_threshold_J(xs, np.zeros(4), dims=(0, 1)))
+    assert J == s["J_loaded"] == s["true_score"]
+    incumbent = json.loads((run / "incumbent.json").read_text())
+    assert incumbent["true_score"] == J and incumbent["surrogate_score"] == s["surrogate_score"]
+
+    # the plotted tuning curve is the best-so-far (by SMAC's cost) of history.csv, recomputed here
+    rows = sorted(csv.DictReader((run / "history.csv").open()), key=lambda r: int(r["index"]))
+    assert len(rows) == s["trials"] and all(r["status"] == "success" for r in rows)
+    best, ref_score, ref_true = None, [], []
+    for r in rows:
+        if best is None or float(r["cost"]) < float(best["cost"]):
+            best = r
+        ref_score.append(float(best["score"]))
+        ref_true.append(float(best["true_score"]))
+    np.testing.assert_allclose(arr["curve_score"], ref_score)
+    np.testing.assert_allclose(arr["curve_true"], ref_true)
+    assert ref_score[-1] == s["surrogate_score"]
+    assert json.loads(best["config"]) == incumbent["best_config"]
+    print(f"quickstart notebook ran in {seconds:.1f} s wall (tuning {s['tune_s']} s), true J {J} of {T + 1}")
