@@ -152,3 +152,44 @@ def test_quickstart_notebook(tmp_path, monkeypatch):
     assert ref_score[-1] == s["surrogate_score"]
     assert json.loads(best["config"]) == incumbent["best_config"]
     print(f"quickstart notebook ran in {seconds:.1f} s wall (tuning {s['tune_s']} s), true J {J} of {T + 1}")
+
+
+def _contract_checks():
+    """Names of the optimizer contract checks (tests/contract/test_solver_contract.py), read without importing it."""
+    import ast
+
+    src = (pathlib.Path(__file__).resolve().parent / "contract" / "test_solver_contract.py").read_text()
+    return {n.name[5:] for n in ast.parse(src).body if isinstance(n, ast.FunctionDef) and n.name.startswith("test_")}
+
+
+@pytest.mark.slow   # 75-110 s on the 2-core box (six contract checks ~50 s, two tuning compiles ~35 s)
+def test_new_optimizer_notebook(tmp_path, monkeypatch):
+    import csv
+
+    nb, out, seconds = _run("new_optimizer.ipynb", tmp_path, monkeypatch)
+    s = _summary(nb)
+    # every check of the optimizer contract ran on the notebook's CEM, and passed
+    assert set(s["contract"]) == _contract_checks() and len(s["contract"]) >= 6
+    assert all(v == "passed" for v in s["contract"].values()), s["contract"]
+    assert _is_png(s["png"])
+
+    # both closed loops ran on the cart-pole (NumPy replay), in bounds; J recounted in NumPy
+    arr = np.load(s["npz"])
+    T = s["steps"]
+    for name in ("cem", "mppi"):
+        xs, us = arr[f"xs_{name}"], arr[f"us_{name}"]
+        assert xs.shape == (T + 1, 4) and us.shape == (T, 1) and np.all(np.isfinite(xs))
+        np.testing.assert_allclose(xs[0], [3.1, 0.0, 0.0, 0.0], rtol=1e-6)
+        assert np.all(np.abs(us) <= 20.0 + 1e-9)
+        _replays_on_cartpole(xs, us)
+        assert s["J"][name] == int(_threshold_J(xs, np.zeros(4), dims=(0, 1)))
+    assert not np.allclose(arr["us_cem"], arr["us_mppi"])
+
+    # the registered CEM was tuned beside MPPI; the incumbent is the trial of least cost in history.csv
+    assert s["tuned_optimizers"][:2] == ["cem", "mppi"] and all(st == "success" for st in s["tuned_status"])
+    rows = list(csv.DictReader((pathlib.Path(s["tune_dir"]) / "history.csv").open()))
+    assert [json.loads(r["config"])["optimizer"] for r in rows] == s["tuned_optimizers"]
+    best = min(rows, key=lambda r: float(r["cost"]))
+    assert json.loads(best["config"])["optimizer"] == s["incumbent_optimizer"]
+    assert float(best["true_score"]) == s["true_score"]
+    print(f"new_optimizer notebook ran in {seconds:.1f} s wall (tuning {s['tune_s']} s), J {s['J']}")
