@@ -72,7 +72,11 @@ def register(name: str, factory: Callable[[], Benchmark]) -> None:
 
 
 def get(name: str) -> Benchmark:
-    """The benchmark called ``name`` (see :func:`names`)."""
+    """The benchmark called ``name`` (see :func:`names`), or ``"brax:ENV"`` for any ``brax.envs``
+    environment on the MJX backend (:mod:`jmpc.benchmarks.brax_env`; imports brax only then)."""
+    if name.startswith("brax:") and name not in _REGISTRY:
+        from jmpc.benchmarks import brax_env
+        return brax_env.benchmark(name[len("brax:"):])
     if name not in _REGISTRY:
-        raise JmpcError(f"unknown benchmark {name!r}; choose from {', '.join(names())}")
+        raise JmpcError(f"unknown benchmark {name!r}; choose from {', '.join(names())} or brax:ENV")
     return _REGISTRY[name]()
