@@ -151,7 +151,7 @@ def test_quickstart_notebook(tmp_path, monkeypatch):
     np.testing.assert_allclose(arr["curve_true"], ref_true)
     assert ref_score[-1] == s["surrogate_score"]
     assert json.loads(best["config"]) == incumbent["best_config"]
-    print(f"quickstart notebook ran in {seconds:.1f} s wall (tuning {s['tune_s']} s), true J {J} of {T + 1}")
+    print(f"quickstart notebook ran in {seconds:.1f} s wall (kernel CPU {s['kernel_cpu_s']} s) (tuning {s['tune_s']} s), true J {J} of {T + 1}")
 
 
 def _contract_checks():
@@ -192,4 +192,106 @@ def test_new_optimizer_notebook(tmp_path, monkeypatch):
     best = min(rows, key=lambda r: float(r["cost"]))
     assert json.loads(best["config"])["optimizer"] == s["incumbent_optimizer"]
     assert float(best["true_score"]) == s["true_score"]
-    print(f"new_optimizer notebook ran in {seconds:.1f} s wall (tuning {s['tune_s']} s), J {s['J']}")
+    print(f"new_optimizer notebook ran in {seconds:.1f} s wall (kernel CPU {s['kernel_cpu_s']} s) (tuning {s['tune_s']} s), J {s['J']}")
+
+
+def _pendulum_step(x, u, g=9.8, m=1.0, L=1.0, b=0.1, dt=0.05, substeps=10):
+    """BENCHMARKS.md pendulum (theta = 0 upright), classical RK4 with ``substeps`` substeps, in NumPy."""
+    def f(x):
+        om = x[..., 1]
+        dom = (u[..., 0] - b * om) / (m * L**2) - g * np.sin(x[..., 0] + np.pi) / L
+        return np.stack([om, dom], -1)
+
+    h = dt / substeps
+    for _ in range(substeps):
+        k1 = f(x)
+        k2 = f(x + 0.5 * h * k1)
+        k3 = f(x + 0.5 * h * k2)
+        k4 = f(x + h * k3)
+        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+def test_own_data_notebook(tmp_path, monkeypatch):
+    import csv
+
+    nb, out, seconds = _run("own_data.ipynb", tmp_path, monkeypatch)
+    s = _summary(nb)
+    assert _is_png(s["png"])
+
+    # the CSV parsed here with the csv module = the Dataset jmpc loaded from it (ragged lengths included)
+    trajs = {}
+    for r in csv.DictReader(open(s["csv"])):
+        trajs.setdefault(r["traj"], []).append(r)
+    loaded = np.load(s["loaded"])
+    assert loaded["x"].shape[0] == len(trajs) and len(set(loaded["lengths"].tolist())) > 1
+    for i, rows in enumerate(trajs.values()):
+        x = np.array([[float(r["theta"]), float(r["omega"])] for r in rows])
+        u = np.array([[float(r["torque"])] for r in rows[:-1]])
+        assert rows[-1]["torque"] == "" and loaded["lengths"][i] == len(u)
+        np.testing.assert_allclose(loaded["x"][i, : len(x)], x, rtol=1e-7)
+        np.testing.assert_allclose(loaded["u"][i, : len(u)], u, rtol=1e-7)
+        if i == 0:   # the stand-in log is the pendulum's (NumPy replay of its equations)
+            np.testing.assert_allclose(x[1:], _pendulum_step(x[:-1], u), rtol=1e-5, atol=1e-5)
+    task = json.loads(open(s["task"]).read())
+    assert task["steps"] == s["steps"] and task["state_names"] == ["theta", "omega"]
+
+    # the robot loop ran the saved controller against the pendulum: NumPy replay, bounds, J recounted
+    arr = np.load(s["npz"])
+    xs, us, T = arr["xs"], arr["us"], s["steps"]
+    assert xs.shape == (T + 1, 2) and us.shape == (T, 1) and np.all(np.isfinite(xs))
+    np.testing.assert_allclose(xs[0], [3.1, 0.0], rtol=1e-6)
+    assert np.all(np.abs(us) <= 10.0 + 1e-5)
+    np.testing.assert_allclose(xs[1:], _pendulum_step(xs[:-1].astype(float), us.astype(float)), rtol=1e-4, atol=1e-4)
+    J = int((np.linalg.norm(xs - np.zeros(2), axis=-1) > 0.1).sum())
+    assert J == s["J_loop"] <= T + 1
+    # the Python loop and the jitted scan give the same controls (float32 rounding: exact early, small later)
+    np.testing.assert_allclose(arr["us"][:10], arr["us_scan"][:10], atol=1e-5)
+    assert np.max(np.abs(arr["us"] - arr["us_scan"])) < 0.5
+    assert len(arr["latency"]) == T and s["step_ms_p50"] > 0
+
+    # no plant was given: the history has surrogate scores only
+    run = pathlib.Path(s["run"])
+    incumbent = json.loads((run / "incumbent.json").read_text())
+    assert incumbent["true_score"] is None and incumbent["surrogate_score"] == s["surrogate_score"]
+    rows = list(csv.DictReader((run / "history.csv").open()))
+    assert len(rows) == s["trials"] and all(r["true_score"] == "" for r in rows)
+    assert min(float(r["score"]) for r in rows if r["status"] == "success") == s["surrogate_score"]
+    print(f"own_data notebook ran in {seconds:.1f} s wall (kernel CPU {s['kernel_cpu_s']} s) (tuning {s['tune_s']} s), loop J {J} of {T + 1}, "
+          f"step p50 {s['step_ms_p50']} ms")
+
+
+def test_differentiable_mpc_notebook(tmp_path, monkeypatch):
+    nb, out, seconds = _run("differentiable_mpc.ipynb", tmp_path, monkeypatch)
+    s = _summary(nb)
+    assert _is_png(s["png"])
+    arr = np.load(s["npz"])
+    Q, R, goal, T = np.array(s["Q_eval"]), np.array(s["R_eval"]), np.array(s["goal"]), s["steps"]
+
+    def cost(xs, us):   # the evaluation objective in NumPy: sum_t e'Qe + u'Ru over the loop, e'Fe at the end (F = Q)
+        e = xs - goal
+        return (Q * e[..., :-1, :] ** 2).sum((-2, -1)) + (R * us**2).sum((-2, -1)) + (Q * e[..., -1, :] ** 2).sum(-1)
+
+    # every closed loop ran on the true cart-pole (L = 1, b = 1), not on the controller's wrong model
+    for xs, us in ((arr["xs0"], arr["us0"]), (arr["xs1"], arr["us1"]), *zip(arr["xs_fd"], arr["us_fd"])):
+        assert xs.shape == (T + 1, 4) and xs.dtype == np.float64
+        np.testing.assert_allclose(xs[0], [0.3, 0.0, 0.0, 0.0])
+        np.testing.assert_allclose(xs[1:], _cartpole_step(xs[:-1], us), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(cost(arr["xs0"], arr["us0"]), s["loss0"], rtol=1e-10)
+
+    # autodiff gradient = central differences recomputed here from the saved perturbed loops
+    k = len(s["names"])
+    c = cost(arr["xs_fd"], arr["us_fd"])
+    fd = (c[:k] - c[k:]) / (2 * s["h"])
+    g = np.array(s["grad"])
+    assert np.all(np.abs(g) > 1e-6), "no gradient entry may be silently zero (weights and model parameters)"
+    np.testing.assert_allclose(g, fd, rtol=1e-6)
+    np.testing.assert_allclose(arr["grad"], g)
+
+    # one normalised steepest-descent step improved the NumPy-recomputed score
+    np.testing.assert_allclose(arr["theta1"], arr["theta0"] - s["alpha"] * g / np.linalg.norm(g), rtol=1e-12)
+    L1 = cost(arr["xs1"], arr["us1"])
+    np.testing.assert_allclose(L1, s["loss1"], rtol=1e-10)
+    assert L1 < s["loss0"]
+    print(f"differentiable_mpc notebook ran in {seconds:.1f} s wall (kernel CPU {s['kernel_cpu_s']} s); loss {s['loss0']:.4f} -> {L1:.4f}, "
+          f"max rel. FD error {s['max_rel_err']:.1e}")
