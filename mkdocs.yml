@@ -81,6 +81,7 @@ nav:
       - Running on a GPU: guides/gpu.md
       - Deploying a saved controller: guides/deploy.md
       - Reporting a tuning run: guides/report.md
+      - Notebooks: guides/notebooks.md
   - Extending:
       - Overview and contract tests: extending/index.md
       - Add a model: extending/model.md
