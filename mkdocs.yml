@@ -74,6 +74,7 @@ nav:
   - Guides:
       - Bring your own data and task: guides/own-data.md
       - Gymnasium and Minari: guides/gymnasium.md
+      - brax and MJX environments: guides/brax.md
       - Tuning modes: guides/tuning-modes.md
       - Ensembles and multi-task: guides/ensembles-multitask.md
       - Risk-aware aggregation: guides/aggregation.md

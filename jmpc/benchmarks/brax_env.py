@@ -285,8 +285,13 @@ def make_generate(name: str):
 
 @functools.lru_cache(maxsize=None)
 def make_plant(name: str) -> Plant:
-    """The plant of ``brax:NAME``: ``Plant(BraxStep(name), BraxParams(env.sys))`` (cached)."""
-    return Plant(BraxStep(name), BraxParams(make_env(name).sys))
+    """The plant of ``brax:NAME``: ``Plant(BraxStep(name), BraxParams(env.sys))`` (cached).
+
+    ``sys``'s arrays are copied uncommitted: brax's ``mjx.put_model`` commits them to device 0,
+    which a jitted call that also shards over several (host) devices refuses.
+    """
+    sys = jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)), make_env(name).sys)
+    return Plant(BraxStep(name), BraxParams(sys))
 
 
 @functools.lru_cache(maxsize=None)

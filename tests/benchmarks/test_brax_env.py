@@ -23,8 +23,12 @@ from jmpc.errors import JmpcError  # noqa: E402
 STEPS = 4   # brax steps compared
 
 
-def _check_against_brax(name):
-    """One jitted program: brax's reset + STEPS brax steps on its own State, vs the flat plant."""
+def _check_against_brax(name, loop):
+    """One jitted program: brax's reset + STEPS brax steps on its own State, vs the flat plant.
+
+    The plant steps once from each state brax visited, with brax's action: vmapped over that batch
+    of states, and (``loop``) one at a time in a ``lax.map`` loop (a third MJX step to compile).
+    """
     bm = jmpc.benchmarks.get(f"brax:{name}")
     env = brax_env.make_env(name)
     step, params = bm.plant.step, bm.plant.params
@@ -40,19 +44,21 @@ def _check_against_brax(name):
             return s1, (brax_env.from_state(s), brax_env.from_state(s1))
 
         _, (xb_in, xb) = jax.lax.scan(brax_body, s0, us)
-        # one jmpc step from each state brax visited, with brax's action: a loop (lax.map) and a vmap
-        xp = jax.lax.map(lambda a: step(params, a[0], a[1]), (xb_in, us))
         xv = jax.vmap(step, in_axes=(None, 0, 0))(params, xb_in, us)
-        return x0, brax_env.from_state(rebuilt), s0.obs, rebuilt.obs, xb, xp, xv
+        xl = jax.lax.map(lambda a: step(params, a[0], a[1]), (xb_in, us)) if loop else xv
+        return x0, brax_env.from_state(rebuilt), s0.obs, rebuilt.obs, xb, xv, xl
 
     us = jax.random.uniform(jax.random.PRNGKey(3), (STEPS, bm.system.m), minval=-1.0, maxval=1.0)
     return bm, [np.asarray(a) for a in run(jax.random.PRNGKey(7), us)]
 
 
-# measured on the 2-core CPU, idle: inverted_pendulum TODO s; reacher TODO s
-@pytest.mark.parametrize("name", ["inverted_pendulum", pytest.param("reacher", marks=pytest.mark.slow)])
-def test_flat_state_round_trips_steps_equal_brax_and_vmap_equals_the_loop(name):
-    bm, (x0, x0_rt, obs0, obs0_rt, xb, xp, xv) = _check_against_brax(name)
+# measured on the shared 2-core CPU (load 4): inverted_pendulum 2 MJX programs TODO s,
+# with the loop TODO s; reacher with the loop TODO s
+@pytest.mark.parametrize("name, loop", [("inverted_pendulum", False),
+                                        pytest.param("inverted_pendulum", True, marks=pytest.mark.slow),
+                                        pytest.param("reacher", True, marks=pytest.mark.slow)])
+def test_flat_state_round_trips_steps_equal_brax_and_vmap_equals_the_loop(name, loop):
+    bm, (x0, x0_rt, obs0, obs0_rt, xb, xv, xl) = _check_against_brax(name, loop)
     env = brax_env.make_env(name)
     n = env.sys.nq + env.sys.nv
     assert bm.name == f"brax:{name}" and bm.system.n == n == x0.shape[0] and bm.system.m == env.action_size
@@ -60,15 +66,17 @@ def test_flat_state_round_trips_steps_equal_brax_and_vmap_equals_the_loop(name):
     # flat -> brax State -> flat is exact; the rebuilt State observes what brax's reset does
     np.testing.assert_array_equal(x0_rt, x0)
     np.testing.assert_allclose(obs0_rt, obs0, atol=1e-6)
-    # each jmpc step equals brax's env.step on the same state and action (brax keeps its warm start)
-    assert np.all(np.isfinite(xp)) and np.abs(xb - x0).max() > 1e-4   # it moved
-    np.testing.assert_allclose(xp, xb, rtol=1e-5, atol=1e-5)
+    # each jmpc step (vmapped over brax's states) equals brax's env.step on the same state and
+    # action (brax's own State keeps the solver's warm start)
+    assert np.all(np.isfinite(xv)) and np.abs(xb - x0).max() > 1e-4   # it moved
+    np.testing.assert_allclose(xv, xb, rtol=1e-5, atol=1e-5)
     # vmap over the batch of states equals the loop
-    np.testing.assert_allclose(xv, xp, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(xv, xl, rtol=1e-6, atol=1e-7)
     assert xv.dtype == x0.dtype
 
 
-# measured: 20 s
+# measured: 46 s (load 4)
+@pytest.mark.slow
 def test_generate_gives_a_valid_dataset_of_plant_rollouts():
     bm = jmpc.benchmarks.get("brax:inverted_pendulum")
     ds = bm.generate(jax.random.PRNGKey(0), 3, 5)
