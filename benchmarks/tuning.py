@@ -112,7 +112,7 @@ def main():
                "failed": sum(r["status"] != "success" for r in res.history),
                "programs_compiled": int(sum(r.get("compiles", 0) for r in res.history)),
                "programs_loaded": int(sum(r.get("loaded", 0) for r in res.history)),
-               "structure_keys": len({repr(structure_key(r["config"])) for r in res.history}),
+               "structure_keys": len({structure_key(r["config"]) for r in res.history}),
                "refined": [{"index": r["index"], "true_score": r["true_score"], "score": r["score"]}
                            for r in res.history if r.get("origin") == "refine"],
                "class_pairs": sorted({f'{r["config"].get("model")}-{r["config"].get("optimizer")}'

@@ -116,6 +116,10 @@ class Component(NamedTuple):
         data, and no part of the structure, where the configuration declares that maximum nonzero
         (e.g. SINDy's ``usetrigbasis`` under ``trigfreq_max``). A size ``w`` (or ``w1``, ``w2``, ...)
         under ``w_max`` needs no entry.
+      program_as: ``(hp, class name)`` (optional): where the configuration declares ``hp``
+        nonzero, this component builds the other class's program (it is a special case of it,
+        e.g. the quadratic objective as quadratic + Gaussian regularisation at weight 0), so the
+        two share one structure key and one compiled program.
     """
 
     kind: str
@@ -125,6 +129,7 @@ class Component(NamedTuple):
     meta: Any = None
     static: tuple = ()
     padded_by: Any = None   # Mapping[str, str] | None
+    program_as: Any = None  # tuple[str, str] | None
 
 
 class Controller(NamedTuple):

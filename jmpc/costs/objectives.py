@@ -23,8 +23,7 @@ WEIGHT_RANGE = (1e-3, 1e4)
 REG_RANGE = (1e-4, 1e2)
 
 
-def quad_space(system):
-    """ConfigSpace of the quadratic objective: qdiagvals1..n, fdiagvals1..n, rdiagvals1..m (log)."""
+def _weights_space(system):
     import ConfigSpace as CS
 
     cs = CS.ConfigurationSpace()
@@ -33,11 +32,23 @@ def quad_space(system):
     return cs
 
 
-def quad_gaussreg_space(system):
-    """quad_space plus stateregweight, controlregweight (log)."""
+def quad_space(system):
+    """ConfigSpace of the quadratic objective: qdiagvals1..n, fdiagvals1..n, rdiagvals1..m (log),
+    and ``gaussreg_max`` (a Constant, 0 = off; auto mode declares 1): build the program of
+    ``quad+gaussreg`` with both regularisation weights 0, the same objective, so the two classes
+    share one compiled program."""
     import ConfigSpace as CS
 
-    cs = quad_space(system)
+    cs = _weights_space(system)
+    cs.add(CS.Constant("gaussreg_max", 0))
+    return cs
+
+
+def quad_gaussreg_space(system):
+    """The quadratic weights plus stateregweight, controlregweight (log)."""
+    import ConfigSpace as CS
+
+    cs = _weights_space(system)
     cs.add([CS.Float("stateregweight", REG_RANGE, default=1e-2, log=True),
             CS.Float("controlregweight", REG_RANGE, default=1e-2, log=True)])
     return cs
@@ -78,11 +89,16 @@ def _quad_gaussreg_cost() -> Cost:
 def quad_gaussreg_transformer(Q, F, R, stateregweight, controlregweight) -> TaskTransformer:
     """Quadratic objective plus the Gaussian data regularisation (eq. 4.6 + 4.8).
 
-    ``params(task, stats)`` needs ``stats = Dataset.statistics()``.
+    ``params(task, stats)`` needs ``stats = Dataset.statistics()``, unless both weights are 0
+    (the quadratic objective in quad+gaussreg's program: the statistics are then unused).
     """
     quad = quad_transformer(Q, F, R)
+    off = stateregweight == 0 and controlregweight == 0
 
-    def params(task, stats):
+    def params(task, stats=None):
+        if stats is None and off:
+            n, m = len(np.atleast_1d(Q)), len(np.atleast_1d(R))
+            stats = (np.zeros(n), np.eye(n), np.zeros(m), np.eye(m))
         if stats is None:
             raise JmpcError("the quad+gaussreg objective needs dataset statistics (Dataset.statistics())")
         return {**quad.params(task), **gaussian_reg_params(stats, stateregweight, controlregweight)}
@@ -91,6 +107,9 @@ def quad_gaussreg_transformer(Q, F, R, stateregweight, controlregweight) -> Task
 
 
 def _build_quad(config, system):
+    if config.get("gaussreg_max"):   # quad+gaussreg's program at weight 0 (one program for both classes)
+        return quad_gaussreg_transformer(_diag(config, "qdiagvals", system.n), _diag(config, "fdiagvals", system.n),
+                                         _diag(config, "rdiagvals", system.m), 0.0, 0.0)
     return quad_transformer(_diag(config, "qdiagvals", system.n), _diag(config, "fdiagvals", system.n),
                             _diag(config, "rdiagvals", system.m))
 
@@ -130,7 +149,8 @@ def objective_component(name: str, cost: Cost, params: Callable[[Any, Any, Any],
     return Component("objective", name, space, build, cost.traits)
 
 
-QUAD = Component("objective", "quad", quad_space, _build_quad, quadratic().traits)
+QUAD = Component("objective", "quad", quad_space, _build_quad, quadratic().traits,
+                 program_as=("gaussreg_max", "quad+gaussreg"))
 QUAD_GAUSSREG = Component("objective", "quad+gaussreg", quad_gaussreg_space, _build_quad_gaussreg,
                           _quad_gaussreg_cost().traits)
 COMPONENTS = (QUAD, QUAD_GAUSSREG)

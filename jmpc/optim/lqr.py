@@ -9,6 +9,11 @@ expanded to second order there (exact for quadratic costs): l = l0 + q^T dz + r^
   problem by a backward Riccati recursion with affine terms, then a forward rollout. With
   ``params.solver["horizon"] = h`` (traced, <= H) it is the optimum over h steps, the same plan as
   ``lqr(horizon=h)`` from one compiled program.
+- the choice as traced data (``ishorizonfinite=None``, what a padded configuration builds):
+  ``params.solver["finite"]`` (bool) selects between the two gain sets, both computed, so finite
+  and infinite horizons (and every finite h <= H) share one compiled program; the controls equal
+  those of the solver built for that choice (the infinite plan's length is H, its first control
+  the same).
 - infinite horizon: P solves the DARE (structured doubling, fixed iterations in a ``lax.scan``),
   the steady target (z_s, u_s) minimises l subject to z_s = A z_s + B u_s + c (one KKT solve),
   and u = u_s + K (dz - dz_s).
@@ -136,13 +141,21 @@ def lq_backward(A, B, c, q, r, Qm, N, Rm, qT, QT, H: int, h=None):
     return k, K
 
 
+def _finite(params: ProblemParams):
+    sp = params.solver if isinstance(params.solver, dict) else {}
+    if "finite" not in sp:
+        raise JmpcError("lqr(ishorizonfinite=None) needs params.solver['finite'] (bool)")
+    return jnp.asarray(sp["finite"], bool)
+
+
 @functools.lru_cache(maxsize=None)   # same arguments -> the same Solver object: jit caches hit
-def lqr(horizon: int = 20, ishorizonfinite: bool = True, dare_iterations: int = 40) -> Solver:
+def lqr(horizon: int = 20, ishorizonfinite: bool | None = True, dare_iterations: int = 40) -> Solver:
     """LQR solver factory (see module docstring).
 
     Args:
       horizon: H, plan length and (finite case) the LQ horizon (static).
-      ishorizonfinite: finite-horizon Riccati (True) or infinite-horizon DARE (False) (static).
+      ishorizonfinite: finite-horizon Riccati (True) or infinite-horizon DARE (False) (static);
+        None: both, chosen by the traced ``params.solver["finite"]`` (bool).
       dare_iterations: doubling iterations of the DARE (static).
     Example::
 
@@ -152,24 +165,31 @@ def lqr(horizon: int = 20, ishorizonfinite: bool = True, dare_iterations: int = 
     if H < 1:
         raise ValueError("lqr needs horizon >= 1")
 
+    def infinite(A, B, c, q, r, Qm, N, Rm):
+        P = dare(A, B, Qm, Rm, N, dare_iterations)
+        S = Rm + B.T @ P @ B
+        Kinf = -_la.spd_solve(0.5 * (S + S.T), B.T @ P @ A + N.T)
+        nz, m = B.shape
+        E = jnp.concatenate([A - jnp.eye(nz, dtype=A.dtype), B], axis=1)
+        Hs = jnp.block([[Qm, N], [N.T, Rm]])
+        eps = 1e-9 * (1.0 + jnp.max(jnp.abs(Hs)))
+        KKT = jnp.block([[Hs + eps * jnp.eye(nz + m, dtype=A.dtype), E.T],
+                         [E, -eps * jnp.eye(nz, dtype=A.dtype)]])
+        w = _la.solve(KKT, jnp.concatenate([-jnp.concatenate([q, r]), -c]))
+        dzs, dus = w[:nz], w[nz:nz + m]
+        return jnp.broadcast_to(dus - Kinf @ dzs, (H, m)), jnp.broadcast_to(Kinf, (H,) + Kinf.shape)
+
     def gains(problem: Problem, params: ProblemParams, z0) -> LQRGains:
         z0f, zg, ug, A, B, c, q, r, Qm, N, Rm, qT, QT = _expand(problem, params, z0)
-        if ishorizonfinite:
+        if ishorizonfinite is None or ishorizonfinite:
             k, K = lq_backward(A, B, c, q, r, Qm, N, Rm, qT, QT, H, traced_horizon(params, H))
-        else:
-            P = dare(A, B, Qm, Rm, N, dare_iterations)
-            S = Rm + B.T @ P @ B
-            Kinf = -_la.spd_solve(0.5 * (S + S.T), B.T @ P @ A + N.T)
-            nz, m = B.shape
-            E = jnp.concatenate([A - jnp.eye(nz, dtype=A.dtype), B], axis=1)
-            Hs = jnp.block([[Qm, N], [N.T, Rm]])
-            eps = 1e-9 * (1.0 + jnp.max(jnp.abs(Hs)))
-            KKT = jnp.block([[Hs + eps * jnp.eye(nz + m, dtype=A.dtype), E.T],
-                             [E, -eps * jnp.eye(nz, dtype=A.dtype)]])
-            w = _la.solve(KKT, jnp.concatenate([-jnp.concatenate([q, r]), -c]))
-            dzs, dus = w[:nz], w[nz:nz + m]
-            K = jnp.broadcast_to(Kinf, (H,) + Kinf.shape)
-            k = jnp.broadcast_to(dus - Kinf @ dzs, (H, m))
+        if ishorizonfinite is None or not ishorizonfinite:
+            ki, Ki = infinite(A, B, c, q, r, Qm, N, Rm)
+        if ishorizonfinite is None:
+            fin = _finite(params)
+            k, K = jnp.where(fin, k, ki), jnp.where(fin, K, Ki)
+        elif not ishorizonfinite:
+            k, K = ki, Ki
         return LQRGains(zg, ug, A, B, c, k, K)
 
     def init(problem: Problem, params: ProblemParams, z0, key) -> LQRState:
@@ -189,9 +209,9 @@ def lqr(horizon: int = 20, ishorizonfinite: bool = True, dare_iterations: int = 
             return A @ dz + B @ (u - ug) + c, u
 
         _, U = jax.lax.scan(fwd, dz0, (k, K))
-        h = traced_horizon(params, H) if ishorizonfinite else None
+        h = traced_horizon(params, H) if ishorizonfinite is None or ishorizonfinite else None
         if h is not None:
-            U = hold_after(U, h)
+            U = hold_after(U, jnp.where(_finite(params), h, H) if ishorizonfinite is None else h)
         finite = jnp.all(jnp.isfinite(U))
         info = {"cost": jnp.zeros((), U.dtype), "converged": finite, "iterations": jnp.ones((), jnp.int32),
                 "result": jnp.where(finite, RESULT.SUCCESS, RESULT.NONFINITE).astype(jnp.int32)}
@@ -201,8 +221,9 @@ def lqr(horizon: int = 20, ishorizonfinite: bool = True, dare_iterations: int = 
 
 
 def lqr_space(system):
-    """ConfigSpace of LQR (Table 4.1): ishorizonfinite, horizon (active when finite; traced under
-    the padded ``horizon_max``, so every finite horizon shares one program)."""
+    """ConfigSpace of LQR (Table 4.1): ishorizonfinite, horizon (active when finite). Under the
+    padded ``horizon_max`` both are traced, so every finite horizon and the infinite one share
+    one program."""
     import ConfigSpace as CS
 
     cs = CS.ConfigurationSpace()
@@ -214,13 +235,18 @@ def lqr_space(system):
 
 
 def _build(config, system):
+    import numpy as np
+
     from jmpc.optim._common import padded_horizon
 
     finite = str(config.get("ishorizonfinite", "false")).lower() in ("true", "1")
+    if config.get("horizon_max") is not None:   # padded: the choice and the horizon are traced data
+        H, sp = padded_horizon({"horizon": 20, **config})
+        return lqr(horizon=H, ishorizonfinite=None), {**sp, "finite": np.asarray(finite)}
     if not finite:   # the plan length of the infinite-horizon feedback (not tuned)
         return lqr(horizon=int(config.get("horizon", 20)), ishorizonfinite=False), {}
-    H, sp = padded_horizon({"horizon": 20, **config})
-    return lqr(horizon=H, ishorizonfinite=True), sp
+    return lqr(horizon=int(config.get("horizon", 20)), ishorizonfinite=True), {}
 
 
-COMPONENT = Component("optimizer", "lqr", lqr_space, _build, REQUIREMENTS, static=("ishorizonfinite", "horizon_max"))
+COMPONENT = Component("optimizer", "lqr", lqr_space, _build, REQUIREMENTS, static=("ishorizonfinite", "horizon_max"),
+                      padded_by={"ishorizonfinite": "horizon_max"})

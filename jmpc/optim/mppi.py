@@ -16,6 +16,10 @@ model, H = 20, 400 samples) white noise with one iteration scores J = 37-50 over
 built with those sizes (:func:`jmpc.optim._common.mask_horizon`; samples past the count get
 weight 0), because every noise row is drawn from its own key (``fold_in`` of the step and the
 sample index), so the first h steps of the first n samples do not depend on the padding.
+``params.solver["maxiter"]`` (<= maxiter, traced) runs that many iterations: later ones keep
+the plan (they are computed and discarded, so a padded solver costs its maximum), and
+iteration i's key is the i-th of ``split(key, maxiter)``, a prefix that does not depend on
+the padding (JAX's default partitionable threefry).
 Differentiable by unrolling (the noise
 is reparameterised, so gradients flow through the weights and the rollouts).
 Reference: thesis Sec. 4.2.3; Williams et al. (2017) "Information theoretic MPC".
@@ -74,7 +78,7 @@ def mppi(horizon: int = 20, numtrajs: int = 200, maxiter: int = 1, noisemagn: fl
     Args:
       horizon: H (static).
       numtrajs: sampled plans per iteration (static).
-      maxiter: MPPI iterations per solve (static).
+      maxiter: MPPI iterations per solve (static; with ``params.solver["maxiter"]`` traced, the most).
       noisemagn: default noise magnitude (relative to half the control range), used when
         ``params.solver`` has no ``"noisemagn"``; pass it traced via :func:`mppi_params`.
       costscale: default temperature (same rule, key ``"costscale"``).
@@ -103,6 +107,7 @@ def mppi(horizon: int = 20, numtrajs: int = 200, maxiter: int = 1, noisemagn: fl
         if h is not None:
             fp = mask_horizon(fp, h, H)
         n = jnp.clip(jnp.asarray(sp["numtrajs"], jnp.int32), 2, K) if "numtrajs" in sp else None
+        nit = jnp.clip(jnp.asarray(sp["maxiter"], jnp.int32), 1, maxiter) if "maxiter" in sp else None
         key, sub = jax.random.split(state.key)
         cost_of = jax.vmap(lambda U: rollout_cost(fp, z0f, U)[1])
 
@@ -118,14 +123,17 @@ def mppi(horizon: int = 20, numtrajs: int = 200, maxiter: int = 1, noisemagn: fl
             w = jax.nn.softmax(jnp.where(jnp.isfinite(J), -(J - Jmin) / lam, -jnp.inf))
             w = jnp.where(jnp.isfinite(Jmin), w, 0.0)
             Un = jnp.where(jnp.isfinite(Jmin), jnp.einsum("k,khm->hm", w, Us), U)
+            if nit is not None:   # a padded iteration keeps the plan
+                Un = jnp.where(i < nit, Un, U)
             return Un, Jmin
 
         U, Jmins = jax.lax.scan(iteration, clip_u(state.U.astype(dt), params), (jnp.arange(maxiter, dtype=dt), jax.random.split(sub, maxiter)))
         J = rollout_cost(fp, z0f, U)[1]
         finite = jnp.isfinite(J)
-        info = {"cost": J, "converged": finite, "iterations": jnp.asarray(maxiter, jnp.int32),
+        iters = jnp.asarray(maxiter, jnp.int32) if nit is None else nit
+        info = {"cost": J, "converged": finite, "iterations": iters,
                 "result": jnp.where(finite, RESULT.MAX_ITERATIONS, RESULT.NONFINITE).astype(jnp.int32),
-                "best_sample_cost": Jmins[-1]}
+                "best_sample_cost": Jmins[-1] if nit is None else Jmins[nit - 1]}
         if h is not None:
             U = hold_after(U, h)
         return U, MPPIState(U, key), info
@@ -143,13 +151,14 @@ def mppi_space(system):
     """ConfigSpace of MPPI (Table 4.1): horizon, numtrajs, maxiter, noisemagn, costscale, noisecorr,
     noisedecay. Horizon and sample count are traced under the padded maxima ``horizon_max`` and
     ``numtrajs_max`` (Constants; fixing a size fixes its maximum), so only ``maxiter`` and the
-    maxima change the program."""
+    maxima change the program; ``maxiter_max`` (0 = off: a padded iteration costs as much as a
+    real one) pads the iterations too (auto mode declares it)."""
     import ConfigSpace as CS
 
     cs = CS.ConfigurationSpace()
     hor, num = CS.Integer("horizon", (5, 40), default=20), CS.Integer("numtrajs", (50, 1000), default=200, log=True)
     hmax, nmax = CS.Constant("horizon_max", 40), CS.Constant("numtrajs_max", 1000)
-    cs.add([hor, num, hmax, nmax, CS.Integer("maxiter", (1, 5), default=1),
+    cs.add([hor, num, hmax, nmax, CS.Integer("maxiter", (1, 5), default=1), CS.Constant("maxiter_max", 0),
             CS.Float("noisemagn", (1e-3, 1.0), default=0.2, log=True),
             CS.Float("costscale", (1e-3, 1e3), default=1.0, log=True),
             CS.Float("noisecorr", (0.0, 0.99), default=0.0),
@@ -169,10 +178,16 @@ def _build(config, system):
         K, sp = int(config["numtrajs_max"]), {**sp, "numtrajs": np.asarray(int(config["numtrajs"]), np.int32)}
         if sp["numtrajs"] > K:
             raise ValueError(f"numtrajs {int(sp['numtrajs'])} exceeds numtrajs_max {K}")
-    solver = mppi(horizon=H, numtrajs=K, maxiter=int(config.get("maxiter", 1)))
+    it = int(config.get("maxiter", 1))
+    if config.get("maxiter_max"):
+        top = int(config["maxiter_max"])
+        if it > top:
+            raise ValueError(f"maxiter {it} exceeds maxiter_max {top}")
+        it, sp = top, {**sp, "maxiter": np.asarray(it, np.int32)}
+    solver = mppi(horizon=H, numtrajs=K, maxiter=it)
     return solver, {**mppi_params(float(config["noisemagn"]), float(config["costscale"]),
                                   float(config.get("noisecorr", 0.0)), float(config.get("noisedecay", 1.0))), **sp}
 
 
 COMPONENT = Component("optimizer", "mppi", mppi_space, _build, REQUIREMENTS,
-                      static=("horizon_max", "numtrajs_max", "maxiter"))
+                      static=("horizon_max", "numtrajs_max", "maxiter", "maxiter_max"))

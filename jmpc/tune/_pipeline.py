@@ -98,13 +98,17 @@ def structure_key(config: Mapping) -> tuple:
 
     Configurations with equal keys build the same functions (the component contract), so the
     backends send them to one worker as one job and the evaluator compiles them once. A size with
-    a declared (nonzero) maximum is traced data: only its maximum counts.
+    a declared (nonzero) maximum is traced data: only its maximum counts. A component that builds
+    another class's program (:attr:`Component.program_as`) takes that class's key.
     """
     out = []
     for kind, (name, cfg) in sorted(split_config(config).items()):
         comp = _catalog.get(kind, name)
+        if comp.program_as is not None and cfg.get(comp.program_as[0]):
+            name = comp.program_as[1]
+            comp, cfg = _catalog.get(kind, name), {}
         static = [h for h in comp.static if not _padded(h, cfg, getattr(comp, "padded_by", None))]
-        out.append((kind, name, tuple((h, cfg.get(h)) for h in static)))
+        out.append((kind, str(name), tuple((h, cfg.get(h)) for h in static)))
     return tuple(out)
 
 

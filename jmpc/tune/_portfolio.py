@@ -34,28 +34,37 @@ PAIRS: tuple = (("sindy", "ilqr", {}), ("sindy", "ilqr", {"ilqr:horizon": 40}), 
 #: library is what every trial of that class runs, so the maxima are the moderate end of Table 4.1's
 #: ranges (an MLP of 3 x 128; SINDy/Koopman polynomials to degree 3 and Fourier terms to frequency
 #: 2 -- session 7's auto runs spent 287-739 s on degree-8 libraries that never scored better; a GP
-#: of 64 inducing points; ARX windows to 10, its whole range). A name a component does not declare
-#: is skipped.
-AUTO_MAXIMA: dict = {"mlp:numhiddenlayers_max": 3, "mlp:hiddensize_max": 128, "arx:history_max": 10,
+#: of 64 inducing points; ARX windows to 5: an ARX model's state is its window, and direct
+#: transcription's dense KKT over a 10-step window of the cart-pole (49 states) ran past 120 s in
+#: session 9). MPPI pads its iterations to 3 and
+#: its samples to 400 (a padded sample or iteration costs what a real one does: session 9's auto
+#: runs lost 250-500 s each to MPPI trials at the 1000-sample maximum, stopped at the time limit),
+#: and the quadratic objective compiles as quad+gaussreg at weight 0 (one program for both
+#: objective classes). A name a component does not declare is skipped.
+AUTO_MAXIMA: dict = {"mlp:numhiddenlayers_max": 3, "mlp:hiddensize_max": 128, "arx:history_max": 5,
                      "sindy:polydegree_max": 3, "sindy:trigfreq_max": 2, "koopman:polydegree_max": 3,
-                     "koopman:trigfreq_max": 2, "gp:inducingcount_max": 64}
+                     "koopman:trigfreq_max": 2, "gp:inducingcount_max": 64,
+                     "mppi:maxiter_max": 3, "mppi:numtrajs_max": 400, "quad:gaussreg_max": 1}
 
 
-def auto_maxima(system, models, fixed: Mapping, bounds: Mapping, maxima: Mapping = AUTO_MAXIMA) -> dict:
-    """The ``maxima`` that apply: of an allowed model class (``models``: None = every one), declared
-    by its space, and of a component whose padded sizes the user neither fixes nor bounds (a fixed
-    or bounded size, or maximum, is the user's structure: padding it to another maximum would only
-    cost run time)."""
+def auto_maxima(system, classes: Mapping, fixed: Mapping, bounds: Mapping, maxima: Mapping = AUTO_MAXIMA) -> dict:
+    """The ``maxima`` that apply: of an allowed class (``classes``: ``{kind: names or None (every
+    one)}``), declared by its space, and of a component whose padded sizes the user neither fixes
+    nor bounds (a fixed or bounded size, or maximum, is the user's structure: padding it to another
+    maximum would only cost run time)."""
     from jmpc.tune import _catalog
 
-    allowed = set(models) if models else set(_catalog.names("model"))
-    if "model" in fixed:
-        allowed = {fixed["model"]}
+    owner = {}
+    for kind, names in classes.items():
+        allowed = set(names) if names else set(_catalog.names(kind))
+        if kind in fixed:
+            allowed = {fixed[kind]}
+        owner.update({name: kind for name in allowed})
     user = set(fixed) | set(bounds)
     ours: dict = {}
     for name, top in maxima.items():
         comp, hp = name.split(":", 1)
-        if comp in allowed and hp in _catalog.get("model", comp).space(system):
+        if comp in owner and hp in _catalog.get(owner[comp], comp).space(system):
             ours.setdefault(comp, {})[name] = top
     out = {}
     for comp, tops in ours.items():   # a component's maxima go together (an MLP pads depth and width)

@@ -53,8 +53,9 @@ class SearchSpace(NamedTuple):
       hints: flat values the portfolio's configurations take where they apply (a benchmark's
         hand-set ``CONTROL_DEFAULTS``); without quadratic weights among them the portfolio's
         weights come from the task and the data (:func:`jmpc.tune._portfolio.task_weights`).
-      pad: declare the padded maxima of :data:`jmpc.tune._portfolio.AUTO_MAXIMA` (model sizes as
-        traced data: one compiled program per class pair; the maxima also bound the sizes); None =
+      pad: declare the padded maxima of :data:`jmpc.tune._portfolio.AUTO_MAXIMA` (model sizes, MPPI's
+        samples and iterations as traced data, quad as quad+gaussreg's program: one compiled
+        program per (model, optimizer) class pair; the maxima also bound the sizes); None =
         when the model class is free. Sizes or maxima in ``fixed``/``bounds`` take precedence.
     """
 
@@ -192,7 +193,8 @@ class AutoMPC:
         fixed = dict(fixed if fixed is not None else s.fixed)
         free = "model" not in fixed and (s.models is None or len(s.models) > 1)
         if "model" in kinds and (s.pad if s.pad is not None else free):
-            fixed = {**auto_maxima(self.system, s.models, fixed, s.bounds), **fixed}
+            classes = {"model": s.models, "objective": s.objectives, "optimizer": s.optimizers}
+            fixed = {**auto_maxima(self.system, classes, fixed, s.bounds), **fixed}
         return config_space(self.system, s.models, s.objectives, s.optimizers, fixed, s.bounds, s.freeze, self.seed,
                             kinds)
 

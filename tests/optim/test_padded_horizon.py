@@ -36,7 +36,7 @@ def _setup():
     return bm, tt, model
 
 
-def _loop(bm, tt, model, solver, h=None, steps=20, base=None, extra=None):
+def _loop(bm, tt, model, solver, h=None, steps=20, base=None, extra=None, x0=(3.1, 0.0, 0.0, 0.0)):
     ctrl = mpc(model, tt.cost, solver)
 
     def run(r):
@@ -44,7 +44,7 @@ def _loop(bm, tt, model, solver, h=None, steps=20, base=None, extra=None):
         cp = tt.params(bm.task)
         cp = {**cp, "quad": {**cp["quad"], "R": cp["quad"]["R"] * r}} if "quad" in cp else cp
         p = mpc_params(bm.plant.params, cp, bm.task, sp)
-        ro = closed_loop(bm.plant.step, bm.plant.params, ctrl, p, jnp.asarray([3.1, 0.0, 0.0, 0.0]), steps,
+        ro = closed_loop(bm.plant.step, bm.plant.params, ctrl, p, jnp.asarray(x0), steps,
                          jax.random.key(0))
         return ro.us
 
@@ -219,3 +219,62 @@ def test_masked_qp_follows_the_smaller_qp():
     np.testing.assert_allclose(w[keep], w_ref, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(y[rows], y_ref, rtol=1e-12, atol=1e-12)
     assert np.all(np.asarray(w)[~keep] == 0.0) and np.all(np.asarray(y)[~rows] == 0.0)
+
+
+def _grad_r(f):
+    return jax.jit(jax.grad(lambda r: jnp.sum(f(r)[:10] ** 2)))(1.0)
+
+
+@pytest.mark.parametrize("finite", [True, False])
+def test_lqr_horizon_choice_as_traced_data(finite, h=9):
+    """lqr(ishorizonfinite=None) with ``finite`` and the horizon traced: the controls and
+    gradients of the solver built for that choice (the infinite plan is longer, its controls the same)."""
+    bm, tt, model = _setup()
+    x0 = (0.3, 0.2, 0.1, 0.0)   # near upright: unsaturated controls, nonzero gradients
+    ref = _loop(bm, tt, model, lqr(horizon=h, ishorizonfinite=finite), x0=x0)
+    pad = _loop(bm, tt, model, lqr(horizon=16, ishorizonfinite=None), h=h, extra={"finite": jnp.asarray(finite)}, x0=x0)
+    np.testing.assert_allclose(jax.jit(pad)(1.0), jax.jit(ref)(1.0), rtol=1e-9, atol=1e-9)
+    g = _grad_r(ref)
+    assert abs(float(g)) > 1e-8
+    np.testing.assert_allclose(_grad_r(pad), g, rtol=1e-7, atol=1e-9)
+
+
+def test_lqr_choice_shares_one_program():
+    bm, tt, model = _setup()
+    x0 = jnp.asarray([0.05, 0.02, 0.0, 0.0])
+    ctrl = mpc(model, tt.cost, lqr(horizon=16, ishorizonfinite=None))
+
+    @jax.jit
+    def first(h, fin):
+        p = mpc_params(bm.plant.params, tt.params(bm.task), bm.task, {"horizon": h, "finite": fin})
+        return ctrl.step(ctrl.init(x0, p, jax.random.key(0)), x0, p)[0]
+
+    outs = [first(jnp.asarray(h), jnp.asarray(f)) for h, f in ((5, True), (12, True), (16, False))]
+    assert first._cache_size() == 1 and not np.allclose(outs[0], outs[2])
+
+
+@pytest.mark.slow   # ~40 s: three MPPI closed loops compiled (session 10)
+def test_mppi_iteration_count_as_traced_data():
+    """MPPI built for 4 iterations with ``maxiter = 2`` traced: the controls and gradients of
+    mppi(maxiter=2) (later iterations keep the plan)."""
+    bm, tt, model = _setup()
+    sp = SOLVER_PARAMS["mppi"]
+    ref = _loop(bm, tt, model, mppi(horizon=12, numtrajs=24, maxiter=2), base=sp)
+    pad = _loop(bm, tt, model, mppi(horizon=12, numtrajs=24, maxiter=4), base=sp, extra={"maxiter": jnp.asarray(2)})
+    three = _loop(bm, tt, model, mppi(horizon=12, numtrajs=24, maxiter=3), base=sp)
+    np.testing.assert_allclose(jax.jit(pad)(1.0), jax.jit(ref)(1.0), rtol=1e-9, atol=1e-9)
+    assert not np.allclose(jax.jit(three)(1.0), jax.jit(ref)(1.0))    # the count matters
+    np.testing.assert_allclose(_grad_r(pad), _grad_r(ref), rtol=1e-7, atol=1e-9)
+
+
+def test_quadratic_objective_in_the_gaussreg_program():
+    """quad as quad+gaussreg with both weights 0 (auto mode's shared objective program): the
+    controls and gradients of the plain quadratic objective."""
+    from jmpc.costs.objectives import quad_gaussreg_transformer
+
+    bm, tt, model = _setup()
+    tg = quad_gaussreg_transformer([100, 1, 1, 0.01], [100, 10, 0.1, 0.01], [0.001], 0.0, 0.0)
+    ref = _loop(bm, tt, model, ilqr(horizon=10, maxiter=2))
+    pad = _loop(bm, tg, model, ilqr(horizon=10, maxiter=2))
+    np.testing.assert_allclose(jax.jit(pad)(1.0), jax.jit(ref)(1.0), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(_grad_r(pad), _grad_r(ref), rtol=1e-7, atol=1e-9)

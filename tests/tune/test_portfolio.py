@@ -136,7 +136,7 @@ def test_auto_mode_pads_model_sizes_to_one_structure_per_class(cartpole):
     cs = auto()
     for name, top in AUTO_MAXIMA.items():
         assert cs[name].value == top, name
-    assert (cs["mlp:numhiddenlayers"].upper, cs["mlp:hiddensize1"].upper, cs["arx:history"].upper) == (3, 128, 10)
+    assert (cs["mlp:numhiddenlayers"].upper, cs["mlp:hiddensize1"].upper, cs["arx:history"].upper) == (3, 128, 5)
 
     def model_structures(space):
         keys = {}
@@ -151,6 +151,42 @@ def test_auto_mode_pads_model_sizes_to_one_structure_per_class(cartpole):
     assert all(unpadded[m] > 2 for m in ("arx", "sindy", "koopman", "mlp")), unpadded
     assert "mlp:hiddensize_max" not in auto(pad=False)
     mine = auto(fixed={"mlp:hiddensize1": 32})
-    assert "mlp:hiddensize_max" not in mine and mine["arx:history_max"].value == 10
+    assert "mlp:hiddensize_max" not in mine and mine["arx:history_max"].value == 5
     assert "arx:history_max" not in auto(fixed={"model": "arx"})
     assert "sindy:polydegree_max" not in auto(bounds={"sindy:polydegree": (2, 5)})
+
+
+def test_auto_mode_gives_one_program_per_model_optimizer_pair(cartpole):
+    """Beyond the model sizes: with AUTO_MAXIMA the objective class (quad compiles as
+    quad+gaussreg at weight 0), LQR's finite/infinite choice and MPPI's iteration count are
+    traced too, so every configuration of a (model, optimizer) pair (the MLP's controlaffine
+    apart) has one structure key, and the built pipelines share their functions (one program)."""
+    from jmpc.tune import AutoMPC, SearchSpace
+    from jmpc.tune._pipeline import build_pipeline, structure_key
+    from jmpc.tune._space import plain
+
+    bm, data = cartpole
+    builtin = {"arx", "gp", "koopman", "sindy", "mlp"}
+    only = dict(objectives=["quad", "quad+gaussreg"], optimizers=["dt", "ilqr", "lqr", "mppi", "qp"])  # no toys
+    cs = AutoMPC(bm.system, bm.task, data, space=SearchSpace(**only)).space()
+    assert (cs["mppi:maxiter"].upper, cs["mppi:numtrajs"].upper) == (3, 400)
+    groups: dict = {}
+    for c in map(plain, cs.sample_configuration(1500)):
+        if c["model"] in builtin:
+            groups.setdefault((c["model"], c["optimizer"], c.get("mlp:controlaffine")), []).append(c)
+    seen = {(c["objective"], c.get("lqr:ishorizonfinite"), c.get("mppi:maxiter"))
+            for cfgs in groups.values() for c in cfgs}
+    assert {o for o, _, _ in seen} >= {"quad", "quad+gaussreg"}
+    assert {f for _, f, _ in seen} >= {"true", "false"} and {i for _, _, i in seen} >= {1, 2, 3}
+    for pair, cfgs in groups.items():
+        assert len({structure_key(c) for c in cfgs}) == 1, pair
+    for opt in ("lqr", "mppi", "ilqr"):   # the same function objects: one compiled program
+        cfgs = groups[("sindy", opt, None)]
+        variants = {(c["objective"], c.get("lqr:ishorizonfinite"), c.get("mppi:maxiter")): c for c in cfgs}
+        keys = {build_pipeline(c, bm.system).key for c in variants.values()}
+        assert len(variants) > 1 and len(keys) == 1, opt
+    # pad=False: the classes stay static parts of the structure
+    off = AutoMPC(bm.system, bm.task, data, space=SearchSpace(pad=False, **only)).space()
+    keys = {structure_key(c) for c in map(plain, off.sample_configuration(600))
+            if c["model"] == "sindy" and c["optimizer"] == "lqr"}
+    assert len(keys) > 1
