@@ -278,6 +278,9 @@ def test_differentiable_mpc_notebook(tmp_path, monkeypatch):
         np.testing.assert_allclose(xs[0], [0.3, 0.0, 0.0, 0.0])
         np.testing.assert_allclose(xs[1:], _cartpole_step(xs[:-1], us), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(cost(arr["xs0"], arr["us0"]), s["loss0"], rtol=1e-10)
+    # a working regulator before and after the step (the pole never leaves |theta| <= 0.3), so the gradient
+    # refines a controller that does the job rather than one that lets the pole fall
+    assert np.abs(arr["xs0"][:, 0]).max() <= 0.3 + 1e-9 and np.abs(arr["xs1"][:, 0]).max() <= 0.3 + 1e-9
 
     # autodiff gradient = central differences recomputed here from the saved perturbed loops
     k = len(s["names"])
