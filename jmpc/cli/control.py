@@ -41,6 +41,7 @@ def run(args):
     from jmpc.sim import closed_loop
     from jmpc.sysid.base import known
     from jmpc.tune import build_pipeline, default_config
+    from jmpc.tune._pipeline import deploy_config
 
     if args.horizon is not None and args.horizon < 1:
         raise JmpcError("--horizon must be a positive integer")
@@ -53,7 +54,7 @@ def run(args):
         values["lqr:ishorizonfinite"] = "true"
     learned = args.model != "true"
     config = default_config(system, [args.model] if learned else None, [args.objective], [args.optimizer], values)
-    pipe = build_pipeline(config, system, None if learned else known(bm.plant.step, bm.plant.params))
+    pipe = build_pipeline(deploy_config(config), system, None if learned else known(bm.plant.step, bm.plant.params))
     t0 = time.perf_counter()
     if learned:
         model_params = pipe.model.fit(bm.generate(k_data, args.trajectories, task.steps), k_fit)

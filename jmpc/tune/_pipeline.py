@@ -112,6 +112,24 @@ def structure_key(config: Mapping) -> tuple:
     return tuple(out)
 
 
+def deploy_config(config: Mapping) -> dict:
+    """The configuration a deployed controller is built from: the objective's and optimizer's
+    padded maxima dropped, so its solver runs at the tuned sizes.
+
+    Padding buys one compiled program for a tuning run's many sizes, and a padded step, sample or
+    iteration costs what a real one does. A single controller needs only its own sizes, and its
+    plans are the padded ones (``tests/optim/test_padded_horizon.py``). The model's maxima stay,
+    because its fitted parameters have the padded shapes.
+    """
+    out = dict(config)
+    for kind in ("objective", "optimizer"):
+        name = config.get(kind)
+        if name is not None:
+            for k in [k for k in out if k.startswith(f"{name}:") and k.endswith("_max")]:
+                del out[k]
+    return out
+
+
 def _padded(name: str, cfg: Mapping, padded_by: Mapping | None = None) -> bool:
     """Whether size ``name`` (``w`` or ``w1``, ``w2``, ...) is traced data: a nonzero ``w_max`` is
     declared, or the maximum that ``padded_by`` (:attr:`Component.padded_by`) names for it."""

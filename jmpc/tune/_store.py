@@ -82,7 +82,7 @@ def load_controller(directory: str, task: int = 0) -> LoadedController:
         s = ctrl.init(x0); u, s = ctrl.step(s, x0)
     """
     from jmpc.tasks import task_from_dict
-    from jmpc.tune._pipeline import build_pipeline
+    from jmpc.tune._pipeline import build_pipeline, deploy_config
 
     d = directory
     if not os.path.exists(os.path.join(d, "controller.json")):
@@ -106,7 +106,7 @@ def load_controller(directory: str, task: int = 0) -> LoadedController:
         raise JmpcError(f"{d}: corrupt saved controller ({type(e).__name__}: {e})") from None
     if not 0 <= task < len(tasks):
         raise JmpcError(f"task index {task} out of range (saved {len(tasks)} tasks)")
-    pipe = build_pipeline(meta["config"], system)
+    pipe = build_pipeline(deploy_config(meta["config"]), system)   # the tuned sizes, not the padded maxima
     cp = pipe.params(params, tasks[task], tuple(stats) if stats is not None else None)
     return LoadedController(pipe.controller, cp, meta["config"], tasks[task], meta["seed"])
 
