@@ -10,7 +10,10 @@ model's joints (state names ``q_<joint>`` / ``v_<joint>``, ``_<i>`` appended for
 way the env's own ``reset`` does (``env.pipeline_init(q, qd)``, i.e. ``mjx.forward``; obs from the
 env's ``_get_obs``; reward, done, metrics and info zero). What the flat state drops: the solver's
 warm start (``qacc_warmstart``) and the episode bookkeeping (reward, done, metrics, info), none of
-which changes the next (q, qd) beyond the constraint solver's tolerance.
+which changes the next (q, qd) beyond the constraint solver's tolerance. (brax's obs after a
+``step`` reads body positions/velocities from MJX's last forward pass, one substep old, so for
+envs whose obs uses them, e.g. ``reacher``, ``to_state(from_state(s)).obs`` differs from ``s.obs``
+after a step; after ``reset`` they agree.)
 
 Step. ``step(params, x, u) = from_state(env.step(to_state(x), u))`` with ``params =
 BraxParams(sys)``: the env's own step (its action scaling, ``n_frames`` MJX steps), on a copy of
@@ -36,13 +39,16 @@ the env's ``reset`` with keys 0, 1, ...):
   is left to the objective's R. The other elbow solution also reaches the target but counts.
 * any other env: J = sum_t |x_t - x_reset|^2 + 0.1 sum_t |u_t|^2 (``quadratic``, hold the mean
   reset pose); a placeholder, not the env's reward: pass a task file (``jmpc tune --task``).
+  Only ``inverted_pendulum`` and ``reacher`` are tested.
 
-Data: :func:`generate` draws x0 from the env's ``reset`` (one key per trajectory) and u ~ U[-1, 1]
+Data: ``generate`` (:func:`make_generate`) draws x0 from the env's ``reset`` (one key per trajectory) and u ~ U[-1, 1]
 i.i.d. per step, rolled out by the plant (one scan per trajectory, vmapped).
 
-Measured on the 2-core shared CPU box (jax 0.10.2, brax 0.14.2, mujoco(-mjx) 4.2.0, float32):
-``jit`` of ``env.reset`` 9-12 s, of one env/plant step 6-9 s (see tests/benchmarks/test_brax_env.py
-for the test timings). brax prints that it is no longer actively maintained and points to MJX and
+Measured on the 2-core CPU box shared with other jobs (load 3-5; jax 0.10.2, brax 0.14.2,
+mujoco(-mjx) 4.2.0, float32): ``jit`` of the reset's (q, qd) 3-5 s (a cost of the first ``get``),
+of one env/plant step 6-10 s; ``jmpc tune --benchmark brax:inverted_pendulum`` with ARX + iLQR, 2
+trials of one structure, 8 x 20 data: 100-140 s, of which the first trial's compile 50-90 s and the
+second trial 0.9 s (see tests/benchmarks/test_brax_env.py for the test timings). brax prints that it is no longer actively maintained and points to MJX and
 MuJoCo Playground; it works on this stack (brax imports only when a ``brax:`` name is resolved).
 
 Example::
@@ -128,14 +134,21 @@ def to_state(env, x, sys=None):
     """
     from brax.envs.base import State
 
+    metrics, info = _episode_fields(env)
     env = _with_sys(env, sys)
     s = env.sys
     dtype = jnp.asarray(s.opt.timestep).dtype
     x = jnp.asarray(x).astype(dtype)
     ps = env.pipeline_init(x[: s.nq], x[s.nq:])
-    tmpl = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
     zero = jnp.zeros((), dtype)
-    return State(ps, env._get_obs(ps), zero, zero, _zeros_like_shapes(tmpl.metrics), _zeros_like_shapes(tmpl.info))
+    return State(ps, env._get_obs(ps), zero, zero, _zeros_like_shapes(metrics), _zeros_like_shapes(info))
+
+
+@functools.lru_cache(maxsize=None)
+def _episode_fields(env):
+    """Shapes of the env's ``metrics`` and ``info`` (from ``reset``, traced once per env)."""
+    tmpl = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
+    return tmpl.metrics, tmpl.info
 
 
 def _with_sys(env, sys):

@@ -52,8 +52,8 @@ def _check_against_brax(name, loop):
     return bm, [np.asarray(a) for a in run(jax.random.PRNGKey(7), us)]
 
 
-# measured on the shared 2-core CPU (load 4): inverted_pendulum 2 MJX programs TODO s,
-# with the loop TODO s; reacher with the loop TODO s
+# measured on the 2-core CPU shared with other jobs (load 3-6; about half the wall time is this
+# process's CPU): inverted_pendulum (2 MJX programs) 70 s; with the loop 75 s; reacher with the loop 114 s
 @pytest.mark.parametrize("name, loop", [("inverted_pendulum", False),
                                         pytest.param("inverted_pendulum", True, marks=pytest.mark.slow),
                                         pytest.param("reacher", True, marks=pytest.mark.slow)])
@@ -75,7 +75,7 @@ def test_flat_state_round_trips_steps_equal_brax_and_vmap_equals_the_loop(name, 
     assert xv.dtype == x0.dtype
 
 
-# measured: 46 s (load 4)
+# measured: 46-57 s (load 4-6)
 @pytest.mark.slow
 def test_generate_gives_a_valid_dataset_of_plant_rollouts():
     bm = jmpc.benchmarks.get("brax:inverted_pendulum")
@@ -91,7 +91,8 @@ def test_tasks_come_from_the_env():
     ip = jmpc.benchmarks.get("brax:inverted_pendulum")
     t = ip.task
     assert t.metric.kind == "goal_region" and t.metric.spec["dims"] == [1]
-    np.testing.assert_array_equal(t.u_min, [-1.0]) and np.testing.assert_array_equal(t.u_max, [1.0])
+    np.testing.assert_array_equal(t.u_min, [-1.0])
+    np.testing.assert_array_equal(t.u_max, [1.0])
     assert t.init_states.shape == (4, 4) and np.all(np.abs(t.init_states) <= 0.01 + 1e-7)
     # J counts the states brax flags done (|hinge| > 0.2)
     xs = np.zeros((5, 4))
@@ -101,7 +102,7 @@ def test_tasks_come_from_the_env():
     assert len(r.tasks) == 2 and all(tk.metric.kind == "threshold" for tk in r.tasks)
 
 
-# measured: 12 s (brax's forward kinematics of the goal states)
+# measured: 9-13 s (brax's forward kinematics of the goal states)
 def test_reacher_goal_puts_the_fingertip_on_the_target():
     r = jmpc.benchmarks.get("brax:reacher")
     env = brax_env.make_env("reacher")
@@ -132,12 +133,13 @@ def test_unknown_env_and_missing_brax_are_one_line_errors(monkeypatch):
 
 def test_import_jmpc_does_not_import_brax():
     code = "import sys, jmpc, jmpc.benchmarks; jmpc.benchmarks.get('pendulum'); print('brax' in sys.modules)"
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip().splitlines()[-1] == "False"
 
 
-# measured: TODO s (two trials, the true plant in every closed loop, then jmpc evaluate)
+# measured: 334 s at load 5-6 (two trials in worker processes, the MJX plant in every true closed
+# loop; then jmpc evaluate compiles the saved controller x MJX plant loop again)
 @pytest.mark.slow
 def test_cli_tune_saves_a_controller_and_evaluate_scores_it(tmp_path):
     out = str(tmp_path / "run")
