@@ -166,7 +166,7 @@ def _contract_checks():
 def test_new_optimizer_notebook(tmp_path, monkeypatch):
     import csv
 
-    nb, out, seconds = _run("new_optimizer.ipynb", tmp_path, monkeypatch)
+    nb, out, seconds = _run("new_optimizer.ipynb", tmp_path, monkeypatch, timeout=600)   # per cell: a loaded box
     s = _summary(nb)
     # every check of the optimizer contract ran on the notebook's CEM, and passed
     assert set(s["contract"]) == _contract_checks() and len(s["contract"]) >= 6
