@@ -225,6 +225,7 @@ def _grad_r(f):
     return jax.jit(jax.grad(lambda r: jnp.sum(f(r)[:10] ** 2)))(1.0)
 
 
+@pytest.mark.slow   # 40-58 s each on one shared core (session 10 suite run)
 @pytest.mark.parametrize("finite", [True, False])
 def test_lqr_horizon_choice_as_traced_data(finite, h=9):
     """lqr(ishorizonfinite=None) with ``finite`` and the horizon traced: the controls and
@@ -267,6 +268,7 @@ def test_mppi_iteration_count_as_traced_data():
     np.testing.assert_allclose(_grad_r(pad), _grad_r(ref), rtol=1e-7, atol=1e-9)
 
 
+@pytest.mark.slow   # 78 s on one shared core (session 10 suite run)
 def test_quadratic_objective_in_the_gaussreg_program():
     """quad as quad+gaussreg with both weights 0 (auto mode's shared objective program): the
     controls and gradients of the plain quadratic objective."""
