@@ -61,6 +61,8 @@ def use_host_devices(default: str = "1") -> int | None:
 
 
 CACHE_ENV = "JAX_COMPILATION_CACHE_DIR"
+MIN_COMPILE_ENV, MIN_COMPILE_SECS = "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5"   # JAX's default: 1 s
+OFF = ("0", "off", "no", "false")   # values of a JMPC_* switch that turn it off
 
 
 def use_compile_cache(default_on: bool) -> str | None:
@@ -78,7 +80,7 @@ def use_compile_cache(default_on: bool) -> str | None:
     if os.environ.get(CACHE_ENV):
         return os.environ[CACHE_ENV]
     want = os.environ.get("JMPC_COMPILE_CACHE", "").strip()
-    if want.lower() in ("0", "off", "no", "false") or (not want and not default_on):
+    if want.lower() in OFF or (not want and not default_on):
         return None
     if want and want.lower() not in ("1", "on", "yes", "true"):
         path = os.path.expanduser(want)
@@ -87,7 +89,7 @@ def use_compile_cache(default_on: bool) -> str | None:
         path = os.path.join(base, "jmpc", "xla")
     os.environ[CACHE_ENV] = path
     os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(2 * 1024 ** 3))
-    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")   # JAX's default: 1 s
+    os.environ.setdefault(MIN_COMPILE_ENV, MIN_COMPILE_SECS)
     return path
 
 
@@ -104,7 +106,7 @@ def worker_cache_env() -> tuple[dict, str | None]:
       (variables to set in each worker, the temporary directory the caller removes, or None).
     """
     want = os.environ.get("JMPC_COMPILE_CACHE", "").strip().lower()
-    if want in ("0", "off", "no", "false"):
+    if want in OFF:
         return {}, None
     path = os.environ.get(CACHE_ENV)
     if not path and "jax" in sys.modules:
@@ -114,8 +116,7 @@ def worker_cache_env() -> tuple[dict, str | None]:
         import tempfile
 
         path = tmp = tempfile.mkdtemp(prefix="jmpc-xla-")
-    return {CACHE_ENV: path, "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS":
-            os.environ.get("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")}, tmp
+    return {CACHE_ENV: path, MIN_COMPILE_ENV: os.environ.get(MIN_COMPILE_ENV, MIN_COMPILE_SECS)}, tmp
 
 
 #: XLA flags jmpc adds (unless XLA_FLAGS already names the flag). Triton GEMM fusions cost more to
@@ -136,7 +137,7 @@ def use_xla_defaults(default_on: bool) -> list[str]:
     if "jax" in sys.modules:
         return []
     want = os.environ.get("JMPC_XLA_DEFAULTS", "").strip().lower()
-    if want in ("0", "off", "no", "false") or (not want and not default_on):
+    if want in OFF or (not want and not default_on):
         return []
     flags = os.environ.get("XLA_FLAGS", "")
     added = [f for f in XLA_DEFAULTS if f.split("=")[0] not in flags]
