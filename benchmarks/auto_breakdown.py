@@ -1,0 +1,52 @@
+"""Where an auto-mode tuning run's wall time went, from its trial history (issue 11).
+
+For each ``history.jsonl`` (``benchmarks/tuning.py --auto`` writes ``OUT/auto/<benchmark>/seed<k>/``;
+session histories are kept in ``docs/results/tuning_s*/``) prints one Markdown row: the incumbent
+(trial, classes, whether it came from the portfolio's first ``--portfolio`` trials or from SMAC),
+its surrogate and true score, timeouts and the seconds they cost, programs compiled + loaded from
+the compilation cache against the class pairs tried, and the seconds of the trials that compiled,
+of those that only loaded, and the median trial of a fitted MLP + iLQR that did neither.
+
+    .venv/bin/python benchmarks/auto_breakdown.py docs/results/tuning_s10/auto_*_seed*.jsonl
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+
+
+def row(path: str, portfolio: int) -> str:
+    with open(path) as fh:
+        rows = [json.loads(line) for line in fh]
+    ok = [r for r in rows if r["status"] == "success"]
+    inc = min(ok, key=lambda r: (r["cost"], r["index"]))
+    c = inc["config"]
+    timeouts = [r for r in rows if r["status"] == "timeout"]
+    pairs = {(r["config"]["model"], r["config"]["optimizer"]) for r in rows}
+    compiling = sum(r["seconds"] for r in rows if r.get("compiles"))
+    loading = sum(r["seconds"] for r in rows if r.get("loaded") and not r.get("compiles"))
+    mlp = [r["seconds"] for r in rows if r["status"] == "success" and r["config"]["model"] == "mlp"
+           and r["config"]["optimizer"] == "ilqr" and not r.get("compiles") and not r.get("loaded")]
+    origin = "portfolio" if inc["index"] < portfolio else "SMAC"
+    mlp_cell = f"{statistics.median(mlp):.1f} s ({len(mlp)})" if mlp else "-"
+    return (f"| {path} | {inc['index']}, {c['model']} + {c['objective']} + {c['optimizer']} ({origin}) | {inc['score']} "
+            f"| **{inc['true_score']:g}** | {len(timeouts)} ({sum(r['seconds'] for r in timeouts):.0f} s) "
+            f"| {sum(r.get('compiles', 0) for r in rows)} + {sum(r.get('loaded', 0) for r in rows)} loaded / {len(pairs)} "
+            f"| {compiling:.0f} s | {loading:.0f} s | {mlp_cell} |")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("histories", nargs="+")
+    ap.add_argument("--portfolio", type=int, default=8, help="initial trials that are portfolio entries")
+    args = ap.parse_args()
+    print("| history | incumbent (trial, classes, origin) | surrogate | true | timeouts (s lost) "
+          "| compiled + loaded / class pairs | compiling trials | loading trials | median MLP + iLQR trial (n) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for p in args.histories:
+        print(row(p, args.portfolio))
+
+
+if __name__ == "__main__":
+    main()
