@@ -31,13 +31,24 @@ def main():
     ap.add_argument("--optimizer", default="qp")
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--vmap-check", action="store_true")
+    ap.add_argument("--qp-tol", type=float, default=None, help="QP-MPC's ADMM tolerance (default: qp()'s)")
+    ap.add_argument("--qp-maxiter", type=int, default=None, help="QP-MPC's ADMM iteration cap (default: qp()'s)")
     args = ap.parse_args()
+    if args.qp_tol is not None or args.qp_maxiter is not None:   # the QP component builds qp(horizon=H)
+        import functools
+        import importlib
+
+        qp_module = importlib.import_module("jmpc.optim.qp")   # (jmpc.optim.qp the attribute is the function)
+
+        over = {k: v for k, v in (("tol", args.qp_tol), ("maxiter", args.qp_maxiter)) if v is not None}
+        qp_module.qp = functools.lru_cache(maxsize=None)(functools.partial(qp_module.qp.__wrapped__, **over))
     bm = benchmarks.get("pendulum")
     data = bm.generate(jax.random.key(0), 50, 200)
     cs = AutoMPC(bm.system, bm.task, data, space=SearchSpace()).space()
     cfg = next(c for c in map(plain, cs.sample_configuration(3000))
                if c["model"] == "arx" and c["optimizer"] == args.optimizer)
-    out = {"config": {k: v for k, v in cfg.items() if k.startswith(("arx", args.optimizer))}, "steps": args.steps}
+    out = {"config": {k: v for k, v in cfg.items() if k.startswith(("arx", args.optimizer))}, "steps": args.steps,
+           "qp_tol": args.qp_tol, "qp_maxiter": args.qp_maxiter}
     pipe = build_pipeline(cfg, bm.system)
     t = time.perf_counter()
     mp = jax.block_until_ready(pipe.model.fit(data, jax.random.key(1)))

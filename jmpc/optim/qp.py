@@ -383,7 +383,7 @@ def init_qp_state(problem: Problem, params: ProblemParams, z0, key, m: int, H: i
 
 
 @functools.lru_cache(maxsize=None)   # same arguments -> the same Solver object: jit caches hit
-def qp(horizon: int = 10, backend: str = "jax", maxiter: int = 4000, tol: float = 1e-6) -> Solver:
+def qp(horizon: int = 10, backend: str = "jax", maxiter: int = 1000, tol: float = 1e-4) -> Solver:
     """Linear QP-MPC: the exact sparse QP of an affine model + quadratic cost, solved by OSQP.
 
     Args:
@@ -391,7 +391,10 @@ def qp(horizon: int = 10, backend: str = "jax", maxiter: int = 4000, tol: float 
         actual horizon traced in ``params.solver["horizon"]``, see the module docstring).
       backend: ``"jax"`` (jaxopt BoxOSQP: jit/vmap/grad by implicit differentiation) or
         ``"osqp"`` (the OSQP C library via ``jax.pure_callback``, sequential under vmap, no grad).
-      maxiter, tol: ADMM iteration budget and absolute/relative tolerance (static).
+      maxiter, tol: ADMM iteration budget and absolute tolerance on the (Ruiz-scaled) primal and
+        dual residuals (static). The default 1e-4 is reached in 16-26 iterations on a pendulum
+        ARX QP in float32; 1e-6 lies below float32 rounding there and ran the whole 4000-iteration
+        budget at every step (``benchmarks/arx_qp_trial.py``, docs/results/tuning.md session 11).
     Returns:
       :class:`~jmpc.optim.base.Solver` with ``init(problem, params, z0, key) -> QPState`` and
       ``solve(problem, params, state, z0) -> (U (H, m), state, info)``; info has ``cost``,

@@ -30,21 +30,33 @@ PAIRS: tuple = (("sindy", "ilqr", {}), ("sindy", "ilqr", {"ilqr:horizon": 40}), 
 
 
 #: padded maxima auto mode declares (issue 11: one compiled program per class pair): every size
-#: up to them is traced data. They also bound the sizes SMAC may propose: the maximal network or
-#: library is what every trial of that class runs, so the maxima are the moderate end of Table 4.1's
-#: ranges (an MLP of 3 x 128; SINDy/Koopman polynomials to degree 3 and Fourier terms to frequency
-#: 2 -- session 7's auto runs spent 287-739 s on degree-8 libraries that never scored better; a GP
-#: of 64 inducing points; ARX windows to 5: an ARX model's state is its window, and direct
-#: transcription's dense KKT over a 10-step window of the cart-pole (49 states) ran past 120 s in
-#: session 9). MPPI pads its iterations to 3 and
-#: its samples to 400 (a padded sample or iteration costs what a real one does: session 9's auto
-#: runs lost 250-500 s each to MPPI trials at the 1000-sample maximum, stopped at the time limit),
-#: and the quadratic objective compiles as quad+gaussreg at weight 0 (one program for both
-#: objective classes). A name a component does not declare is skipped.
-AUTO_MAXIMA: dict = {"mlp:numhiddenlayers_max": 3, "mlp:hiddensize_max": 128, "arx:history_max": 5,
+#: up to them is traced data. They also bound the sizes SMAC may propose, and the maximal network,
+#: library or sample set is what every trial of that class runs, so the maxima are the moderate end
+#: of Table 4.1's ranges. Measured per trial (cart-pole, 4-member surrogate, 200-step closed loops
+#: on one core; ``benchmarks/trial_cost.py``, docs/results/tuning.md session 11): an MLP of 3 x 128
+#: made a warm MLP + iLQR trial 10.3 s and MLP + MPPI (400 samples) 97 s; 3 x 64 takes 4.6 s and
+#: 44 s (2 x 64: 3.2 s and 32 s), so the MLP pads to 3 x 64 and MPPI to 200 samples and 3
+#: iterations (a padded sample or iteration costs what a real one does). SINDy/Koopman polynomials
+#: go to degree 3 and Fourier terms to frequency 2 (session 7's auto runs spent 287-739 s on
+#: degree-8 libraries that never scored better); a GP has at most 64 inducing points; ARX windows
+#: go to 5 (an ARX model's state is its window). The quadratic objective compiles as
+#: quad+gaussreg at weight 0 (one program for both objective classes). A name a component does
+#: not declare is skipped.
+AUTO_MAXIMA: dict = {"mlp:numhiddenlayers_max": 3, "mlp:hiddensize_max": 64, "arx:history_max": 5,
                      "sindy:polydegree_max": 3, "sindy:trigfreq_max": 2, "koopman:polydegree_max": 3,
                      "koopman:trigfreq_max": 2, "gp:inducingcount_max": 64,
-                     "mppi:maxiter_max": 3, "mppi:numtrajs_max": 400, "quad:gaussreg_max": 1}
+                     "mppi:maxiter_max": 3, "mppi:numtrajs_max": 200, "quad:gaussreg_max": 1}
+
+
+#: (model, optimizer) pairs auto mode leaves out while both classes are free. Direct transcription
+#: over ARX or Koopman plans in the model's own state (an ARX window, a lifted basis: 14-49
+#: dimensions here), a dense KKT system of H * (nz + m) variables inverted at every SQP iteration,
+#: to solve the horizon problem that QP-MPC solves exactly in condensed form over the H * m
+#: controls (for an affine model and a quadratic objective both are the one convex QP). In
+#: sessions 9-10 ARX + DT timed out in all 17 of its trials (120 s limit) and Koopman + DT in 5 of
+#: 8. A user who names the optimizer (``--optimizer dt``) or the model still gets the pair
+#: (:func:`jmpc.tune.config_space`'s ``exclude``).
+AUTO_EXCLUDED: tuple = (("arx", "dt"), ("koopman", "dt"))
 
 
 def auto_maxima(system, classes: Mapping, fixed: Mapping, bounds: Mapping, maxima: Mapping = AUTO_MAXIMA) -> dict:

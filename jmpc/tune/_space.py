@@ -40,7 +40,7 @@ def check_compatible(model_meta: Any, cost_meta: Any, requirements: Any, model_n
 def config_space(system: System, models: Sequence[str] | None = None, objectives: Sequence[str] | None = None,
                  optimizers: Sequence[str] | None = None, fixed: Mapping | None = None,
                  bounds: Mapping | None = None, freeze: Sequence[str] = (), seed: int = 0,
-                 kinds: Sequence[str] = CLASS_KEYS) -> ConfigurationSpace:
+                 kinds: Sequence[str] = CLASS_KEYS, exclude: Sequence[tuple] = ()) -> ConfigurationSpace:
     """The joint ConfigSpace over component classes and their prefixed hyperparameters.
 
     Args:
@@ -50,6 +50,9 @@ def config_space(system: System, models: Sequence[str] | None = None, objectives
       bounds: ``{"mlp:learnrate": (1e-4, 1e-2)}`` (numbers) or ``{"mlp:activation": ["tanh"]}``.
       freeze: names fixed at their default value.
       kinds: which component kinds take part (``("model",)`` for SysID tuning).
+      exclude: (model, optimizer) pairs forbidden as well, where both classes are choices of the
+        space (more than one model and more than one optimizer allowed); auto mode's
+        :data:`jmpc.tune._portfolio.AUTO_EXCLUDED`.
     Returns:
       A ConfigurationSpace with categoricals ``model``/``objective``/``optimizer``, conditional
       component hyperparameters and forbidden incompatible (model, optimizer) and
@@ -67,7 +70,9 @@ def config_space(system: System, models: Sequence[str] | None = None, objectives
             chosen[k] = [fixed.pop(k)]
     comps = {kind: [_catalog.get(kind, n) for n in (chosen[kind] or _catalog.names(kind))] for kind in kinds}
     metas = {kind: {c.name: c.meta for c in cc} for kind, cc in comps.items()}
-    defaults = _legal_defaults(metas)
+    free = "model" in metas and "optimizer" in metas and len(metas["model"]) > 1 and len(metas["optimizer"]) > 1
+    excluded = {(a, o) for a, o in exclude if free and a in metas["model"] and o in metas["optimizer"]}
+    defaults = _legal_defaults(metas, excluded)
     cs = ConfigurationSpace(seed=seed)
     class_hps = {kind: Categorical(kind, list(metas[kind]), default=defaults[kind]) for kind in kinds}
     cs.add(list(class_hps.values()))
@@ -92,7 +97,7 @@ def config_space(system: System, models: Sequence[str] | None = None, objectives
             if kind not in class_hps:
                 continue
             bad = [(a, o) for a, ma in metas[kind].items() for o, mo in metas["optimizer"].items()
-                   if not compatible(kind, ma, "optimizer", mo)]
+                   if not compatible(kind, ma, "optimizer", mo) or (kind == "model" and (a, o) in excluded)]
             if len(bad) == len(metas[kind]) * len(metas["optimizer"]):
                 raise JmpcError(f"no allowed {kind} is compatible with any allowed optimizer")
             cs.add([ForbiddenAndConjunction(ForbiddenEqualsClause(class_hps[kind], a),
@@ -105,13 +110,15 @@ def config_space(system: System, models: Sequence[str] | None = None, objectives
     return cs
 
 
-def _legal_defaults(metas):
-    """Default classes: the first listed ones that form a compatible (model, objective, optimizer)."""
+def _legal_defaults(metas, excluded=frozenset()):
+    """Default classes: the first listed ones that form a compatible (model, objective, optimizer),
+    the model not paired with the optimizer in ``excluded``."""
     out = {k: next(iter(v)) for k, v in metas.items()}
     for o, mo in metas.get("optimizer", {}).items():
         pick = {"optimizer": o}
         for kind in ("model", "objective"):
-            ok = [a for a, ma in metas.get(kind, {}).items() if compatible(kind, ma, "optimizer", mo)]
+            ok = [a for a, ma in metas.get(kind, {}).items() if compatible(kind, ma, "optimizer", mo)
+                  and not (kind == "model" and (a, o) in excluded)]
             if kind in metas and not ok:
                 break
             if ok:

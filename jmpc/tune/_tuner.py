@@ -28,7 +28,7 @@ from jmpc.tasks import check_aggregate, integer_valued, task_to_dict
 from jmpc.tune._evaluate import ProblemSpec, fit_surrogates, new_token
 from jmpc.tune._loop import HISTORY, Phase, PhaseResult, read_history, run_phase
 from jmpc.tune._pipeline import KeySchedule, build_model, key_schedule
-from jmpc.tune._portfolio import auto_maxima, portfolio, task_weights
+from jmpc.tune._portfolio import AUTO_EXCLUDED, auto_maxima, portfolio, task_weights
 from jmpc.tune._refine import Refinement
 from jmpc.tune._space import CLASS_KEYS, config_space, plain, split_config
 from jmpc.tune._store import plot_trajectory, save_controller, write_history
@@ -57,6 +57,8 @@ class SearchSpace(NamedTuple):
         samples and iterations as traced data, quad as quad+gaussreg's program: one compiled
         program per (model, optimizer) class pair; the maxima also bound the sizes); None =
         when the model class is free. Sizes or maxima in ``fixed``/``bounds`` take precedence.
+        The padded (auto) space also leaves out :data:`jmpc.tune._portfolio.AUTO_EXCLUDED`
+        (direct transcription over ARX or Koopman) while model and optimizer are both free.
     """
 
     models: Sequence[str] | None = None
@@ -192,11 +194,12 @@ class AutoMPC:
         s = self.space_options
         fixed = dict(fixed if fixed is not None else s.fixed)
         free = "model" not in fixed and (s.models is None or len(s.models) > 1)
-        if "model" in kinds and (s.pad if s.pad is not None else free):
+        auto = "model" in kinds and (s.pad if s.pad is not None else free)
+        if auto:
             classes = {"model": s.models, "objective": s.objectives, "optimizer": s.optimizers}
             fixed = {**auto_maxima(self.system, classes, fixed, s.bounds), **fixed}
         return config_space(self.system, s.models, s.objectives, s.optimizers, fixed, s.bounds, s.freeze, self.seed,
-                            kinds)
+                            kinds, exclude=AUTO_EXCLUDED if auto else ())
 
     def _surrogate_config(self) -> tuple:
         """(name, config) of the surrogate: ``Scoring``'s, its config defaulting to the component's."""

@@ -7,6 +7,7 @@ from jmpc import benchmarks
 from jmpc.optim import lqr, mppi
 from jmpc.tune import AutoMPC, SearchSpace
 from jmpc.tune._pipeline import build_pipeline, deploy_config
+from jmpc.tune._portfolio import AUTO_MAXIMA
 from jmpc.tune._space import plain
 
 
@@ -25,7 +26,7 @@ def test_deploy_config_builds_the_tuned_sizes():
         assert c["quad:gaussreg_max"] == 1 and "quad:gaussreg_max" not in d
         solver = build_pipeline(d, bm.system).solver
         if c["optimizer"] == "mppi":
-            assert c["mppi:numtrajs_max"] == 400 and c["mppi:maxiter_max"] == 3
+            assert c["mppi:numtrajs_max"] == AUTO_MAXIMA["mppi:numtrajs_max"] and c["mppi:maxiter_max"] == 3
             assert solver is mppi(horizon=c["mppi:horizon"], numtrajs=c["mppi:numtrajs"], maxiter=c["mppi:maxiter"])
         else:
             fin = c["lqr:ishorizonfinite"] == "true"

@@ -136,7 +136,7 @@ def test_auto_mode_pads_model_sizes_to_one_structure_per_class(cartpole):
     cs = auto()
     for name, top in AUTO_MAXIMA.items():
         assert cs[name].value == top, name
-    assert (cs["mlp:numhiddenlayers"].upper, cs["mlp:hiddensize1"].upper, cs["arx:history"].upper) == (3, 128, 5)
+    assert (cs["mlp:numhiddenlayers"].upper, cs["mlp:hiddensize1"].upper, cs["arx:history"].upper) == (3, 64, 5)
 
     def model_structures(space):
         keys = {}
@@ -169,7 +169,7 @@ def test_auto_mode_gives_one_program_per_model_optimizer_pair(cartpole):
     builtin = {"arx", "gp", "koopman", "sindy", "mlp"}
     only = dict(objectives=["quad", "quad+gaussreg"], optimizers=["dt", "ilqr", "lqr", "mppi", "qp"])  # no toys
     cs = AutoMPC(bm.system, bm.task, data, space=SearchSpace(**only)).space()
-    assert (cs["mppi:maxiter"].upper, cs["mppi:numtrajs"].upper) == (3, 400)
+    assert (cs["mppi:maxiter"].upper, cs["mppi:numtrajs"].upper) == (3, 200)
     groups: dict = {}
     for c in map(plain, cs.sample_configuration(1500)):
         if c["model"] in builtin:

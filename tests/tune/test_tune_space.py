@@ -47,6 +47,36 @@ def test_catalog_qp_needs_linear_model_lqr_a_differentiable_one():
     assert {("arx", "qp"), ("arx", "lqr"), ("mlp", "lqr"), ("mlp", "ilqr")} <= pairs
 
 
+def test_excluded_pairs_only_while_both_classes_are_free():
+    # the first listed pair (toylin, toygreedy) is excluded: the default moves to a legal pair
+    cs = config_space(T.SYSTEM, models=["toylin", "mlp"], objectives=["toyquad"],
+                      optimizers=["toygreedy", "toylinonly"], exclude=[("toylin", "toygreedy")])
+    pairs = {(c["model"], c["optimizer"]) for c in cs.sample_configuration(300)}
+    assert ("toylin", "toygreedy") not in pairs and ("toylin", "toylinonly") in pairs and ("mlp", "toygreedy") in pairs
+    d = cs.get_default_configuration()
+    assert (d["model"], d["optimizer"]) != ("toylin", "toygreedy")
+    # a fixed optimizer (or model) is the user's choice: the pair stays
+    one = config_space(T.SYSTEM, models=["toylin", "mlp"], objectives=["toyquad"], optimizers=["toygreedy"],
+                       exclude=[("toylin", "toygreedy")])
+    assert "toylin" in {c["model"] for c in one.sample_configuration(100)}
+
+
+def test_auto_space_leaves_out_dt_over_arx_and_koopman():
+    import jax
+    from jmpc import benchmarks
+    from jmpc.tune import AutoMPC, SearchSpace
+    from jmpc.tune._portfolio import AUTO_EXCLUDED
+
+    bm = benchmarks.get("pendulum")
+    data = bm.generate(jax.random.key(0), 4, 30)
+    auto = AutoMPC(bm.system, bm.task, data, space=SearchSpace()).space()
+    pairs = {(c["model"], c["optimizer"]) for c in auto.sample_configuration(2000)}
+    assert set(AUTO_EXCLUDED) == {("arx", "dt"), ("koopman", "dt")} and not pairs & set(AUTO_EXCLUDED)
+    assert {("arx", "qp"), ("koopman", "qp"), ("sindy", "dt"), ("mlp", "dt")} <= pairs
+    named = AutoMPC(bm.system, bm.task, data, space=SearchSpace(optimizers=["dt"])).space()
+    assert ("arx", "dt") in {(c["model"], c["optimizer"]) for c in named.sample_configuration(300)}
+
+
 def test_fix_bound_freeze():
     cs = config_space(T.SYSTEM, models=["toylin"], objectives=["toyquad"], optimizers=["toygreedy"],
                       fixed={"toygreedy:candidates": 9}, bounds={"toyquad:r": (0.01, 0.02)},
