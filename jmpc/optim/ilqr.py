@@ -82,7 +82,6 @@ def _solve_box(Quu, Qu, Qux, u, lo, hi):
     return k, K
 
 
-@functools.lru_cache(maxsize=None)   # same arguments -> the same Solver object: jit caches hit
 def ilqr(horizon: int = 20, maxiter: int = 3, linesearch: int = 4, tol: float = 1e-6,
          mu_init: float = 1e-3, unroll: int | bool = 1, elementwise_max: int = 16,
          unroll_iterations: bool = False) -> Solver:
@@ -97,7 +96,8 @@ def ilqr(horizon: int = 20, maxiter: int = 3, linesearch: int = 4, tol: float = 
       elementwise_max: state sizes up to this use broadcast-multiply-sum products in the
         backward/forward passes (XLA fuses them; tiny dots in a loop cost a kernel each); 0 = off.
       unroll_iterations: unroll the (short) iteration loop too.
-      unroll: ``lax.scan`` unroll of the horizon scans (1 measured fastest on this CPU and compiles quickest).
+      unroll: ``lax.scan`` unroll of the horizon scans (1 measured fastest on this CPU and compiles
+        quickest); ``True`` unrolls them fully (the horizon).
     Returns:
       Solver("ilqr", init, solve, requirements).
     Example::
@@ -105,6 +105,15 @@ def ilqr(horizon: int = 20, maxiter: int = 3, linesearch: int = 4, tol: float = 
         solver = ilqr(horizon=20, maxiter=3)
         ctrl = jmpc.control.mpc(model, cost, solver)
     """
+    # True == 1 as a cache key: spell a full unroll as the horizon, so ilqr(unroll=True) is not
+    # the cached ilqr(unroll=1)
+    full = unroll is True or (unroll is not False and int(unroll) >= int(horizon))
+    return _ilqr(int(horizon), int(maxiter), int(linesearch), float(tol), float(mu_init),
+                 int(horizon) if full else max(int(unroll), 1), int(elementwise_max), bool(unroll_iterations))
+
+
+@functools.lru_cache(maxsize=None)   # same arguments -> the same Solver object: jit caches hit
+def _ilqr(horizon, maxiter, linesearch, tol, mu_init, unroll, elementwise_max, unroll_iterations) -> Solver:
     H, L = int(horizon), int(linesearch)
     if H < 1 or maxiter < 1 or L < 1:
         raise ValueError("ilqr needs horizon, maxiter, linesearch >= 1")

@@ -37,6 +37,15 @@ def test_linear_quadratic_reaches_the_closed_form_optimum():
     assert bool(info["converged"]) and int(info["result"]) == RESULT.SUCCESS
 
 
+def test_full_unroll_is_its_own_solver_with_the_same_optimum():
+    # unroll=True == 1 as a cache key: it must not hand back the rolled solver
+    rolled, full = ilqr(horizon=H, maxiter=3, mu_init=1e-12), ilqr(horizon=H, maxiter=3, mu_init=1e-12, unroll=True)
+    assert full is not rolled and full is ilqr(horizon=H, maxiter=3, mu_init=1e-12, unroll=H)
+    assert rolled is ilqr(H, 3, mu_init=1e-12)
+    U, _, _ = _solve(full, _lin(), -1e6, 1e6)
+    np.testing.assert_allclose(U, lq_optimum(A, B, Q, F, R, G, X0, H), rtol=1e-7, atol=1e-9)
+
+
 def test_default_regularisation_converges_to_optimum():
     U, _, _ = _solve(ilqr(horizon=H, maxiter=8), _lin(), -1e6, 1e6)
     np.testing.assert_allclose(U, lq_optimum(A, B, Q, F, R, G, X0, H), rtol=1e-5, atol=1e-7)
