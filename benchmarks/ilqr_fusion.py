@@ -122,11 +122,14 @@ def main(argv=None):
         for name in [n for n in ("scan", "unroll_all") if n in outs]:
             compiled, a, _ = outs[name]
             d = os.path.join(args.trace, name)
-            with jax.profiler.trace(d, create_perfetto_trace=True):
-                t0 = time.perf_counter()
-                jax.block_until_ready(compiled(*a))
-                wall = time.perf_counter() - t0
-            rows[f"trace_{name}"] = {"wall_s": wall, **kernel_summary(d)}
+            try:
+                with jax.profiler.trace(d, create_perfetto_trace=True):
+                    t0 = time.perf_counter()
+                    jax.block_until_ready(compiled(*a))
+                    wall = time.perf_counter() - t0
+                rows[f"trace_{name}"] = {"wall_s": wall, **kernel_summary(d)}
+            except Exception as e:  # noqa: BLE001 - a profiler that cannot start loses the trace, not the timings
+                rows[f"trace_{name}"] = {"error": f"{type(e).__name__}: {e}"[:300]}
             print(f"trace_{name}", rows[f"trace_{name}"], flush=True)
     print(json.dumps(rows), flush=True)
     if args.json:

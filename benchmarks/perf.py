@@ -282,6 +282,8 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="small budgets (minutes on 2 cores)")
     ap.add_argument("--json", action="store_true", help="print one final JSON line")
     ap.add_argument("--skip-w1", action="store_true")
+    ap.add_argument("--w1-pad", action="store_true",
+                    help="W1 with the MLP sizes padded to 3 x 128 (one fit and one closed-loop program for both trials)")
     ap.add_argument("--w2-steps", type=int, default=0, help="closed-loop steps per W2 lane (default 200; --quick 50)")
     ap.add_argument("--w2-rounds", type=int, default=0, help="interleaved W2 timing rounds (default 7; --quick 3)")
     ap.add_argument("--no-peers", action="store_true", help="skip the optimizer peer rows (trajax, when importable)")
@@ -325,7 +327,7 @@ def main(argv=None):
         res.update(peers(args.quick))
     if "w1" in only:
         from perf_w1 import run_w1
-        res.update(run_w1(quick=args.quick, matmul_flops=res["matmul_flops"], compile_counter=COMPILES))
+        res.update(run_w1(quick=args.quick, matmul_flops=res["matmul_flops"], compile_counter=COMPILES, pad=args.w1_pad))
         ph = res["w1_phases"]
         print(f"W1: {res['w1_seconds']:.1f} s total, {res['w1_eval_seconds']:.1f} s without surrogate training; "
               + ", ".join(f"{k} {v:.1f} s" for k, v in ph.items()), flush=True)

@@ -42,7 +42,10 @@ class _Sampled:
         pass
 
 
-def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_counter=None) -> dict:
+def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_counter=None, pad: bool = False) -> dict:
+    """W1 (module docstring). ``pad``: the MLP sizes of the two configurations are traced inside a
+    padded 3 x 128 (the tuner's one-program-per-class-pair form), so both trials share one SysID
+    fit program and one closed-loop program; off, each configuration compiles its own."""
     try:
         from smac import HyperparameterOptimizationFacade as HPO, Scenario
         from smac.runhistory import TrialValue
@@ -80,7 +83,8 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
     sur_flops = mlp_train_flops((5, 128, 128, 128, 4), n_h, sur_epochs, members)
 
     # 2. the tuner's evaluator over the whole ensemble; SMAC outside jit
-    cs = config_space(bm.system, ["mlp"], ["quad"], ["ilqr"], seed=0)
+    cs = config_space(bm.system, ["mlp"], ["quad"], ["ilqr"], seed=0,
+                      fixed={"mlp:numhiddenlayers_max": 3, "mlp:hiddensize_max": 128} if pad else None)
     spec = ProblemSpec(bm.system, (task_to_dict(bm.task),), d_i, d_h, ("mlp", sur_cfg),
                        jax.tree_util.tree_map(np.asarray, sur_params), None, "end-to-end", "median",
                        202.0, None, True, 0, 1, None)
@@ -149,6 +153,7 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
         "w1_surrogate_training_flops": sur_flops,
         "w1_model_training_flops": float(sum(fit_flops)),
         "w1_scores": scores, "w1_true_scores": trues, "w1_sampler": "smac" if HPO is not None else "configspace",
+        "w1_padded": pad,
     }
     if matmul_flops:
         floor = sur_flops / matmul_flops
