@@ -35,12 +35,21 @@ def main(argv=None):
     ap.add_argument("--models", default="arx,koopman,sindy,gp,mlp")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "docs", "results", "sysid.md"))
+    ap.add_argument("--rows", default=None, help="also write this invocation's rows (and settings) to this JSON file")
+    ap.add_argument("--merge", nargs="+", default=None, metavar="ROWS.json",
+                    help="write --out from the --rows files of several invocations (run apart, e.g. in parallel), "
+                         "each listed with its command; runs nothing")
     args = ap.parse_args(argv)
+    if args.merge:
+        return merge(args)
 
     import jax
 
     from jmpc import benchmarks
-    from jmpc.sysid import gp as gp_mod, mlp as mlp_mod
+    import importlib
+
+    # the modules, not the factory functions jmpc.sysid re-exports under the same names
+    gp_mod, mlp_mod = importlib.import_module("jmpc.sysid.gp"), importlib.import_module("jmpc.sysid.mlp")
     from jmpc.tune import register, tune_model
 
     iters = 6 if args.quick and args.iters == 20 else args.iters
@@ -64,7 +73,32 @@ def main(argv=None):
             rows.append(row)
             print(json.dumps(row, default=str), flush=True)
     total = time.perf_counter() - t_all
+    if args.rows:
+        with open(args.rows, "w") as fh:
+            json.dump({"command": "python benchmarks/sysid_table.py " + " ".join(sys.argv[1:]), "iters": iters,
+                       "trajectories": ntraj, "epochs": epochs, "gp_steps": gp_steps, "seconds": total,
+                       "rows": rows}, fh, indent=1, default=str)
     write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total)
+
+
+def merge(args):
+    """The table from several invocations' ``--rows`` files, in the files' order, with every command."""
+    parts = []
+    for path in args.merge:
+        with open(path) as fh:
+            parts.append(json.load(fh))
+    rows = [r for p in parts for r in p["rows"]]
+    settings = {(p["iters"], p["trajectories"], p["epochs"], p["gp_steps"]) for p in parts}
+    iters, ntraj, epochs, gp_steps = (list(settings)[0] if len(settings) == 1 else ("mixed",) * 4)
+    cmds = "; ".join(f"`{p['command']}`" for p in parts)
+    notes = ["Merged from separate invocations (`python benchmarks/sysid_table.py --merge "
+             + " ".join(os.path.basename(p) for p in args.merge) + "`): " + cmds + "."]
+    if len(settings) > 1:
+        notes.append("The invocations used different settings (trials, trajectories, epochs, GP steps): "
+                     + "; ".join(f"{p['command']}: {p['iters']}, {p['trajectories']}, {p['epochs']}, {p['gp_steps']}"
+                                 for p in parts) + ".")
+    write_markdown(args, rows, iters, ntraj, epochs, gp_steps, sum(p["seconds"] for p in parts),
+                   cmd="python benchmarks/sysid_table.py --merge ...", notes=notes)
 
 
 def write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total, cmd=None, notes=()):
