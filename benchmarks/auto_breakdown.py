@@ -6,6 +6,9 @@ session histories are kept in ``docs/results/tuning_s*/``) prints one Markdown r
 its surrogate and true score, timeouts and the seconds they cost, programs compiled + loaded from
 the compilation cache against the class pairs tried, and the seconds of the trials that compiled,
 of those that only loaded, and the median trial of a fitted MLP + iLQR that did neither.
+``--by-optimizer`` adds a second table: per history, the seconds of the trials that neither
+compiled nor loaded (warm trials), summed by optimizer class, with their counts, and the warm
+trials' total against the run's trial seconds.
 
     .venv/bin/python benchmarks/auto_breakdown.py docs/results/tuning_s10/auto_*_seed*.jsonl
 """
@@ -36,16 +39,38 @@ def row(path: str, portfolio: int) -> str:
             f"| {compiling:.0f} s | {loading:.0f} s | {mlp_cell} |")
 
 
+OPTIMIZERS = ("ilqr", "mppi", "dt", "qp", "lqr")
+
+
+def warm_by_optimizer(path: str) -> str:
+    """Seconds of the warm trials (no compile, no load) summed per optimizer class (count)."""
+    with open(path) as fh:
+        rows = [json.loads(line) for line in fh]
+    warm = [r for r in rows if not r.get("compiles") and not r.get("loaded")]
+    cells = []
+    for o in OPTIMIZERS:
+        mine = [r["seconds"] for r in warm if r["config"]["optimizer"] == o]
+        cells.append(f"{sum(mine):.0f} s ({len(mine)})")
+    return (f"| {path} | " + " | ".join(cells) + f" | {sum(r['seconds'] for r in warm):.0f} s "
+            f"| {sum(r['seconds'] for r in rows):.0f} s |")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("histories", nargs="+")
     ap.add_argument("--portfolio", type=int, default=8, help="initial trials that are portfolio entries")
+    ap.add_argument("--by-optimizer", action="store_true", help="also the warm trials' seconds per optimizer class")
     args = ap.parse_args()
     print("| history | incumbent (trial, classes, origin) | surrogate | true | timeouts (s lost) "
           "| compiled + loaded / class pairs | compiling trials | loading trials | median MLP + iLQR trial (n) |")
     print("|---|---|---|---|---|---|---|---|---|")
     for p in args.histories:
         print(row(p, args.portfolio))
+    if args.by_optimizer:
+        print("\n| history | " + " | ".join(f"warm {o} (n)" for o in OPTIMIZERS) + " | warm trials | all trials |")
+        print("|---|" + "---|" * (len(OPTIMIZERS) + 2))
+        for p in args.histories:
+            print(warm_by_optimizer(p))
 
 
 if __name__ == "__main__":
