@@ -101,8 +101,13 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
             params = jax.block_until_ready(fit(dataset, key))
             fit_compile.append(csec() - cs0)
             fit_times.append(time.perf_counter() - ts - fit_compile[-1])
-            layers = params.layers
-            sizes = [layers[0][0].shape[0]] + [W.shape[1] for W, _ in layers]
+            if hasattr(params, "layers"):
+                layers = params.layers
+                sizes = [layers[0][0].shape[0]] + [W.shape[1] for W, _ in layers]
+            else:   # a padded MLP: an estimate, the active depth's layers at their padded widths
+                depth = int(params.depth)
+                sizes = ([params.hidden[0][0].shape[0]] + [W.shape[1] for W, _ in params.hidden[:depth]]
+                         + [params.heads[depth - 1][0].shape[1]])
             fit_flops.append(mlp_train_flops(sizes, int(d_i.lengths.sum()), 30))
             return params
 
