@@ -31,7 +31,7 @@ def row(path: str, portfolio: int) -> str:
     loading = sum(r["seconds"] for r in rows if r.get("loaded") and not r.get("compiles"))
     mlp = [r["seconds"] for r in rows if r["status"] == "success" and r["config"]["model"] == "mlp"
            and r["config"]["optimizer"] == "ilqr" and not r.get("compiles") and not r.get("loaded")]
-    origin = "portfolio" if inc["index"] < portfolio else "SMAC"
+    origin = "refinement" if inc.get("origin") == "refine" else "portfolio" if inc["index"] < portfolio else "SMAC"
     mlp_cell = f"{statistics.median(mlp):.1f} s ({len(mlp)})" if mlp else "-"
     return (f"| {path} | {inc['index']}, {c['model']} + {c['objective']} + {c['optimizer']} ({origin}) | {inc['score']} "
             f"| **{inc['true_score']:g}** | {len(timeouts)} ({sum(r['seconds'] for r in timeouts):.0f} s) "
