@@ -70,6 +70,7 @@ def test_sigkill_then_resume(tmp_path):
     assert final["best_config"] == json.loads(r2.stdout.strip().splitlines()[-1])["best_config"]
 
 
+@pytest.mark.slow   # 38 s (two tuner subprocesses); CI's slow tier runs it
 def test_resume_survives_a_truncated_incumbent_model(tmp_path):
     """A run killed while an older jmpc was writing ``end-to-end_incumbent_model.npz`` left a file cut
     short (CI, cartpole-multitask); the resume must warn, refit the incumbent and finish."""
