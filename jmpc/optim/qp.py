@@ -393,7 +393,7 @@ def qp(horizon: int = 10, backend: str = "jax", maxiter: int = 1000, tol: float 
         ``"osqp"`` (the OSQP C library via ``jax.pure_callback``, sequential under vmap, no grad).
       maxiter, tol: ADMM iteration budget and absolute tolerance on the (Ruiz-scaled) primal and
         dual residuals (static). The default 1e-4 is reached in 16-26 iterations on a pendulum
-        ARX QP in float32; 1e-6 lies below float32 rounding there and ran the whole 4000-iteration
+        ARX QP in float32; 1e-6 was never reached there (likely below float32 rounding) and ran the whole 4000-iteration
         budget at every step (``benchmarks/arx_qp_trial.py``, docs/results/tuning.md session 11).
     Returns:
       :class:`~jmpc.optim.base.Solver` with ``init(problem, params, z0, key) -> QPState`` and
