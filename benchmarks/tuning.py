@@ -65,6 +65,9 @@ def main():
     ap.add_argument("--refine-steps", type=int, default=3)
     ap.add_argument("--refine-members", type=int, default=1, help="surrogate members in the refinement loss")
     ap.add_argument("--refine-horizon", type=int, default=0, help="closed-loop steps in the loss (0 = the task's)")
+    ap.add_argument("--focus", type=float, default=None,
+                    help="fraction of the trials spent last on the incumbent's class pair (default: the tuner's, "
+                         "0.3 in auto mode; 0 = off)")
     ap.add_argument("--out", default="benchmarks/results/tuning")
     args = ap.parse_args()
     if args.auto or args.free:
@@ -90,6 +93,7 @@ def main():
         if args.pad_mlp:
             fixed.update({"mlp:numhiddenlayers_max": args.pad_mlp[0], "mlp:hiddensize_max": args.pad_mlp[1]})
         space = SearchSpace(fixed=fixed) if args.auto else SearchSpace(["mlp"], ["quad"], ["ilqr"], fixed=fixed)
+    space = space._replace(focus=args.focus)
     rows = []
     for seed in args.seeds:
         out = os.path.join(args.out, args.benchmark, f"seed{seed}")
@@ -115,6 +119,7 @@ def main():
                "structure_keys": len({structure_key(r["config"]) for r in res.history}),
                "refined": [{"index": r["index"], "true_score": r["true_score"], "score": r["score"]}
                            for r in res.history if r.get("origin") == "refine"],
+               "focus_trials": sum(r.get("phase") == "focus" for r in res.history),
                "class_pairs": sorted({f'{r["config"].get("model")}-{r["config"].get("optimizer")}'
                                       for r in res.history}),
                "best_config": res.best_config,
@@ -131,7 +136,7 @@ def main():
     trues = [r["true_score"] for r in rows if r["true_score"] is not None]
     summary = {"benchmark": args.benchmark, "iters": args.iters, "trajectories": args.trajectories,
                "auto": args.auto, "free": args.free, "pad_mlp": args.pad_mlp, "fixed": fixed,
-               "refine": [args.refine, args.refine_steps, args.refine_members, args.refine_horizon], "surrogate": ["mlp", surrogate_cfg], "ensemble": args.ensemble, "aggregate": args.aggregate, "median_true_score": float(np.median(trues)) if trues else None,
+               "focus": args.focus, "refine": [args.refine, args.refine_steps, args.refine_members, args.refine_horizon], "surrogate": ["mlp", surrogate_cfg], "ensemble": args.ensemble, "aggregate": args.aggregate, "median_true_score": float(np.median(trues)) if trues else None,
                "target": TARGET.get(args.benchmark), "runs": rows}
     os.makedirs(os.path.join(args.out, args.benchmark), exist_ok=True)
     with open(path, "w") as fh:

@@ -42,6 +42,9 @@ def add_parser(sub):
     p.add_argument("--no-pad", action="store_true",
                    help="with the model class free, compile every model size separately (default: sizes are "
                         "padded to moderate maxima, one program per class pair; see jmpc.tune._portfolio.AUTO_MAXIMA)")
+    p.add_argument("--focus", type=float, default=None, metavar="FRACTION",
+                   help="fraction of the trials spent last on the incumbent's (model, optimizer) pair "
+                        "(default 0.3 when both classes are free, else 0; 0 = off)")
     p.add_argument("--plausible", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"))
     p.add_argument("--no-tie-break", action="store_true", help="report J alone (no shaped secondary score)")
     p.add_argument("--import", dest="imports", action="append", default=[], help="module registering components")
@@ -146,7 +149,7 @@ def run(args):
             json.dump(keep, fh, indent=1)
     space = SearchSpace(_names(args.model), _names(args.objective), _names(args.optimizer), fixed=fixed,
                         portfolio=False if getattr(args, "no_portfolio", False) else None,
-                        pad=False if getattr(args, "no_pad", False) else None)
+                        pad=False if getattr(args, "no_pad", False) else None, focus=getattr(args, "focus", None))
     scoring = Scoring(args.surrogate, ensemble=args.ensemble, aggregate=args.aggregate, holdout=args.holdout,
                       plausible=tuple(args.plausible) if args.plausible else None, tie_break=not args.no_tie_break,
                       kstep=args.kstep)

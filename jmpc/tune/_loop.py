@@ -107,12 +107,21 @@ def _refined_trial(phase: Phase, opts: Refinement, recorded: dict | None, kept: 
 
 
 def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial: Sequence[dict] = (),
-              out: str | None = None, refine: Refinement = Refinement()) -> PhaseResult:
+              out: str | None = None, refine: Refinement = Refinement(), prior: Sequence[dict] = (),
+              incumbent: tuple | None = None, shared: dict | None = None) -> PhaseResult:
     """SMAC ask/tell for ``phase.trials`` trials (fewer if the space is smaller); replays recorded trials.
 
     With ``refine.every``, after every ``refine.every`` SMAC trials the incumbent's quadratic weights
     are refined by gradient descent on the surrogate (:mod:`jmpc.tune._refine`) and the refined
     configuration is scored as the next trial (record ``"origin": "refine"``) and told to SMAC.
+
+    ``prior``: trial records of an earlier phase, told to SMAC before its first ask (restricted to
+    this phase's space; they are not re-evaluated and not part of this phase's history); with
+    ``prior`` and no ``initial``, SMAC starts model-based, from them. ``incumbent``: ``(record,
+    model params)`` of the earlier phase's best, the refinement's starting point until this phase
+    beats it. ``shared``: a dict holding the backend across phases (``shared["backend"]``): a
+    later phase with the same spec reuses its workers and their compiled programs; the caller
+    closes it.
     """
     from ConfigSpace import Configuration
     from smac import HyperparameterOptimizationFacade as HPO, Scenario
@@ -129,7 +138,7 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
         extra = [Configuration(cs, values=_complete(cs, c)) for c in list(initial)[:n_trials]]
     except Exception as e:  # noqa: BLE001 - ConfigSpace's own error names the value
         raise JmpcError(f"initial configuration is not in the space: {e}") from None
-    design = (HPO.get_initial_design(scenario, n_configs=0, additional_configs=extra) if extra
+    design = (HPO.get_initial_design(scenario, n_configs=0, additional_configs=extra) if extra or prior
               else HPO.get_initial_design(scenario, n_configs=min(5, n_trials) if size else None))
     smac = HPO(scenario, target_function=lambda config, seed=0: 0.0, overwrite=True, logging_level=40,
                intensifier=HPO.get_intensifier(scenario, max_config_calls=1), initial_design=design)
@@ -138,16 +147,19 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
     status_map = {STATUS_OK: StatusType.SUCCESS, "timeout": StatusType.TIMEOUT}
     history: list = []
     kept = {"best": None, "params": None}
+    if incumbent is not None:
+        kept.update(best=incumbent[0], params=incumbent[1])
     model_path = os.path.join(out, phase.name + "_" + INCUMBENT_MODEL) if out else None
     if model_path and os.path.exists(model_path) and recorded:
         from jmpc.io import load_pytree
         try:
             saved = load_pytree(model_path)
-            kept = {"best": recorded.get(int(saved["index"])), "params": saved["params"]}
+            if recorded.get(int(saved["index"])) is not None:
+                kept = {"best": recorded[int(saved["index"])], "params": saved["params"]}
         except Exception as e:  # noqa: BLE001 - e.g. a file cut short by an older jmpc killed mid-write
             _log.warning("resume: %s is unreadable (%s); the incumbent's model is refitted at the end",
                          model_path, e)
-    backend, bar = None, None
+    backend, bar = (shared or {}).get("backend"), None
     if ex.progress:
         from tqdm import tqdm
         bar = tqdm(total=n_trials, initial=min(len(recorded), n_trials), desc=f"tune[{phase.name}]", unit="trial",
@@ -165,6 +177,8 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
         """Trial records of ``configs`` (history ``indices``), run by the backend."""
         nonlocal backend
         backend = backend or make_backend(phase.spec, ex)
+        if shared is not None:
+            shared["backend"] = backend
         results: dict = {}
         groups: dict = {}
         for b, c in enumerate(configs):
@@ -192,6 +206,13 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
                                    status=status_map.get(r["status"], StatusType.CRASHED)))
         history.append(r)
 
+    for r in prior:   # an earlier phase's trials: SMAC's model starts from them
+        try:
+            conf = Configuration(cs, values=_complete(cs, r["config"]))
+        except Exception:  # noqa: BLE001 - a record outside this space tells nothing here
+            continue
+        smac.tell(TrialInfo(conf, seed=0), TrialValue(cost=float(r["cost"]), time=float(r["seconds"]),
+                                                        status=status_map.get(r["status"], StatusType.CRASHED)))
     try:
         i, since = 0, 0
         while i < n_trials:
@@ -225,7 +246,7 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
                 tell(TrialInfo(Configuration(cs, values=_complete(cs, r["config"])), seed=0), r)
                 i += 1
     finally:
-        if backend is not None:
+        if backend is not None and shared is None:
             backend.close()
         if bar is not None:
             bar.close()

@@ -26,7 +26,7 @@ from jmpc.io import atomic_open, load_pytree, save_pytree
 from jmpc.plots import plot_tuning_curve
 from jmpc.tasks import check_aggregate, integer_valued, task_to_dict
 from jmpc.tune._evaluate import ProblemSpec, fit_surrogates, new_token
-from jmpc.tune._loop import HISTORY, Phase, PhaseResult, read_history, run_phase
+from jmpc.tune._loop import HISTORY, Phase, PhaseResult, best_record, read_history, run_phase
 from jmpc.tune._pipeline import KeySchedule, build_model, key_schedule
 from jmpc.tune._portfolio import AUTO_EXCLUDED, auto_maxima, portfolio, task_weights
 from jmpc.tune._refine import Refinement
@@ -59,6 +59,11 @@ class SearchSpace(NamedTuple):
         when the model class is free. Sizes or maxima in ``fixed``/``bounds`` take precedence.
         The padded (auto) space also leaves out :data:`jmpc.tune._portfolio.AUTO_EXCLUDED`
         (direct transcription over ARX or Koopman) while model and optimizer are both free.
+      focus: the fraction of an end-to-end run's trials spent last on the incumbent's (model,
+        optimizer) class pair: a second SMAC phase (``"focus"``) over the same padded space with
+        those two classes fixed, its model started from every earlier trial of that pair, on the
+        same workers (their compiled programs are reused: no class pair is compiled twice). None
+        = 0.3 when the model and optimizer classes are both free (auto mode), else 0; 0 = off.
     """
 
     models: Sequence[str] | None = None
@@ -71,6 +76,7 @@ class SearchSpace(NamedTuple):
     portfolio: bool | None = None
     hints: Mapping = {}
     pad: bool | None = None
+    focus: float | None = None
 
 
 class Scoring(NamedTuple):
@@ -189,8 +195,9 @@ class AutoMPC:
         self.refine = refine
 
     # ------------------------------------------------------------------------------------------
-    def space(self, kinds: Sequence[str] = CLASS_KEYS, fixed: Mapping | None = None):
-        """The joint ConfigSpace (see :func:`jmpc.tune.config_space`)."""
+    def space(self, kinds: Sequence[str] = CLASS_KEYS, fixed: Mapping | None = None, narrow: Mapping = {}):
+        """The joint ConfigSpace (see :func:`jmpc.tune.config_space`); ``narrow``: classes fixed on
+        top of it (the focus phase) with the maxima and exclusions of the space without them."""
         s = self.space_options
         fixed = dict(fixed if fixed is not None else s.fixed)
         free = "model" not in fixed and (s.models is None or len(s.models) > 1)
@@ -198,6 +205,7 @@ class AutoMPC:
         if auto:
             classes = {"model": s.models, "objective": s.objectives, "optimizer": s.optimizers}
             fixed = {**auto_maxima(self.system, classes, fixed, s.bounds), **fixed}
+        fixed.update(narrow)
         return config_space(self.system, s.models, s.objectives, s.optimizers, fixed, s.bounds, s.freeze, self.seed,
                             kinds, exclude=AUTO_EXCLUDED if auto else ())
 
@@ -248,7 +256,7 @@ class AutoMPC:
                           if k.startswith("quad:") and name + k[4:] not in s.hints})
         return portfolio(cs, hints)
 
-    def _phase(self, phase: Phase, train: Dataset | None = None) -> PhaseResult:
+    def _phase(self, phase: Phase, train: Dataset | None = None, shared: dict | None = None, **kw) -> PhaseResult:
         if os.environ.get("PYTHONHASHSEED") is None and not getattr(self, "_hash_warned", False):
             # here, once the space is built: bad input fails with its own one-line error first
             self._hash_warned = True
@@ -256,16 +264,48 @@ class AutoMPC:
                 "PYTHONHASHSEED is not set: SMAC's model-based asks then differ between processes "
                 "(the same seed reproduces only within one process; `jmpc tune` sets it)")
         refine = self.refine if phase.spec.mode != "sysid" else Refinement()
-        initial = self._initial(phase, train) if train is not None else list(self.space_options.initial)
-        return run_phase(phase, self.execution, self.seed, self.scoring.crash_cost, initial, self.out, refine)
+        initial = ([] if kw.get("prior") else self._initial(phase, train) if train is not None
+                   else list(self.space_options.initial))
+        return run_phase(phase, self.execution, self.seed, self.scoring.crash_cost, initial, self.out, refine,
+                         shared=shared, **kw)
 
     # --- the modes -----------------------------------------------------------------------------
     def _sysid(self, iters: int, run: _Run, offset: int = 0) -> PhaseResult:
         return self._phase(Phase("sysid", self.space(("model",)), self._spec("sysid", run.train, run.holdout), iters, offset))
 
+    def _focus_trials(self, cs, iters: int) -> int:
+        s = self.space_options
+        free = all(k in cs and len(cs[k].choices) > 1 for k in ("model", "optimizer"))
+        frac = s.focus if s.focus is not None else (0.3 if free else 0.0)
+        if not 0 <= frac < 1:
+            raise JmpcError(f"focus must be a fraction in [0, 1), got {frac}")
+        return int(round(frac * iters)) if free and iters >= 4 else 0
+
     def _end_to_end(self, iters: int, run: _Run) -> PhaseResult:
-        return self._phase(Phase("end-to-end", self.space(), self._spec("end-to-end", run.train, run.holdout,
-                                                                          self._surrogate(run)), iters), run.train)
+        cs = self.space()
+        spec = self._spec("end-to-end", run.train, run.holdout, self._surrogate(run))
+        n_focus = self._focus_trials(cs, iters)
+        if not n_focus:
+            return self._phase(Phase("end-to-end", cs, spec, iters), run.train)
+        shared: dict = {}   # one backend for both phases: the focus phase reuses its compiled programs
+        try:
+            first = self._phase(Phase("end-to-end", cs, spec, iters - n_focus), run.train, shared)
+            if first.best is None:
+                return first
+            pair = {k: first.best["config"][k] for k in ("model", "optimizer")}
+            prior = [r for r in first.history if all(r["config"].get(k) == v for k, v in pair.items())]
+            logging.getLogger("jmpc.tune").info("focus: the last %d trials on %s + %s (%d earlier trials of the pair)",
+                                                n_focus, pair["model"], pair["optimizer"], len(prior))
+            phase = Phase("focus", self.space(narrow=pair), spec, n_focus, offset=len(first.history))
+            focus = self._phase(phase, None, shared, prior=prior, incumbent=(first.best, first.model_params))
+        finally:
+            if shared.get("backend") is not None:
+                shared["backend"].close()
+        history = first.history + focus.history
+        best = best_record(history)
+        params = focus.model_params if focus.best is not None and best["index"] == focus.best["index"] \
+            else first.model_params
+        return PhaseResult(history, best, params)
 
     def _decoupled(self, iters: int, run: _Run) -> PhaseResult:
         n1 = self.sysid_iters if self.sysid_iters is not None else max(1, iters // 2)

@@ -1,0 +1,70 @@
+"""The focus phase of auto mode (``SearchSpace(focus=...)``): the last part of the budget goes to
+the first phase's incumbent (model, optimizer) pair, on the same workers, so no program is
+compiled twice; a killed run resumes into the same history."""
+import json
+import os
+
+import jax
+import pytest
+
+import tune_toys as T
+from jmpc.errors import JmpcError
+from jmpc.tune import AutoMPC, Execution, Scoring, SearchSpace
+
+CLASSES = dict(models=["toylin", "toystep"], objectives=["toyquad"], optimizers=["toygreedy", "toylinonly"])
+
+
+def _tune(iters, backend="inprocess", out=None, resume=False, **space):
+    data = T.dataset(jax.random.key(0))
+    return AutoMPC(T.SYSTEM, T.TASK, data, space=SearchSpace(**CLASSES, **space), scoring=Scoring("toylin"),
+                   execution=Execution(backend, imports=["tune_toys"]), plant=T.PLANT, seed=0,
+                   out=out).tune(iters, resume=resume)
+
+
+def _pair(config):
+    return config["model"], config["optimizer"]
+
+
+def test_focus_spends_the_last_trials_on_the_incumbent_pair_without_recompiling():
+    res = _tune(10, backend="process", focus=0.4)
+    first = [r for r in res.history if r["phase"] == "end-to-end"]
+    focus = [r for r in res.history if r["phase"] == "focus"]
+    assert [r["index"] for r in res.history] == list(range(10))
+    assert len(first) == 6 and len(focus) == 4
+    best_first = min((r for r in first if r["status"] == "success"), key=lambda r: (r["cost"], r["index"]))
+    assert {_pair(r["config"]) for r in focus} == {_pair(best_first["config"])}
+    # the focus phase's configurations are new ones (SMAC was told the pair's earlier trials)
+    assert not {json.dumps(r["config"], sort_keys=True) for r in focus} & {
+        json.dumps(r["config"], sort_keys=True) for r in first}
+    # one worker for both phases: the pair's program, compiled in the first phase, is not compiled again
+    assert sum(r["compiles"] for r in first if _pair(r["config"]) == _pair(best_first["config"])) >= 1
+    assert sum(r["compiles"] for r in focus) == 0
+    best = min((r for r in res.history if r["status"] == "success"), key=lambda r: (r["cost"], r["index"]))
+    assert res.best_config == best["config"] and res.surrogate_score == best["score"]
+
+
+def test_focus_off_and_fixed_classes_run_one_phase():
+    assert {r["phase"] for r in _tune(5, focus=0.0).history} == {"end-to-end"}
+    one = dict(CLASSES, models=["toylin"], optimizers=["toygreedy"])
+    data = T.dataset(jax.random.key(0))
+    res = AutoMPC(T.SYSTEM, T.TASK, data, space=SearchSpace(**one), scoring=Scoring("toylin"),
+                  execution=Execution("inprocess", imports=["tune_toys"]), seed=0).tune(5)
+    assert {r["phase"] for r in res.history} == {"end-to-end"}   # default: on only when both classes are free
+    with pytest.raises(JmpcError, match="focus"):
+        _tune(5, focus=1.0)
+
+
+def test_a_run_killed_in_its_focus_phase_resumes_to_the_same_history(tmp_path):
+    full = _tune(10, out=str(tmp_path / "full"), focus=0.4)
+    cut = tmp_path / "cut"
+    _tune(10, out=str(cut), focus=0.4)
+    path = cut / "history.jsonl"
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(lines[:8]) + "\n")          # killed after two focus trials
+    for f in cut.iterdir():
+        if f.name.startswith("focus_") and f.suffix == ".npz":
+            os.remove(f)                                     # and before its incumbent file was kept
+    res = _tune(10, out=str(cut), resume=True, focus=0.4)
+    strip = lambda h: [(r["index"], r["phase"], r["config"], r["cost"]) for r in h]   # noqa: E731
+    assert strip(res.history) == strip(full.history)
+    assert res.best_config == full.best_config
