@@ -205,7 +205,11 @@ class AutoMPC:
         if auto:
             classes = {"model": s.models, "objective": s.objectives, "optimizer": s.optimizers}
             fixed = {**auto_maxima(self.system, classes, fixed, s.bounds), **fixed}
-        fixed.update(narrow)
+        if narrow:   # the maxima of classes the narrowing leaves out go with them
+            from jmpc.tune import _catalog
+            gone = {n for kind, name in narrow.items() for n in _catalog.names(kind) if n != name}
+            fixed = {k: v for k, v in fixed.items() if k.split(":", 1)[0] not in gone}
+            fixed.update(narrow)
         return config_space(self.system, s.models, s.objectives, s.optimizers, fixed, s.bounds, s.freeze, self.seed,
                             kinds, exclude=AUTO_EXCLUDED if auto else ())
 

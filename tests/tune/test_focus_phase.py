@@ -68,3 +68,28 @@ def test_a_run_killed_in_its_focus_phase_resumes_to_the_same_history(tmp_path):
     strip = lambda h: [(r["index"], r["phase"], r["config"], r["cost"]) for r in h]   # noqa: E731
     assert strip(res.history) == strip(full.history)
     assert res.best_config == full.best_config
+
+
+def test_the_narrowed_auto_space_keeps_the_pair_structure():
+    """The focus space of the built-in auto space: only the pair's classes, their padded maxima
+    unchanged, so every configuration of the pair has the structure key it had in the first phase."""
+    from jmpc.tune._pipeline import structure_key
+    from jmpc.tune._space import plain
+
+    from jmpc import benchmarks
+
+    bm = benchmarks.get("cartpole")
+    data = bm.generate(jax.random.key(0), 20, 100)
+    tuner = AutoMPC(bm.system, bm.task, data, space=SearchSpace(objectives=["quad", "quad+gaussreg"],
+                                                                 optimizers=["dt", "ilqr", "lqr", "mppi", "qp"]))
+    full = tuner.space()
+    for model, opt in (("mlp", "ilqr"), ("sindy", "mppi"), ("arx", "qp")):
+        narrow = tuner.space(narrow={"model": model, "optimizer": opt})
+        assert narrow["model"].choices == (model,) and narrow["optimizer"].choices == (opt,)
+        consts = lambda cs, pre: {k: cs[k].value for k in cs if k.startswith(pre) and k.endswith("_max")}  # noqa: E731
+        assert consts(narrow, model + ":") == consts(full, model + ":")
+        assert consts(narrow, opt + ":") == consts(full, opt + ":")
+        keys_full = {structure_key(c) for c in map(plain, full.sample_configuration(800))
+                     if c["model"] == model and c["optimizer"] == opt}
+        keys_narrow = {structure_key(c) for c in map(plain, narrow.sample_configuration(100))}
+        assert keys_narrow <= keys_full and keys_narrow
