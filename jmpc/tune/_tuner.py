@@ -198,19 +198,24 @@ class AutoMPC:
     def space(self, kinds: Sequence[str] = CLASS_KEYS, fixed: Mapping | None = None, narrow: Mapping = {}):
         """The joint ConfigSpace (see :func:`jmpc.tune.config_space`); ``narrow``: classes fixed on
         top of it (the focus phase) with the maxima and exclusions of the space without them."""
+        from jmpc.tune import _catalog
+
         s = self.space_options
-        fixed = dict(fixed if fixed is not None else s.fixed)
+        # settings of kinds not in this space (a fixed model's hyperparameters in decoupled mode's
+        # control phase) belong to another phase's space
+        other = {n for kind in CLASS_KEYS if kind not in kinds for n in _catalog.names(kind)}
+        fixed = {k: v for k, v in (fixed if fixed is not None else s.fixed).items() if k.split(":", 1)[0] not in other}
+        bounds = {k: v for k, v in s.bounds.items() if k.split(":", 1)[0] not in other}
         free = "model" not in fixed and (s.models is None or len(s.models) > 1)
         auto = "model" in kinds and (s.pad if s.pad is not None else free)
         if auto:
             classes = {"model": s.models, "objective": s.objectives, "optimizer": s.optimizers}
-            fixed = {**auto_maxima(self.system, classes, fixed, s.bounds), **fixed}
+            fixed = {**auto_maxima(self.system, classes, fixed, bounds), **fixed}
         if narrow:   # the maxima of classes the narrowing leaves out go with them
-            from jmpc.tune import _catalog
             gone = {n for kind, name in narrow.items() for n in _catalog.names(kind) if n != name}
             fixed = {k: v for k, v in fixed.items() if k.split(":", 1)[0] not in gone}
             fixed.update(narrow)
-        return config_space(self.system, s.models, s.objectives, s.optimizers, fixed, s.bounds, s.freeze, self.seed,
+        return config_space(self.system, s.models, s.objectives, s.optimizers, fixed, bounds, s.freeze, self.seed,
                             kinds, exclude=AUTO_EXCLUDED if auto else ())
 
     def _surrogate_config(self) -> tuple:

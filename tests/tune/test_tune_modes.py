@@ -46,6 +46,16 @@ def test_sysid_and_decoupled_modes(data):
     assert d.best_config["model"] == "toylin" and d.true_score is not None
 
 
+def test_decoupled_mode_with_a_fixed_model(data):
+    """A hand-set model (every SysID hyperparameter fixed; thesis Table 5.2's protocol): one SysID
+    trial, then the control phase on that model, its fixed settings kept out of the control space."""
+    space = SearchSpace(["toylin"], ["toyquad"], ["toygreedy"], fixed={"toylin:ridge": 0.01})
+    d = AutoMPC(T.SYSTEM, T.TASK, data, mode="decoupled", sysid_iters=1, space=space, scoring=Scoring("toylin"),
+                plant=T.PLANT, execution=Execution("inprocess"), seed=0).tune(3)
+    assert [r["phase"] for r in d.history] == ["sysid", "control", "control"]
+    assert all(r["config"]["toylin:ridge"] == 0.01 for r in d.history) and d.best_config["toylin:ridge"] == 0.01
+
+
 def test_plausibility_and_multitask(data):
     goals = ([0.0, 0.0], [0.3, 0.0])
     tasks = [make_task(T.SYSTEM, T.TASK.metric, [-1.0], [1.0], T.TASK.init_states, T.TASK.steps, g, name=f"g{i}")
