@@ -1,0 +1,428 @@
+"""Thesis Fig. 6.1 (ensemble-based tuning, cart-pole) and Fig. 6.2 (multi-task cart-pole) with jmpc's tuner.
+
+The protocol is ``benchmarks/tuning.py``'s fixed-structure one with ``--affine`` (MLP 2 x 64 tanh,
+control-affine, quadratic objective, iLQR horizon 20; the surrogate: the MLP component's default
+configuration, control-affine): random-control data (``--trajectories`` x 200 steps, key
+``1000 + seed``), split 50/50 by trajectory into D_I and D_H, SMAC end-to-end (Sobol initial
+design, then model-based; no hand-set hints, as in ``benchmarks/tuning.py`` and ``jmpc tune``).
+
+- Fig. 6.1 (thesis 6.1.1; the thesis plots HalfCheetah, this is the cart-pole swing-up): a
+  surrogate ensemble of 10 bootstrap members of D_H, aggregate ``p80``. Per iteration the
+  incumbent's p80, its ensemble 20-80 % band and its true score (:func:`jmpc.plots.incumbent_curve`,
+  drawn by :func:`jmpc.plots.plot_tuning_curve`); reported: the fraction of iterations whose true
+  score lies inside the band (edges included).
+- Fig. 6.2 (thesis 6.2.1): ONE controller tuned over the five goals of
+  :func:`jmpc.benchmarks.cartpole.multitask_tasks` (cart at x = -6, -3, 0, 3, 6), ensemble of 4,
+  aggregate median over members x goals. Trial records hold only the aggregate true score (the
+  median over goals), so each distinct incumbent is re-scored per goal on the true plant, its model
+  refitted on D_I with the tuner's fit key (what its trial did; the median over goals is checked
+  against the recorded true score); the per-goal table scores the saved final controller (its kept
+  model). Baselines: the same protocol tuned on each goal alone. The
+  issue's target: every goal's multi-task true score within 2 of its single-task one (read as
+  multi - single <= 2: being better is no failure).
+
+Writes ``OUT/ensemble_tasks.md``, ``OUT/ensemble_tasks.json`` (raw numbers), ``OUT/ensemble_fig61.png``
+and ``OUT/ensemble_fig62.png``; the tuner runs go to ``--runs`` (default
+``runs/ensemble_tasks/<mode>/seed<k>``; an interrupted run resumes).
+
+    PYTHONHASHSEED=0 .venv/bin/python benchmarks/ensemble_tasks.py            # full: 500 traj., 100 iterations
+    PYTHONHASHSEED=0 .venv/bin/python benchmarks/ensemble_tasks.py --quick    # 200 traj., 20 iterations
+    .venv/bin/python benchmarks/ensemble_tasks.py --smoke --out /tmp/et       # the test's: 40 traj., 3 iterations
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shlex
+import sys
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+#: per mode: trajectories, iterations, Fig. 6.1 and Fig. 6.2 ensemble sizes, goals (cart x) of Fig. 6.2
+MODES = {
+    "smoke": dict(trajectories=40, iters=3, ensemble61=2, ensemble62=2, goals=(-6.0, 6.0)),
+    "quick": dict(trajectories=200, iters=20, ensemble61=10, ensemble62=4, goals=(-6.0, -3.0, 0.0, 3.0, 6.0)),
+    "full": dict(trajectories=500, iters=100, ensemble61=10, ensemble62=4, goals=(-6.0, -3.0, 0.0, 3.0, 6.0)),
+}
+BAND_TARGET = 0.8     # "consistently falls within the range" read as >= 80 % of the iterations
+WITHIN = 2.0          # the issue's "within 2 of the single-task score"
+
+
+def protocol(hidden: int = 64, horizon: int = 20):
+    """(SearchSpace, Scoring kwargs) of ``benchmarks/tuning.py --affine`` (its non-auto branch).
+
+    ``benchmarks/tuning.py`` builds these inside its ``main``; the same values are spelled here.
+    """
+    from jmpc.sysid.mlp import config_space as mlp_space
+    from jmpc.tune import SearchSpace
+
+    fixed = {"mlp:numhiddenlayers": 2, "mlp:hiddensize1": hidden, "mlp:hiddensize2": hidden,
+             "mlp:activation": "tanh", "ilqr:horizon": horizon, "mlp:controlaffine": "yes"}
+    surrogate = dict(mlp_space().get_default_configuration())
+    surrogate["controlaffine"] = "yes"
+    return SearchSpace(["mlp"], ["quad"], ["ilqr"], fixed=fixed), {"surrogate": "mlp", "surrogate_config": surrogate}
+
+
+def split_data(bm, trajectories: int, seed: int, holdout: float = 0.5):
+    """(D_I, D_H) as the tuner splits them (``key_schedule(seed).split``), data key ``1000 + seed``."""
+    import jax
+
+    from jmpc.tune import key_schedule
+
+    data = bm.generate(jax.random.key(1000 + seed), trajectories, 200)
+    return data.split((1.0 - holdout, holdout), key_schedule(seed).split)
+
+
+def tune(bm, tasks, data, ensemble: int, how: str, iters: int, seed: int, backend: str, out: str, progress: bool):
+    """One end-to-end run of the protocol; resumes ``out`` when it holds a history."""
+    from jmpc.tune import AutoMPC, Execution, Scoring
+
+    space, scoring = protocol()
+    resume = os.path.exists(os.path.join(out, "history.jsonl"))
+    t0 = time.perf_counter()
+    res = AutoMPC(bm.system, list(tasks), data, space=space,
+                  scoring=Scoring(**scoring, ensemble=ensemble, aggregate=how),
+                  execution=Execution(backend, progress=progress), plant=bm.plant, seed=seed, out=out
+                  ).tune(iters, resume=resume)
+    return res, time.perf_counter() - t0
+
+
+def _num(v):
+    return None if v is None or not np.isfinite(v) else float(v)
+
+
+def incumbents(history: list) -> list:
+    """Per iteration, the incumbent's trial record (the rule of :func:`jmpc.plots.incumbent_curve`)."""
+    best, rows = None, []
+    for r in sorted(history, key=lambda r: r["index"]):
+        if r["status"] == "success" and (best is None or r["cost"] < best["cost"]):
+            best = r
+        rows.append(best)
+    return rows
+
+
+def trial_stats(history: list, wall: float) -> dict:
+    s = [r["seconds"] for r in history]
+    return {"trials": len(history), "wall_s": wall, "first_trial_s": s[0] if s else None,
+            "median_trial_s": float(np.median(s[1:])) if len(s) > 1 else None,
+            "failed": sum(r["status"] != "success" for r in history)}
+
+
+def refitted_params(config: dict, bm, tasks, d_i, seed: int):
+    """(pipeline, controller params stacked over ``tasks``) of ``config``, its model refitted on D_I
+    with the tuner's fit key (what its trial fitted)."""
+    import jax
+    import jax.numpy as jnp
+
+    from jmpc.tune import build_pipeline, key_schedule
+
+    pipe = build_pipeline(config, bm.system)
+    mp = pipe.model.fit(d_i, key_schedule(seed).fit)
+    stats = d_i.statistics()
+    cps = [pipe.params(mp, t, stats) for t in tasks]
+    return pipe, jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *cps)
+
+
+def saved_params(directory: str, tasks):
+    """Controller params of the saved controller in ``directory``, stacked over its ``tasks``."""
+    import jax
+    import jax.numpy as jnp
+
+    from jmpc.tune import load_controller
+
+    cps = [load_controller(directory, i).params for i in range(len(tasks))]
+    return jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *cps)
+
+
+def true_per_task(pipe, cps, bm, tasks, seed: int, cache: dict) -> list:
+    """True-plant J per task (median over its initial states) of controller params ``cps`` stacked
+    over ``tasks``: every task x initial state in one jitted call, with the tuner's rollout key (as
+    its evaluator scores the true plant); one program per ``pipe.key``."""
+    import jax
+    import jax.numpy as jnp
+
+    from jmpc.sim import batched_closed_loop
+    from jmpc.tune import key_schedule
+
+    if pipe.key not in cache:
+        ctrl, steps, step = pipe.controller, tasks[0].steps, bm.plant.step
+        cache[pipe.key] = jax.jit(lambda pp, cp, x0s, k: batched_closed_loop(step, pp, ctrl, cp, x0s, steps, k))
+    one = jax.tree_util.tree_map(lambda a: jnp.asarray(a)[None], bm.plant.params)
+    ro = cache[pipe.key](one, cps, jnp.asarray(np.stack([t.init_states for t in tasks])), key_schedule(seed).rollout)
+    return [float(np.median([float(t.score(ro.xs[0, i, j], ro.us[0, i, j])) for j in range(t.init_states.shape[0])]))
+            for i, t in enumerate(tasks)]
+
+
+# ----------------------------------------------------------------------------------------------
+
+def fig61(bm, data, cfg: dict, args, runs: str) -> dict:
+    """Ensemble tuning, p80 of ``ensemble61`` members; per-iteration curves and the band fraction."""
+    from jmpc.plots import incumbent_curve, plot_tuning_curve
+
+    res, wall = tune(bm, [bm.task], data, cfg["ensemble61"], "p80", cfg["iters"], args.seed, args.backend,
+                     os.path.join(runs, "fig61"), args.progress)
+    c = incumbent_curve(res.history)
+    lo, hi, true = c["band"][:, 0], c["band"][:, 1], c["true_score"]
+    defined = np.isfinite(lo) & np.isfinite(hi) & np.isfinite(true)
+    inside = defined & (true >= lo) & (true <= hi)
+    n = int(defined.sum())
+    plot_tuning_curve(res.history, "surrogate p80", os.path.join(args.out, "ensemble_fig61.png"))
+    finite_true = true[np.isfinite(true)]
+    return {
+        "ensemble": cfg["ensemble61"], "aggregate": "p80", "task": bm.task.name,
+        "curve": {"iteration": [int(i) for i in c["iteration"]], "score": [_num(v) for v in c["score"]],
+                  "band_p20": [_num(v) for v in lo], "band_p80": [_num(v) for v in hi],
+                  "true_score": [_num(v) for v in true],
+                  "in_band": [bool(v) if d else None for v, d in zip(inside, defined)]},
+        "band_iterations": n, "inside_iterations": int(inside.sum()),
+        "band_fraction": float(inside.sum() / n) if n else None,
+        "first_true": float(finite_true[0]) if finite_true.size else None,
+        "final_true": res.true_score, "final_surrogate": res.surrogate_score, "best_config": res.best_config,
+        "run": trial_stats(res.history, wall), "run_dir": res.out,
+    }
+
+
+def fig62(bm, data, cfg: dict, args, runs: str) -> dict:
+    """Multi-task tuning over the goals, median of ``ensemble62`` members x goals, and single-task baselines."""
+    from jmpc.benchmarks.cartpole import multitask_tasks
+
+    every = multitask_tasks()
+    tasks = [t for t in every if float(t.goal[2]) in cfg["goals"]]
+    goals = [float(t.goal[2]) for t in tasks]
+    E, how = cfg["ensemble62"], "median"
+    res, wall = tune(bm, tasks, data, E, how, cfg["iters"], args.seed, args.backend,
+                     os.path.join(runs, "fig62", "multitask"), args.progress)
+    rows, cache, scored, pipe = incumbents(res.history), {}, {}, None
+    for r in rows:
+        if r is not None and r["index"] not in scored:
+            pipe, cps = refitted_params(r["config"], bm, tasks, data[0], args.seed)
+            scored[r["index"]] = true_per_task(pipe, cps, bm, tasks, args.seed, cache)
+    per_it = [scored[r["index"]] if r is not None else None for r in rows]
+    rec_true = [None if r is None else r.get("true_score") for r in rows]
+    agree = [abs(float(np.median(p)) - t) < 1e-6 for p, t in zip(per_it, rec_true) if p is not None and t is not None]
+    # the table's per-goal scores: the saved controller (its kept model, not a refit), on the true plant
+    final_goal = (true_per_task(pipe, saved_params(res.out, tasks), bm, tasks, args.seed, cache)
+                  if res.best_config and pipe is not None else [None] * len(goals))
+    curve = {"iteration": [i + 1 for i in range(len(rows))],
+             "score": [None if r is None else _num(r.get("score")) for r in rows],
+             "true_median": [None if p is None else float(np.median(p)) for p in per_it],
+             "true_min": [None if p is None else float(min(p)) for p in per_it],
+             "true_max": [None if p is None else float(max(p)) for p in per_it],
+             "true_recorded": [_num(v) if v is not None else None for v in rec_true],
+             "true_per_goal": per_it}
+    single = {}
+    for t, gx in zip(tasks, goals):
+        rs, ws = tune(bm, [t], data, E, how, cfg["iters"], args.seed, args.backend,
+                      os.path.join(runs, "fig62", f"single_x{gx:+g}"), args.progress)
+        single[f"{gx:+g}"] = {"true_score": rs.true_score, "surrogate_score": rs.surrogate_score,
+                              "curve_true": [_num(v) for v in _curve_true(rs.history)],
+                              "best_config": rs.best_config, "run": trial_stats(rs.history, ws), "run_dir": rs.out}
+    per_goal = []
+    for gx, m in zip(goals, final_goal):
+        s = single[f"{gx:+g}"]["true_score"]
+        d = None if m is None or s is None else m - s
+        per_goal.append({"goal_x": gx, "multitask_true": m, "single_true": s, "difference": d,
+                         "within_2": None if d is None else bool(d <= WITHIN)})
+    _plot62(curve, per_goal, os.path.join(args.out, "ensemble_fig62.png"))
+    return {"ensemble": E, "aggregate": how, "goals": goals, "curve": curve, "per_goal": per_goal,
+            "all_within_2": all(p["within_2"] for p in per_goal) if per_goal else None,
+            "final_true": res.true_score, "final_surrogate": res.surrogate_score,
+            "rescore_agrees": [sum(agree), len(agree)],
+            "best_config": res.best_config, "run": trial_stats(res.history, wall), "run_dir": res.out,
+            "single": single}
+
+
+def _curve_true(history):
+    from jmpc.plots import incumbent_curve
+
+    return incumbent_curve(history)["true_score"]
+
+
+def _plot62(curve: dict, per_goal: list, path: str) -> str:
+    """Left: the incumbent's true score per iteration, median over goals (line) and range (shaded),
+    and its surrogate median (dotted); right: per goal, multi-task vs single-task true score."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    # each value holds until the next trial, the last over one more (as plot_tuning_curve draws them)
+    f = lambda k: np.array([np.nan if v is None else v for v in curve[k] + curve[k][-1:]], float)   # noqa: E731
+    it = np.append(curve["iteration"], curve["iteration"][-1] + 1) if curve["iteration"] else np.array([])
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": [3, 2]})
+    ax.fill_between(it, f("true_min"), f("true_max"), step="post", alpha=0.25, label="true score, range over goals")
+    ax.step(it, f("true_median"), where="post", label="true score, median over goals")
+    ax.step(it, f("score"), where="post", ls=":", label="surrogate median (members x goals)")
+    ax.set_xlabel("tuning iteration")
+    ax.set_ylabel("J (steps outside the goal region)")
+    ax.set_title("multi-task cart-pole: incumbent")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    x = np.arange(len(per_goal))
+    val = lambda k: [np.nan if p[k] is None else p[k] for p in per_goal]   # noqa: E731
+    bx.bar(x - 0.2, val("multitask_true"), 0.4, label="multi-task controller")
+    bx.bar(x + 0.2, val("single_true"), 0.4, label="tuned on the goal alone")
+    bx.set_xticks(x, [f"x = {p['goal_x']:g}" for p in per_goal])
+    bx.set_ylabel("true J")
+    bx.set_title("final controllers per goal")
+    bx.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
+    bx.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+# ----------------------------------------------------------------------------------------------
+
+def _fmt(v, spec=".3g"):
+    return "-" if v is None else format(v, spec)
+
+
+def write_markdown(path: str, rep: dict) -> None:
+    L = ["# Thesis Fig. 6.1 and Fig. 6.2 with jmpc: ensemble-based and multi-task tuning (cart-pole)", "",
+         f"Command: `{rep['command']}`  ", f"Mode: {rep['mode']}; seed {rep['seed']}; backend {rep['backend']}; "
+         f"{rep['trajectories']} trajectories x 200 steps, {rep['iters']} iterations per run.  ",
+         f"Machine: {rep['machine']['platform']}, {rep['machine']['cpus']} CPUs, JAX {rep['machine']['jax']} on "
+         f"{rep['machine']['devices']}.  ", f"Wall time: {rep['wall_s']:.0f} s.", "",
+         "Protocol: `benchmarks/tuning.py --affine` (MLP 2 x 64 tanh control-affine + quadratic + iLQR horizon 20, "
+         "surrogate = the MLP component's default configuration, control-affine, on bootstrap resamples of D_H; "
+         "50/50 split; SMAC Sobol initial design then model-based, no hand-set hints). The thesis shows Fig. 6.1 on "
+         "HalfCheetah (1000 trajectories, 2 trials); here it is the cart-pole swing-up, one seed.", ""]
+    if "fig61" in rep:
+        r = rep["fig61"]
+        frac, n = r["band_fraction"], r["band_iterations"]
+        met = frac is not None and frac >= BAND_TARGET
+        improved = r["first_true"] is not None and r["final_true"] is not None and r["final_true"] < r["first_true"]
+        L += [f"## Fig. 6.1: ensemble of {r['ensemble']}, aggregate {r['aggregate']}", "",
+              "| | thesis | jmpc | |", "|---|---|---|---|",
+              f"| true score inside the surrogate 20-80 % band | \"consistently falls within the range of estimates\" "
+              f"| {r['inside_iterations']} of {n} iterations ({_fmt(frac, '.0%') if frac is not None else '-'}) "
+              f"| {'met' if met else 'not met'} (>= {BAND_TARGET:.0%}) |",
+              f"| true score improves over tuning | \"significant improvements in true dynamics performance\" "
+              f"| {_fmt(r['first_true'])} -> {_fmt(r['final_true'])} | {'met' if improved else 'not met'} |", "",
+              f"Final incumbent: surrogate p80 {_fmt(r['final_surrogate'])}, true {_fmt(r['final_true'])}; "
+              f"{r['run']['trials']} trials ({r['run']['failed']} failed) in {r['run']['wall_s']:.0f} s.", "",
+              "![Fig. 6.1](ensemble_fig61.png)", "",
+              "Iterations where the incumbent changes:", "",
+              "| iteration | surrogate p80 | band 20-80 | true | inside |", "|---|---|---|---|---|"]
+        c, prev = r["curve"], None
+        for i in range(len(c["iteration"])):
+            key = (c["score"][i], c["band_p20"][i], c["band_p80"][i], c["true_score"][i])
+            if key != prev and c["score"][i] is not None:
+                inside = c["in_band"][i]
+                L.append(f"| {c['iteration'][i]} | {_fmt(c['score'][i])} | {_fmt(c['band_p20'][i])} - "
+                         f"{_fmt(c['band_p80'][i])} | {_fmt(c['true_score'][i])} | "
+                         f"{'-' if inside is None else ('yes' if inside else 'no')} |")
+            prev = key
+        L.append("")
+    if "fig62" in rep:
+        r = rep["fig62"]
+        vals = [p["multitask_true"] for p in r["per_goal"] if p["multitask_true"] is not None]
+        spread = (max(vals) - min(vals)) if vals else None
+        met = bool(r["all_within_2"])
+        med = [v for v in r["curve"]["true_median"] if v is not None]
+        progress = len(med) > 1 and med[-1] < med[0]
+        L += [f"## Fig. 6.2: one controller for goals x = {', '.join(f'{g:g}' for g in r['goals'])}; "
+              f"ensemble of {r['ensemble']}, aggregate {r['aggregate']} over members x goals", "",
+              "| | thesis | jmpc | |", "|---|---|---|---|",
+              f"| consistent performance on every goal | \"a controller which achieves consistent performance across "
+              f"all tasks\" | true J per goal {', '.join(_fmt(v) for v in vals)} (range {_fmt(spread)}) "
+              f"| {'met' if met else 'not met'} (issue: every goal within {WITHIN:g} of its single-task score) |",
+              f"| the median over goals improves | \"consistent progress in improving the median task performance\" "
+              f"| {_fmt(med[0] if med else None)} -> {_fmt(med[-1] if med else None)} "
+              f"| {'met' if progress else 'not met'} |", "",
+              "| goal x | multi-task true J | single-task true J | multi - single | within 2 |",
+              "|---|---|---|---|---|"]
+        for p in r["per_goal"]:
+            w = p["within_2"]
+            L.append(f"| {p['goal_x']:g} | {_fmt(p['multitask_true'])} | {_fmt(p['single_true'])} | "
+                     f"{_fmt(p['difference'], '+.3g') if p['difference'] is not None else '-'} | "
+                     f"{'-' if w is None else ('yes' if w else 'no')} |")
+        ok, tot = r["rescore_agrees"]
+        L += ["", f"Multi-task run: {r['run']['trials']} trials ({r['run']['failed']} failed) in "
+              f"{r['run']['wall_s']:.0f} s; final surrogate median {_fmt(r['final_surrogate'])}, true median "
+              f"{_fmt(r['final_true'])}. Per-goal true scores of each incumbent come from refitting its model "
+              f"(their median equals the recorded true score for {ok} of {tot} incumbents); the table's come from "
+              "the saved controller. Single-task runs: "
+              + "; ".join(f"x = {k}: {v['run']['trials']} trials, {v['run']['wall_s']:.0f} s" for k, v in r["single"].items())
+              + ".", "", "![Fig. 6.2](ensemble_fig62.png)", ""]
+    L += ["Raw numbers: `ensemble_tasks.json`.", ""]
+    with open(path, "w") as fh:
+        fh.write("\n".join(L))
+
+
+def parse(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--smoke", action="store_true", help="tiny (the test's): 40 trajectories, 3 iterations, ensembles of 2, 2 goals")
+    g.add_argument("--quick", action="store_true", help="minutes: 200 trajectories, 20 iterations")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=os.path.join(ROOT, "docs", "results"))
+    ap.add_argument("--runs", default=None, help="tuner output directories (default runs/ensemble_tasks/<mode>/seed<k>, "
+                                                 "OUT/runs with --smoke)")
+    ap.add_argument("--only", choices=("fig61", "fig62"), default=None)
+    ap.add_argument("--backend", default=None, help="inprocess (default with --smoke) | process (default otherwise)")
+    ap.add_argument("--iters", type=int, default=None, help="override the mode's iterations per run")
+    ap.add_argument("--trajectories", type=int, default=None, help="override the mode's trajectories")
+    ap.add_argument("--goals", type=float, nargs="+", default=None, help="override the mode's goals (cart x)")
+    args = ap.parse_args(argv)
+    args.mode = "smoke" if args.smoke else "quick" if args.quick else "full"
+    args.backend = args.backend or ("inprocess" if args.smoke else "process")
+    args.progress = not args.smoke
+    return args
+
+
+def main(argv=None) -> dict:
+    args = parse(argv)
+    import jmpc.runtime
+
+    # before JAX starts: one host device; the persistent compilation cache, so the later runs load the
+    # programs the first compiled (the MLP fit, the surrogate fit, the single-goal closed loops)
+    jmpc.runtime.configure(compile_cache=True, xla_defaults=True)
+    import jax
+
+    from jmpc import benchmarks
+
+    cfg = dict(MODES[args.mode])
+    for k in ("iters", "trajectories"):
+        if getattr(args, k) is not None:
+            cfg[k] = getattr(args, k)
+    if args.goals is not None:
+        cfg["goals"] = tuple(float(g) for g in args.goals)
+    runs = args.runs or (os.path.join(args.out, "runs") if args.smoke
+                         else os.path.join(ROOT, "runs", "ensemble_tasks", args.mode, f"seed{args.seed}"))
+    os.makedirs(args.out, exist_ok=True)
+    t0 = time.perf_counter()
+    argv_s = sys.argv[1:] if argv is None else list(argv)
+    rep = {"command": "PYTHONHASHSEED=0 .venv/bin/python benchmarks/ensemble_tasks.py " + shlex.join(argv_s),
+           "mode": args.mode, "seed": args.seed, "backend": args.backend, "iters": cfg["iters"],
+           "trajectories": cfg["trajectories"], "pythonhashseed": os.environ.get("PYTHONHASHSEED"),
+           "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+                       "cpus": os.cpu_count(), "jax": jax.__version__, "devices": [str(d) for d in jax.devices()]},
+           "settings": {**{k: list(v) if isinstance(v, tuple) else v for k, v in cfg.items()},
+                        "band_target": BAND_TARGET, "within": WITHIN}}
+    if args.only in (None, "fig61"):
+        bm = benchmarks.get("cartpole")
+        rep["fig61"] = fig61(bm, split_data(bm, cfg["trajectories"], args.seed), cfg, args, runs)
+    if args.only in (None, "fig62"):
+        bm = benchmarks.get("cartpole-multitask")
+        rep["fig62"] = fig62(bm, split_data(bm, cfg["trajectories"], args.seed), cfg, args, runs)
+    rep["wall_s"] = time.perf_counter() - t0
+    with open(os.path.join(args.out, "ensemble_tasks.json"), "w") as fh:
+        json.dump(rep, fh, indent=1)
+    write_markdown(os.path.join(args.out, "ensemble_tasks.md"), rep)
+    print(json.dumps({"wall_s": round(rep["wall_s"], 1),
+                      "band_fraction": rep.get("fig61", {}).get("band_fraction"),
+                      "all_within_2": rep.get("fig62", {}).get("all_within_2"), "out": args.out}))
+    return rep
+
+
+if __name__ == "__main__":
+    if os.environ.get("PYTHONHASHSEED") is None:   # SMAC's model-based asks depend on it (jmpc tune does the same)
+        os.execve(sys.executable, [sys.executable, *sys.argv], dict(os.environ, PYTHONHASHSEED="0"))
+    main()

@@ -1,0 +1,176 @@
+"""Thesis Table 5.2: the optimizers compared with a fixed hand-chosen model (issue 12, item 3).
+
+For each benchmark (pendulum, cart-pole) and each optimizer row (LQR, iLQR, iLQR + Gaussian
+regularisation, direct transcription, MPPI): the model is fixed to a hand-chosen SINDy (the
+benchmark's ``SINDY_HAND`` below, fitted once on D_I), and the objective + optimizer are tuned by
+SMAC for ``--iters`` trials on an MLP surrogate trained on D_H (jmpc's ``decoupled`` mode with a
+one-point SysID space: one fit, then ``iters - 1`` control trials on that model). Each row is
+tuned ``--tunes`` times (seeds 0..tunes-1; the thesis: best of 3); the table shows the best true
+score and every tune's. Half-cheetah (MLP model) is not in this script.
+
+    python benchmarks/optimizer_table.py                      # full: 100 trials, 3 tunes
+    python benchmarks/optimizer_table.py --quick              # 20 trials, 1 tune
+    python benchmarks/optimizer_table.py --smoke --out DIR    # the test's: 3 trials, tiny data
+
+Rows run as separate processes, ``--jobs`` at a time (each one's trials run in its own
+isolated worker, ``--trial-timeout`` seconds each). Writes ``OUT/optimizer_table.md`` and
+``OUT/optimizer_table.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+
+#: hand-chosen SINDy library (the component's default): linear terms of [x, u] with a bias, sin/cos
+#: of each state and their products with [x, u] (u cos(theta) is the cart-pole's coupling), STLSQ
+#: threshold 1e-3; the same for both benchmarks
+SINDY_HAND = {"usepolybasis": "false", "usetrigbasis": "true", "trigfreq": 1, "triginteraction": "true",
+              "threshold": 1e-3}
+#: row -> (objective, optimizer)
+ROWS = {"LQR": ("quad", "lqr"), "iLQR": ("quad", "ilqr"), "iLQR + Gaussian reg.": ("quad+gaussreg", "ilqr"),
+        "Direct transcription": ("quad", "dt"), "MPPI": ("quad", "mppi")}
+#: thesis Table 5.2 (BENCHMARKS.md)
+THESIS = {"LQR": {"pendulum": 31.0, "cartpole": 201.0}, "iLQR": {"pendulum": 35.0, "cartpole": 21.0},
+          "iLQR + Gaussian reg.": {"pendulum": 31.0, "cartpole": 21.0},
+          "Direct transcription": {"pendulum": 30.0, "cartpole": 21.0}, "MPPI": {"pendulum": 31.0, "cartpole": 21.0}}
+MODES = {"full": dict(iters=100, tunes=3, trajectories=500),
+         "quick": dict(iters=20, tunes=1, trajectories=500),
+         "smoke": dict(iters=3, tunes=1, trajectories=40)}
+
+
+def run_one(bench: str, row: str, seed: int, iters: int, trajectories: int, trial_timeout: float | None) -> dict:
+    """One tune of one row: its incumbent, true score and wall time."""
+    import jax
+
+    from jmpc import benchmarks
+    from jmpc.tune import AutoMPC, Execution, Scoring, SearchSpace
+
+    bm = benchmarks.get(bench)
+    objective, optimizer = ROWS[row]
+    fixed = {"sindy:" + k: v for k, v in SINDY_HAND.items()}
+    data = bm.generate(jax.random.key(1000 + seed), trajectories, 200)
+    t0 = time.perf_counter()
+    res = AutoMPC(bm.system, bm.task, data, mode="decoupled", sysid_iters=1,
+                  space=SearchSpace(["sindy"], [objective], [optimizer], fixed=fixed),
+                  scoring=Scoring("mlp"), plant=bm.plant, seed=seed,
+                  execution=Execution("process", trial_timeout=trial_timeout)).tune(iters)
+    control = [r for r in res.history if r["phase"] == "control"]
+    return {"benchmark": bench, "row": row, "seed": seed, "iters": iters, "true_score": res.true_score,
+            "surrogate_score": res.surrogate_score, "wall_s": time.perf_counter() - t0,
+            "failed": sum(r["status"] != "success" for r in control), "trials": len(control),
+            "sysid_rmse": res.history[0]["score"] if res.history else None, "best_config": res.best_config}
+
+
+def _machine() -> str:
+    import jax
+    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__} on {jax.devices()[0].platform}"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    size = ap.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_true")
+    size.add_argument("--smoke", action="store_true")
+    ap.add_argument("--benchmarks", nargs="+", default=["pendulum", "cartpole"])
+    ap.add_argument("--rows", nargs="+", default=list(ROWS), help="row names of ROWS")
+    ap.add_argument("--iters", type=int, default=None)
+    ap.add_argument("--tunes", type=int, default=None)
+    ap.add_argument("--jobs", type=int, default=2, help="rows tuned at once (processes)")
+    ap.add_argument("--trial-timeout", type=float, default=300.0)
+    ap.add_argument("--out", default="docs/results")
+    ap.add_argument("--one", default=None, help=argparse.SUPPRESS)     # BENCH|ROW|SEED|ITERS|TRAJ -> JSON on stdout
+    args = ap.parse_args(argv)
+    if args.one:
+        b, row, seed, iters, traj = args.one.split("|")
+        print("RESULT " + json.dumps(run_one(b, row, int(seed), int(iters), int(traj), args.trial_timeout)), flush=True)
+        return
+    mode = "smoke" if args.smoke else "quick" if args.quick else "full"
+    cfg = dict(MODES[mode])
+    cfg.update({k: v for k, v in (("iters", args.iters), ("tunes", args.tunes)) if v is not None})
+    unknown = [r for r in args.rows if r not in ROWS]
+    if unknown:
+        raise SystemExit(f"unknown row(s) {unknown}; choose from {list(ROWS)}")
+    jobs = [(b, r, s) for b in args.benchmarks for r in args.rows for s in range(cfg["tunes"])]
+    env = {**os.environ, "PYTHONHASHSEED": os.environ.get("PYTHONHASHSEED", "0")}
+    t0 = time.perf_counter()
+    results, running, logs = [], [], tempfile.mkdtemp(prefix="optable_")
+    pending = list(jobs)
+    while pending or running:
+        while pending and len(running) < args.jobs:
+            b, r, s = pending.pop(0)
+            log = open(os.path.join(logs, f"{b}_{r.replace(' ', '_').replace('+', 'p')}_{s}.log"), "w+")
+            p = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--one",
+                                  f"{b}|{r}|{s}|{cfg['iters']}|{cfg['trajectories']}",
+                                  "--trial-timeout", str(args.trial_timeout)], stdout=log, stderr=subprocess.STDOUT, env=env)
+            running.append((p, log, (b, r, s)))
+        time.sleep(1.0)
+        for item in list(running):
+            p, log, job = item
+            if p.poll() is None:
+                continue
+            running.remove(item)
+            log.seek(0)
+            text = log.read()
+            line = [ln for ln in text.splitlines() if ln.startswith("RESULT ")]
+            if line:
+                results.append(json.loads(line[-1][7:]))
+                print(f"{job}: true {results[-1]['true_score']} ({results[-1]['wall_s']:.0f} s)", flush=True)
+            else:
+                results.append({"benchmark": job[0], "row": job[1], "seed": job[2], "true_score": None,
+                                "error": text.strip().splitlines()[-1] if text.strip() else f"exit {p.returncode}"})
+                print(f"{job}: FAILED {results[-1]['error']}", flush=True)
+    wall = time.perf_counter() - t0
+    cmd = "python benchmarks/optimizer_table.py" + {"full": "", "quick": " --quick", "smoke": " --smoke"}[mode]
+    write(args.out, results, cfg, mode, cmd, wall, args)
+
+
+def write(out, results, cfg, mode, cmd, wall, args):
+    os.makedirs(out, exist_ok=True)
+    best = {}
+    for r in results:
+        if r.get("true_score") is not None:
+            k = (r["benchmark"], r["row"])
+            best[k] = min(best.get(k, float("inf")), r["true_score"])
+    L = ["# Table 5.2: optimizers with a fixed hand-chosen SINDy model", "",
+         f"- command: `{cmd}` ({mode} mode: {cfg['iters']} trials per tune, {cfg['tunes']} tune(s) per cell, "
+         f"{cfg['trajectories']} trajectories, seeds 0..{cfg['tunes'] - 1})",
+         f"- machine: {_machine()}; {args.jobs} rows at a time; wall time {wall:.0f} s",
+         "- model: SINDy " + ", ".join(f"{k}={v}" for k, v in SINDY_HAND.items())
+         + " (both benchmarks), fitted once on D_I; objective + optimizer tuned by SMAC on an MLP surrogate "
+           "(the component's default configuration, trained on D_H); jmpc's `decoupled` mode with a one-point SysID space",
+         "- cell: best true score of the tunes (thesis: best of 3), met when <= the thesis", ""]
+    benches = [b for b in ("pendulum", "cartpole") if any(r["benchmark"] == b for r in results)]
+    L.append("| optimizer | " + " | ".join(f"{b} jmpc | {b} thesis | {b}" for b in benches) + " |")
+    L.append("|---|" + "---|---|---|" * len(benches))
+    for row in ROWS:
+        if not any(r["row"] == row for r in results):
+            continue
+        cells = []
+        for b in benches:
+            v = best.get((b, row))
+            th = THESIS[row][b]
+            cells += ["-" if v is None else f"{v:g}", f"{th:g}", "-" if v is None else ("met" if v <= th else "not met")]
+        L.append(f"| {row} | " + " | ".join(cells) + " |")
+    L += ["", "Every tune (true score, wall time, failed trials):", "",
+          "| benchmark | optimizer | seed | true | surrogate | wall (s) | failed / trials |", "|---|---|---|---|---|---|---|"]
+    for r in sorted(results, key=lambda r: (r["benchmark"], list(ROWS).index(r["row"]), r["seed"])):
+        if r.get("true_score") is None:
+            L.append(f"| {r['benchmark']} | {r['row']} | {r['seed']} | error: {r.get('error')} | | | |")
+            continue
+        L.append(f"| {r['benchmark']} | {r['row']} | {r['seed']} | {r['true_score']:g} | {r['surrogate_score']:.4g} | "
+                 f"{r['wall_s']:.0f} | {r['failed']} / {r['trials']} |")
+    with open(os.path.join(out, "optimizer_table.md"), "w") as fh:
+        fh.write("\n".join(L) + "\n")
+    with open(os.path.join(out, "optimizer_table.json"), "w") as fh:
+        json.dump({"mode": mode, "config": cfg, "wall_s": wall, "machine": _machine(), "results": results}, fh, indent=1)
+    print("\n".join(L))
+
+
+if __name__ == "__main__":
+    main()

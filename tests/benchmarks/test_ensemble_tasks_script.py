@@ -1,0 +1,47 @@
+"""``benchmarks/ensemble_tasks.py --smoke``: thesis Fig. 6.1 / 6.2 files, per-iteration curves, per-goal rows."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+SCRIPT = os.path.join(ROOT, "benchmarks", "ensemble_tasks.py")
+
+
+@pytest.mark.slow   # four tiny SMAC runs of 3 trials (about 100 s on a loaded 2-core machine)
+def test_smoke_writes_both_figures(tmp_path):
+    env = dict(os.environ, PYTHONHASHSEED="0", JMPC_COMPILE_CACHE=str(tmp_path / "xla"))
+    p = subprocess.run([sys.executable, SCRIPT, "--smoke", "--out", str(tmp_path)], capture_output=True, text=True,
+                       timeout=900, env=env, cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-3000:]
+    for name in ("ensemble_tasks.md", "ensemble_tasks.json", "ensemble_fig61.png", "ensemble_fig62.png"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    rep = json.loads((tmp_path / "ensemble_tasks.json").read_text())
+    iters = rep["iters"]
+    assert rep["mode"] == "smoke" and "--smoke" in rep["command"]
+
+    f61 = rep["fig61"]
+    assert f61["ensemble"] == 2 and f61["aggregate"] == "p80"
+    for k in ("iteration", "score", "band_p20", "band_p80", "true_score", "in_band"):
+        assert len(f61["curve"][k]) == iters, k
+    frac = f61["band_fraction"]
+    assert isinstance(frac, float) and 0.0 <= frac <= 1.0
+    assert f61["inside_iterations"] <= f61["band_iterations"] <= iters
+
+    f62 = rep["fig62"]
+    goals = rep["settings"]["goals"]
+    assert f62["goals"] == goals == [-6.0, 6.0]
+    for k in ("iteration", "score", "true_median", "true_min", "true_max", "true_per_goal"):
+        assert len(f62["curve"][k]) == iters, k
+    assert [p["goal_x"] for p in f62["per_goal"]] == goals
+    assert sorted(f62["single"]) == sorted(f"{g:+g}" for g in goals)
+    for row in f62["per_goal"]:
+        assert row["multitask_true"] is not None and row["single_true"] is not None
+        assert row["within_2"] == (row["multitask_true"] - row["single_true"] <= 2)
+    ok, total = f62["rescore_agrees"]   # per-goal refits reproduce the tuner's recorded true medians
+    assert total >= 1 and ok == total
+
+    text = (tmp_path / "ensemble_tasks.md").read_text()
+    assert "Fig. 6.1" in text and "Fig. 6.2" in text and ("| met" in text or "| not met" in text)
