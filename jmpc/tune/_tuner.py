@@ -59,11 +59,12 @@ class SearchSpace(NamedTuple):
         when the model class is free. Sizes or maxima in ``fixed``/``bounds`` take precedence.
         The padded (auto) space also leaves out :data:`jmpc.tune._portfolio.AUTO_EXCLUDED`
         (direct transcription over ARX or Koopman) while model and optimizer are both free.
-      focus: the fraction of an end-to-end run's trials spent last on the incumbent's (model,
-        optimizer) class pair: a second SMAC phase (``"focus"``) over the same padded space with
-        those two classes fixed, its model started from every earlier trial of that pair, on the
-        same workers (their compiled programs are reused: no class pair is compiled twice). None
-        = 0.3 when the model and optimizer classes are both free (auto mode), else 0; 0 = off.
+      focus: the fraction of an end-to-end run's trials spent last on the incumbent's structure: a
+        second SMAC phase (``"focus"``) over the same padded space with the incumbent's classes and
+        discrete hyperparameters fixed (:func:`focus_narrowing`; the continuous ones stay free),
+        its model started from the earlier trials of that structure, on the same workers (their
+        compiled programs are reused: nothing is compiled twice). None = 0.3 when the model and
+        optimizer classes are both free (auto mode), else 0; 0 = off.
     """
 
     models: Sequence[str] | None = None
@@ -129,6 +130,17 @@ class TuneResult(NamedTuple):
     out: str | None
     model_params: Any = None
     test: dict | None = None
+
+
+def focus_narrowing(cs, config: Mapping) -> dict:
+    """What the focus phase fixes: the incumbent's classes and every discrete hyperparameter it
+    sets (sizes, horizons, sample counts, categorical options), and its Constants (the padded
+    maxima, restated so that fixing a size does not lower its maximum: the program stays the
+    one compiled), so SMAC tunes only the continuous knobs (weights, learning rates,
+    temperatures) of the incumbent's structure, as in the fixed-structure protocol."""
+    from ConfigSpace.hyperparameters import FloatHyperparameter
+
+    return {k: v for k, v in config.items() if k in cs and not isinstance(cs[k], FloatHyperparameter)}
 
 
 class _Run(NamedTuple):
@@ -212,7 +224,7 @@ class AutoMPC:
             classes = {"model": s.models, "objective": s.objectives, "optimizer": s.optimizers}
             fixed = {**auto_maxima(self.system, classes, fixed, bounds), **fixed}
         if narrow:   # the maxima of classes the narrowing leaves out go with them
-            gone = {n for kind, name in narrow.items() for n in _catalog.names(kind) if n != name}
+            gone = {n for kind, name in narrow.items() if kind in CLASS_KEYS for n in _catalog.names(kind) if n != name}
             fixed = {k: v for k, v in fixed.items() if k.split(":", 1)[0] not in gone}
             fixed.update(narrow)
         return config_space(self.system, s.models, s.objectives, s.optimizers, fixed, bounds, s.freeze, self.seed,
@@ -301,11 +313,11 @@ class AutoMPC:
             first = self._phase(Phase("end-to-end", cs, spec, iters - n_focus), run.train, shared)
             if first.best is None:
                 return first
-            pair = {k: first.best["config"][k] for k in ("model", "optimizer")}
-            prior = [r for r in first.history if all(r["config"].get(k) == v for k, v in pair.items())]
-            logging.getLogger("jmpc.tune").info("focus: the last %d trials on %s + %s (%d earlier trials of the pair)",
-                                                n_focus, pair["model"], pair["optimizer"], len(prior))
-            phase = Phase("focus", self.space(narrow=pair), spec, n_focus, offset=len(first.history))
+            narrow = focus_narrowing(cs, first.best["config"])
+            prior = [r for r in first.history if all(r["config"].get(k) == v for k, v in narrow.items())]
+            logging.getLogger("jmpc.tune").info("focus: the last %d trials on %s + %s, structure fixed (%d earlier "
+                                                "trials of it)", n_focus, narrow["model"], narrow["optimizer"], len(prior))
+            phase = Phase("focus", self.space(narrow=narrow), spec, n_focus, offset=len(first.history))
             focus = self._phase(phase, None, shared, prior=prior, incumbent=(first.best, first.model_params))
         finally:
             if shared.get("backend") is not None:

@@ -10,6 +10,7 @@ import pytest
 import tune_toys as T
 from jmpc.errors import JmpcError
 from jmpc.tune import AutoMPC, Execution, Scoring, SearchSpace
+from jmpc.tune._tuner import focus_narrowing
 
 CLASSES = dict(models=["toylin", "toystep"], objectives=["toyquad"], optimizers=["toygreedy", "toylinonly"])
 
@@ -33,6 +34,8 @@ def test_focus_spends_the_last_trials_on_the_incumbent_pair_without_recompiling(
     assert len(first) == 6 and len(focus) == 4
     best_first = min((r for r in first if r["status"] == "success"), key=lambda r: (r["cost"], r["index"]))
     assert {_pair(r["config"]) for r in focus} == {_pair(best_first["config"])}
+    discrete = {k: v for k, v in best_first["config"].items() if not isinstance(v, float)}
+    assert all({k: r["config"].get(k) for k in discrete} == discrete for r in focus)
     # the focus phase's configurations are new ones (SMAC was told the pair's earlier trials)
     assert not {json.dumps(r["config"], sort_keys=True) for r in focus} & {
         json.dumps(r["config"], sort_keys=True) for r in first}
@@ -93,3 +96,15 @@ def test_the_narrowed_auto_space_keeps_the_pair_structure():
                      if c["model"] == model and c["optimizer"] == opt}
         keys_narrow = {structure_key(c) for c in map(plain, narrow.sample_configuration(100))}
         assert keys_narrow <= keys_full and keys_narrow
+        # the focus phase's own narrowing: the incumbent's discrete settings fixed, its floats free
+        inc = next(c for c in map(plain, full.sample_configuration(2000))
+                   if c["model"] == model and c["optimizer"] == opt)
+        fixed = focus_narrowing(full, inc)
+        assert fixed["model"] == model and fixed["objective"] == inc["objective"]
+        assert not any(isinstance(v, float) for v in fixed.values())
+        focus = tuner.space(narrow=fixed)
+        samples = list(map(plain, focus.sample_configuration(50)))
+        floats = [k for k, v in inc.items() if isinstance(v, float)]
+        assert floats and all(len({c.get(k) for c in samples}) > 1 for k in floats)
+        for c in samples:
+            assert {k: c.get(k) for k in fixed} == fixed and structure_key(c) == structure_key(inc)
