@@ -8,7 +8,9 @@ the compilation cache against the class pairs tried, and the seconds of the tria
 of those that only loaded, and the median trial of a fitted MLP + iLQR that did neither.
 ``--by-optimizer`` adds a second table: per history, the seconds of the trials that neither
 compiled nor loaded (warm trials), summed by optimizer class, with their counts, and the warm
-trials' total against the run's trial seconds.
+trials' total against the run's trial seconds. ``--by-phase`` adds a third: the first phase's
+incumbent against the run's after the focus phase (auto mode's last trials on the incumbent's
+structure), the focus trials that swung up (J below ``--solved``), and each phase's trial seconds.
 
     .venv/bin/python benchmarks/auto_breakdown.py docs/results/tuning_s10/auto_*_seed*.jsonl
 """
@@ -55,11 +57,29 @@ def warm_by_optimizer(path: str) -> str:
             f"| {sum(r['seconds'] for r in rows):.0f} s |")
 
 
+def by_phase(path: str, solved: float) -> str:
+    """First-phase incumbent vs final incumbent (after the ``focus`` phase) of one history."""
+    with open(path) as fh:
+        rows = [json.loads(line) for line in fh]
+    best = lambda rs: min((r for r in rs if r["status"] == "success"), key=lambda r: (r["cost"], r["index"]),  # noqa: E731
+                          default=None)
+    first = [r for r in rows if r.get("phase") != "focus"]
+    focus = [r for r in rows if r.get("phase") == "focus"]
+    b1, b = best(first), best(rows)
+    c = b1["config"]
+    return (f"| {path} | {c['model']} + {c['optimizer']}, trial {b1['index']} | {b1['true_score']:g} | {len(focus)} "
+            f"| {sum(r['status'] == 'success' and r['true_score'] < solved for r in focus)} "
+            f"| {b['index']} ({b.get('phase', '-')}) | **{b['true_score']:g}** "
+            f"| {sum(r['seconds'] for r in first):.0f} s | {sum(r['seconds'] for r in focus):.0f} s |")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("histories", nargs="+")
     ap.add_argument("--portfolio", type=int, default=8, help="initial trials that are portfolio entries")
     ap.add_argument("--by-optimizer", action="store_true", help="also the warm trials' seconds per optimizer class")
+    ap.add_argument("--by-phase", action="store_true", help="also the first phase's incumbent against the final one")
+    ap.add_argument("--solved", type=float, default=60.0, help="--by-phase: a true score below this swung up")
     args = ap.parse_args()
     print("| history | incumbent (trial, classes, origin) | surrogate | true | timeouts (s lost) "
           "| compiled + loaded / class pairs | compiling trials | loading trials | median MLP + iLQR trial (n) |")
@@ -71,6 +91,12 @@ def main():
         print("|---|" + "---|" * (len(OPTIMIZERS) + 2))
         for p in args.histories:
             print(warm_by_optimizer(p))
+    if args.by_phase:
+        print("\n| history | first-phase incumbent | its true | focus trials | of them J < solved | final incumbent "
+              "(phase) | final true | first-phase trial seconds | focus trial seconds |")
+        print("|---|---|---|---|---|---|---|---|---|")
+        for p in args.histories:
+            print(by_phase(p, args.solved))
 
 
 if __name__ == "__main__":
