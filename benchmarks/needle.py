@@ -1,7 +1,8 @@
 """The thesis's chapter 3 (DALK needle insertion) on the SYNTHETIC plant of jmpc.benchmarks.needle.
 
-Writes docs/results/needle.md (+ PNGs): model accuracy vs horizon and the start-step x horizon
-heatmaps (Fig. 3.5), cross-simulation controller selection (Table 3.1), the "ex vivo" analogue on
+Writes docs/results/needle.md (+ PNGs): model accuracy vs horizon (rigid, ARXk-NDA, the hybrids,
+ARX4-NDAS with surface points, the AutoMPC-tuned MLP) and the start-step x horizon heatmaps
+(Fig. 3.5), cross-simulation controller selection (Table 3.1), the "ex vivo" analogue on
 held-out synthetic corneas (Table 3.2) and the plan-tracking error (Fig. 3.8a).
 
     python benchmarks/needle.py --smoke --out /tmp/needle/needle.md   # < 1 min: the default suite's smoke test
@@ -9,8 +10,10 @@ held-out synthetic corneas (Table 3.2) and the plan-tracking error (Fig. 3.8a).
     python benchmarks/needle.py              # full: every candidate, 100 trials, 30 corneas
 
 ``--smoke`` runs every stage (data, model fits and accuracy grids, cross-simulation, the "ex vivo"
-comparison with its t-tests, plan tracking, plots, the report) at toy sizes; its numbers mean
-nothing and it never writes docs/results unless ``--out`` says so.
+comparison with its t-tests, plan tracking, plots, the report) at toy sizes, except the MLP's
+SMAC tuning (~25 s a trial here), which it skips and says so; its numbers mean nothing and it
+never writes docs/results unless ``--out`` says so. The MLP's SMAC asks are reproducible across
+processes only with PYTHONHASHSEED set (the report's command line shows it).
 """
 from __future__ import annotations
 
@@ -36,17 +39,20 @@ from jmpc.needle.mpc import needle_mpc, needle_params  # noqa: E402
 
 SETTLE = 3     # frames after the robot stops at which an insertion is graded (= the data's settle)
 STEPS = 48
-ALL_ACC = ["rigid", "ARX1-NDA", "ARX2-NDA", "ARX3-NDA", "ARX4-NDA", "ARX5-NDA", "ARX4-DA-RN", "ARX4-ND-RA", "ARX4-NA"]
+ALL_ACC = ["rigid", "ARX1-NDA", "ARX2-NDA", "ARX3-NDA", "ARX4-NDA", "ARX5-NDA", "ARX4-DA-RN", "ARX4-ND-RA", "ARX4-NA",
+           "ARX4-NDAS", "MLP"]
 ALL_CANDS = [("ARX3-NDA", "ARX3-NDA"), ("ARX4-NDA", "ARX4-NDA"), ("ARX5-NDA", "ARX5-NDA"),
              ("ARX4-DA-RN", "ARX4-NDA"), ("ARX4-ND-RA", "ARX4-NDA"), ("ARX4-NA", "ARX4-NDA")]
 
-#: sizes per mode: accuracy models, cross-simulation candidates (planning, simulation model) and
-#: trials, held-out corneas x insertions each, the accuracy grid (horizons, start steps)
+#: sizes per mode: accuracy models, SMAC trials of the MLP's SysID tuning (0: the MLP is skipped),
+#: cross-simulation candidates (planning, simulation model) and trials, held-out corneas x
+#: insertions each, the accuracy grid (horizons, start steps)
 MODES = {
-    "full": dict(acc=ALL_ACC, cands=ALL_CANDS, trials=100, corneas=30, per=8, max_h=20, starts=30),
-    "quick": dict(acc=["rigid", "ARX1-NDA", "ARX4-NDA", "ARX4-NA"], cands=[ALL_CANDS[1], ALL_CANDS[5]], trials=20,
-                  corneas=6, per=8, max_h=20, starts=30),
-    "smoke": dict(acc=["rigid", "ARX4-NDA"], cands=[ALL_CANDS[1]], trials=4, corneas=2, per=4, max_h=20, starts=30),
+    "full": dict(acc=ALL_ACC, mlp_iters=20, cands=ALL_CANDS, trials=100, corneas=30, per=8, max_h=20, starts=30),
+    "quick": dict(acc=["rigid", "ARX1-NDA", "ARX4-NDA", "ARX4-NA", "ARX4-NDAS", "MLP"], mlp_iters=5,
+                  cands=[ALL_CANDS[1], ALL_CANDS[5]], trials=20, corneas=6, per=8, max_h=20, starts=30),
+    "smoke": dict(acc=["rigid", "ARX4-NDA", "ARX4-NDAS"], mlp_iters=0, cands=[ALL_CANDS[1]], trials=4, corneas=2, per=4,
+                  max_h=20, starts=30),
 }
 
 
@@ -191,13 +197,25 @@ def main(argv=None):
     timings["data"] = time.time() - t
     print(f"data: {train.lengths.sum()} train / {val.lengths.sum()} validation steps ({timings['data']:.0f} s)", flush=True)
 
-    # --- models and accuracy
+    # --- models and accuracy: every model on the same validation insertions and the same tip error;
+    # ARX4-NDAS on the 26-feature copy of the same insertions (the six features, then the surfaces)
     t = time.time()
     all_models = nm.all_models()
-    acc_names = cfg["acc"]
-    fitted = {n: all_models[n].fit(train, k_fit) for n in acc_names}
-    grids = {n: tip_error_grid(all_models[n], fitted[n], val, cfg["max_h"], cfg["starts"]) for n in acc_names}
-    timings["accuracy"] = time.time() - t
+    all_models["ARX4-NDAS"] = nm.arx4_ndas()
+    train_s, val_s = nd.chapter_split(nd.surface_dataset(data))
+    feats = {n: (train, val) for n in all_models}
+    feats["ARX4-NDAS"] = (train_s, val_s)
+    feats["MLP"] = (train, val)
+    acc_names = [n for n in cfg["acc"] if n != "MLP" or cfg["mlp_iters"] > 0]
+    fitted = {n: all_models[n].fit(feats[n][0], k_fit) for n in acc_names if n != "MLP"}
+    mlp_res = None
+    if "MLP" in acc_names:
+        tm = time.time()
+        all_models["MLP"], fitted["MLP"], mlp_res = nm.mlp_autompc(train, cfg["mlp_iters"], args.seed, k_fit)
+        timings["MLP tuning"] = time.time() - tm
+        print(f"MLP: {cfg['mlp_iters']} SMAC trials ({timings['MLP tuning']:.0f} s), {mlp_res.best_config}", flush=True)
+    grids = {n: tip_error_grid(all_models[n], fitted[n], feats[n][1], cfg["max_h"], cfg["starts"]) for n in acc_names}
+    timings["accuracy"] = time.time() - t - timings.get("MLP tuning", 0.0)
     print(f"accuracy ({timings['accuracy']:.0f} s)", flush=True)
 
     # --- cross-simulation (Table 3.1)
@@ -272,9 +290,10 @@ def main(argv=None):
     fig, ax = plt.subplots(figsize=(6, 4))
     for n in acc_names:
         g = grids[n][0]
-        ax.plot(np.arange(1, g.shape[1] + 1), np.nanmean(g, 0), label=n, lw=2 if n in ("rigid", "ARX4-NDA") else 1)
+        ax.plot(np.arange(1, g.shape[1] + 1), np.nanmean(g, 0), label=n, lw=2 if n in ("rigid", "ARX4-NDA") else 1,
+                ls="--" if n in ("ARX4-NDAS", "MLP") else "-")
     ax.set_xlabel("prediction horizon H (frames)"); ax.set_ylabel("needle-tip error (µm)"); ax.legend(fontsize=7)
-    ax.set_title("synthetic plant: validation tip error (Fig. 3.5a/b analogue)")
+    ax.set_title("synthetic plant: validation tip error (Fig. 3.5a/b analogue)", fontsize=9)
     fig.tight_layout(); pngs["accuracy"] = "needle_accuracy.png"; fig.savefig(os.path.join(outdir, pngs["accuracy"]), dpi=110); plt.close(fig)
     fig, axs = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
     vmax = np.nanpercentile(np.concatenate([grids["rigid"][0].ravel(), grids["ARX4-NDA"][0].ravel()]), 95)
@@ -296,7 +315,9 @@ def main(argv=None):
     both = ~np.isnan(grids["rigid"][0]) & ~np.isnan(grids["ARX4-NDA"][0])
     frac = float(np.mean(grids["ARX4-NDA"][0][both] < grids["rigid"][0][both]))
     H = [1, 5, 10, 15, 20]
-    cmd = "python benchmarks/needle.py" + {"full": "", "quick": " --quick", "smoke": " --smoke"}[mode] + (f" --seed {args.seed}" if args.seed else "")
+    hashseed = os.environ.get("PYTHONHASHSEED")
+    cmd = (f"PYTHONHASHSEED={hashseed} " if hashseed is not None else "") + "python benchmarks/needle.py" \
+        + {"full": "", "quick": " --quick", "smoke": " --smoke"}[mode] + (f" --seed {args.seed}" if args.seed else "")
     L = lines
     L += ["# Needle insertion (thesis ch. 3) on the SYNTHETIC DALK plant", "",
           "**Synthetic.** Every number below comes from `jmpc.benchmarks.needle`, a hand-written stand-in",
@@ -316,8 +337,20 @@ def main(argv=None):
         g = np.nanmean(grids[n][0], 0)
         L.append(f"| {n} | " + " | ".join(f"{g[h - 1]:.1f}" for h in H) + " |")
     L += ["", f"ARX4-NDA is more accurate than rigid in {100 * frac:.0f} % of the (start step, horizon) cells "
-          "(thesis: > 90 %). The MLP and ARX4-NDAS rows of Fig. 3.5b are not built.", "",
-          f"![accuracy]({pngs['accuracy']})", "", f"![heatmaps]({pngs['heatmap']})", ""]
+          "(thesis: > 90 %).", "",
+          "- ARX4-NDAS: `jmpc.needle.arx4_ndas()`, ARX of order 4 on the six features plus 2 × 10 perceived "
+          "surface points (`nd.observe_surfaces`: anterior and posterior y at the initial perceived apex x + "
+          f"{nd.SURFACE_OFFSETS[0]:.0f}..{nd.SURFACE_OFFSETS[-1]:.0f} µm every {np.diff(nd.SURFACE_OFFSETS)[0]:.0f} µm, "
+          "5 µm segmentation noise), 4 × 26 + 4 × 3 + 1 = 117 regressors per output (ARX4-NDA: 37); "
+          "it predicts all 26 and is graded on the same tip dims of the same validation insertions."]
+    if mlp_res is not None:
+        L += [f"- MLP: `jmpc.needle.mlp_autompc` — `jmpc.tune.tune_model(\"mlp\", train, ...)`, {cfg['mlp_iters']} SMAC "
+              "trials on the 1 s (2-frame) open-loop RMSE over a 70/15/15 split of the 24 training insertions, "
+              "the incumbent refitted on all 24 (30 epochs, the tuner's fixed budget); Markov: latest features "
+              f"and control only. Incumbent: `{ {k.split(':', 1)[-1]: v for k, v in mlp_res.best_config.items() if k != 'model'} }`."]
+    else:
+        L += ["- MLP: **skipped in smoke mode** (its SMAC tuning costs ~25 s a trial); `--quick` and the full run tune it."]
+    L += ["", f"![accuracy]({pngs['accuracy']})", "", f"![heatmaps]({pngs['heatmap']})", ""]
     L += [f"## Cross-simulation controller selection (Table 3.1 analogue, {trials} trials each)", "",
           "Each trial: a simulation model fitted on a bootstrap resample of the 24 training insertions,",
           "an initial configuration drawn from their first states, the MPC (planning model fitted on the",
@@ -350,13 +383,21 @@ def main(argv=None):
     for n, c in track.items():
         L.append(f"| {n} | " + " | ".join(f"{c[h - 1]:.1f}" for h in (1, 2, 5, 10, 15)) + " |")
     L += ["", f"![plan tracking]({pngs['tracking']})", ""]
-    # findings
-    acc_ok = all(np.nanmean(grids["ARX4-NDA"][0], 0)[h - 1] < np.nanmean(grids["rigid"][0], 0)[h - 1] for h in H)
+    # findings: at how many of the horizons 1..max_h ARX4-NDA's mean tip error is below each model's
+    curve = {n: np.nanmean(grids[n][0], 0) for n in acc_names}
+    wins = {n: int(np.sum(curve["ARX4-NDA"] < curve[n])) for n in ("rigid", "MLP", "ARX4-NDAS") if n in curve}
+    nh = cfg["max_h"]
+    vs = [n for n in ("rigid", "MLP") if n in wins]
+    acc_ok = all(wins[n] > nh / 2 for n in vs)
     dep_ok = vivo["MPC"]["depth"].mean() < vivo["Baseline"]["depth"].mean() and p_depth < 0.05
     perf_ok = vivo["MPC"]["perf"] < vivo["Baseline"]["perf"]
     L += ["## The chapter's findings on this plant", "",
-          f"- ARX4-NDA more accurate than rigid at H = 1, 5, 10, 15, 20: **{'holds' if acc_ok else 'does not hold'}** "
-          "(MLP not compared: not built).",
+          f"- ARX4-NDA more accurate than {' and '.join(vs)} at most horizons: **{'holds' if acc_ok else 'does not hold'}** "
+          f"(lower mean tip error at " + ", ".join(f"{wins[n]} of {nh} horizons vs {n}" for n in vs) + ")"
+          + ("; MLP not compared: skipped in smoke mode." if "MLP" not in wins else "."),
+          *([f"- ARX4-NDAS (surface points) less accurate than ARX4-NDA (the thesis: overfitting): "
+             f"**{'holds' if wins['ARX4-NDAS'] > nh / 2 else 'does not hold'}** (ARX4-NDA lower at {wins['ARX4-NDAS']} of {nh} horizons)."]
+            if "ARX4-NDAS" in wins else []),
           f"- MPC final depth error smaller than the baseline's with p < 0.05: **{'holds' if dep_ok else 'does not hold'}** "
           f"({vivo['MPC']['depth'].mean():.2f} % vs {vivo['Baseline']['depth'].mean():.2f} %, p = {p_depth:.3g}).",
           f"- Fewer perforations than the baseline: **{'holds' if perf_ok else 'does not hold'}** "

@@ -25,6 +25,11 @@ Frame: the 2-D OCT plane, x horizontal toward the apex, y *up*, micrometres; pit
 - Perception (``observe``): tip + N(0, sn^2) per axis (sn = 12 / sqrt(2): 12 µm RMS), pitch +
   N(0, 0.5^2); with probability p_out a tracking outlier adds N(0, so^2) to the tip (x, y);
   apex + N(0, sapex^2); depth computed from the observed tip and apex + N(0, sd^2).
+- Surface points (``observe_surfaces``, for ARX4-NDAS only): the segmented anterior and posterior
+  surfaces sampled at 10 fixed x positions ``x_j = x0 + o_j``, o_j = :data:`SURFACE_OFFSETS`
+  (-3000 to +600 µm every 400 µm), x0 = the initial perceived apex x of the insertion (fixed in
+  the OCT frame): ``(y_ant(x_j) + N(0, ss^2), y_post(x_j) + N(0, ss^2))``, j = 1..10 (20 values).
+  The six-feature ``observe`` is unchanged; the points are extra data, not state.
 - Perforation: the true tip at or below the posterior surface (true d >= 1); sticky.
 
 Per-cornea numbers (:func:`draw_cornea`): T ~ U(500, 650) µm, s ~ LogNormal(0, 0.3),
@@ -50,6 +55,12 @@ from jmpc.tasks import make_task
 from jmpc.types import Controller, Metric, Plant, System
 
 SYSTEM = System(("n_x", "n_y", "n_p", "a_x", "a_y", "d"), ("u_x", "u_y", "u_p"), 0.65)
+#: (10,) x of the sampled surface points relative to the initial perceived apex, µm (the needle
+#: path, entry at most 3 mm before the apex, to 0.6 mm past it; 400 µm apart)
+SURFACE_OFFSETS = np.linspace(-3000.0, 600.0, 10)
+#: the six features followed by the 20 surface points (ARX4-NDAS's data)
+SURFACE_SYSTEM = System(SYSTEM.state_names + tuple(f"ant_{j}" for j in range(10)) + tuple(f"post_{j}" for j in range(10)),
+                        SYSTEM.control_names, SYSTEM.dt)
 NEEDLE = (0, 1, 2)          # needle dims of the observation
 APEX = (3, 4)
 DEPTH = (5,)
@@ -83,6 +94,7 @@ class CorneaParams(NamedTuple):
     sigma_outlier: jax.Array  # () so, outlier size per axis, µm
     sigma_apex: jax.Array     # () sapex, apex tracking noise per axis, µm
     sigma_depth: jax.Array    # () sd, depth-ratio noise from surface segmentation
+    sigma_surface: jax.Array  # () ss, segmentation noise of each sampled surface point (y), µm
 
 
 def _f(v):
@@ -102,7 +114,8 @@ def nominal_params() -> CorneaParams:
         c_axial=_f(0.10), b_adv=_f(0.30), c_lat=_f(0.35), c_pitch=_f(0.3), apex_lag=_f(0.3),
         apex_shift=_f(8.0), apex_sink=_f(14.0), sigma_act=_f(2.0), sigma_act_pitch=_f(0.05),
         sigma_calib=_f(25.4 / np.sqrt(2.0)), sigma_needle=_f(12.0 / np.sqrt(2.0)), sigma_pitch=_f(0.5),
-        p_outlier=_f(0.03), sigma_outlier=_f(150.0), sigma_apex=_f(5.0), sigma_depth=_f(0.01))
+        p_outlier=_f(0.03), sigma_outlier=_f(150.0), sigma_apex=_f(5.0), sigma_depth=_f(0.01),
+        sigma_surface=_f(5.0))
 
 
 DEFAULT_PARAMS = nominal_params()
@@ -225,6 +238,21 @@ def observe(p: CorneaParams, s: NeedleState):
     return jnp.concatenate([n_obs, a_obs, d_obs[None]])
 
 
+def surface_points(p: CorneaParams, s: NeedleState, xq):
+    """(2 K,) true surface heights at the K positions ``xq`` (absolute OCT frame):
+    ``(y_ant(xq_1..K), y_post(xq_1..K))``, the posterior under the current (displaced) apex."""
+    return jnp.concatenate([anterior_y(p, xq), posterior_y(p, apex(p, s), xq)])
+
+
+def observe_surfaces(p: CorneaParams, s: NeedleState, xq):
+    """(2 K,) perceived surface points: :func:`surface_points` + N(0, ss^2) each, noise from
+    ``s.key`` (independent of :func:`observe`'s). ``xq`` (K,) absolute x, e.g.
+    ``x0 + SURFACE_OFFSETS``. Reference: thesis §3.4.2 (ARX4-NDAS: 10 points per surface at even
+    x intervals)."""
+    y = surface_points(p, s, jnp.asarray(xq, s.rigid.dtype))
+    return y + p.sigma_surface * jax.random.normal(jax.random.fold_in(s.key, 2), y.shape, y.dtype)
+
+
 #: the registry's plant: ``step(CorneaParams, NeedleState, u) -> NeedleState`` (the state is a
 #: pytree with its own PRNG key; :func:`observe` gives the six features)
 PLANT = Plant(step, DEFAULT_PARAMS)
@@ -243,6 +271,8 @@ class Insertion(NamedTuple):
     perforated: (T+1,) bool.
     origin: (6,) the translation subtracted (perceived initial apex in the n and a dims).
     info: the controller's per-step info.
+    surfaces: (T+1, 20) perceived surface points (:func:`observe_surfaces` at x = initial perceived
+      apex + :data:`SURFACE_OFFSETS`), y in the translated frame; the controller does not see them.
     """
 
     xs: jax.Array
@@ -252,6 +282,7 @@ class Insertion(NamedTuple):
     perforated: jax.Array
     origin: jax.Array
     info: dict
+    surfaces: jax.Array
 
 
 def frame_origin(x0):
@@ -266,18 +297,21 @@ def insert(p: CorneaParams, s0: NeedleState, controller: Controller, ctrl_params
     frame translated so that the initial perceived apex is the origin (§3.4.1)."""
     x0_abs = observe(p, s0)
     origin = frame_origin(x0_abs)
+    xq = origin[0] + jnp.asarray(SURFACE_OFFSETS, x0_abs.dtype)
+    surf = lambda s: observe_surfaces(p, s, xq) - origin[1]   # noqa: E731
     cs0 = controller.init(x0_abs - origin, ctrl_params, key)
 
     def body(carry, _):
         s, cs = carry
         x = observe(p, s) - origin
         u, cs, info = controller.step(cs, x, ctrl_params)
-        return (step(p, s, u), cs), (x, true_state(p, s) - origin, u, info["done"], s.perforated, info)
+        return (step(p, s, u), cs), (x, true_state(p, s) - origin, u, info["done"], s.perforated, info, surf(s))
 
-    (sT, _), (xs, tr, us, done, perf, info) = jax.lax.scan(body, (s0, cs0), None, length=steps)
+    (sT, _), (xs, tr, us, done, perf, info, sf) = jax.lax.scan(body, (s0, cs0), None, length=steps)
     return Insertion(jnp.concatenate([xs, (observe(p, sT) - origin)[None]]),
                      jnp.concatenate([tr, (true_state(p, sT) - origin)[None]]),
-                     us, done, jnp.concatenate([perf, sT.perforated[None]]), origin, info)
+                     us, done, jnp.concatenate([perf, sT.perforated[None]]), origin, info,
+                     jnp.concatenate([sf, surf(sT)[None]]))
 
 
 def final_index(done, settle: int = 0):
@@ -347,6 +381,7 @@ class InsertionData(NamedTuple):
     true: np.ndarray        # (N, T+1, 6) true features, same frame and padding
     perforated: np.ndarray  # (N,) bool
     corneas: CorneaParams   # stacked (N,) per-insertion cornea
+    surfaces: np.ndarray    # (N, T+1, 20) perceived surface points (Insertion.surfaces), same padding
 
 
 def _pad_after(a, lengths, controls: bool):
@@ -428,12 +463,22 @@ def generate_insertions(key, num: int, per_cornea: int = 4, max_steps: int = 48,
     tr = _pad_after(np.asarray(ins.true), lengths, False)
     us = _pad_after(np.asarray(ins.us), lengths, True)
     perf = np.asarray(ins.perforated)[np.arange(num), lengths]
-    return InsertionData(make_dataset(xs, us, lengths, SYSTEM), tr, perf, per)
+    sf = _pad_after(np.asarray(ins.surfaces), lengths, False)
+    return InsertionData(make_dataset(xs, us, lengths, SYSTEM), tr, perf, per, sf)
 
 
-def chapter_split(data: InsertionData, num_train: int = 24) -> tuple[Dataset, Dataset]:
-    """(train, validation): the first ``num_train`` insertions and the rest (thesis: 24 / 19)."""
+def surface_dataset(data: InsertionData) -> Dataset:
+    """The 26-feature Dataset of ARX4-NDAS: ``x = (n_x, n_y, n_p, a_x, a_y, d, ant_0..9, post_0..9)``
+    (:data:`SURFACE_SYSTEM`); the first six are ``data.dataset.x``, controls and lengths the same."""
     d = data.dataset
+    return make_dataset(np.concatenate([d.x, data.surfaces], -1), d.u, d.lengths, SURFACE_SYSTEM)
+
+
+def chapter_split(data: InsertionData | Dataset, num_train: int = 24) -> tuple[Dataset, Dataset]:
+    """(train, validation): the first ``num_train`` insertions and the rest (thesis: 24 / 19);
+    ``data`` an :class:`InsertionData` (its six-feature Dataset) or a Dataset of the same
+    insertions (e.g. :func:`surface_dataset`)."""
+    d = data.dataset if isinstance(data, InsertionData) else data
     return d.take(np.arange(num_train)), d.take(np.arange(num_train, d.num_trajectories))
 
 

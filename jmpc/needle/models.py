@@ -1,7 +1,11 @@
-"""The chapter's needle models (thesis §3.4, §3.5.2): rigid forward kinematics, ARXk-NDA and the
-hybrids of Table 3.1, built from the general :func:`jmpc.sysid.hybrid.hybrid` combinator.
+"""The chapter's needle models (thesis §3.4, §3.5.2): rigid forward kinematics, ARXk-NDA, the
+hybrids of Table 3.1 (built from the general :func:`jmpc.sysid.hybrid.hybrid` combinator), and
+the two other data-driven models of Fig. 3.5b: ARX4-NDAS (with surface points) and the
+AutoMPC-tuned MLP.
 
-State (n_x, n_y, n_p, a_x, a_y, d); controls (u_x, u_y, u_p) = rigid-tip increments.
+State (n_x, n_y, n_p, a_x, a_y, d); controls (u_x, u_y, u_p) = rigid-tip increments. ARX4-NDAS
+alone runs on the 26 features of :func:`jmpc.benchmarks.needle.surface_dataset` (the six, then
+20 surface points); its first six predicted dims are the chapter's.
 """
 from __future__ import annotations
 
@@ -37,6 +41,38 @@ def rigid(B=RIGID_B):
 def arx_nda(k: int):
     """ARXk-NDA: ARX of order k on all six features, orders 1..k-1 for the first steps (eq. 3.1)."""
     return arx(history=k)
+
+
+def arx4_ndas():
+    """ARX4-NDAS: ARX of order 4 on needle, depth, apex and 2 x 10 surface points (thesis §3.4.2).
+
+    Fit it on :func:`jmpc.benchmarks.needle.surface_dataset` (26 features); ``observe`` gives the
+    26, of which dims 0..5 are (n_x, n_y, n_p, a_x, a_y, d). The surface points are predicted too
+    (they are in the history window, so a rollout needs them).
+    Example::
+
+        m = arx4_ndas(); p = m.fit(nd.surface_dataset(data), key); x6 = m.observe(p, z)[:6]
+    """
+    return arx(history=4)._replace(name="ARX4-NDAS")
+
+
+def mlp_autompc(train, iters: int, seed: int, key, kstep: int | None = None):
+    """The MLP of Fig. 3.5b: hyperparameters by jmpc's SysID tuner, weights refitted on all of ``train``.
+
+    :func:`jmpc.tune.tune_model` (``"mlp"``, SMAC on k-step open-loop RMSE over a 70/15/15 split of
+    ``train``, ``iters`` trials, ``seed``) picks the configuration; the model it builds is then
+    fitted on the whole training set with ``key`` (the tuner's own refit leaves its test split out).
+    The MLP is Markov: it sees only the latest six features and control (the thesis: "operates
+    over the same feature space as the ARXk-NDA models").
+    Returns:
+      (model, params, tune_result).
+    """
+    from jmpc.benchmarks.needle import SYSTEM
+    from jmpc.tune import build_model, split_config, tune_model
+
+    res = tune_model("mlp", train, SYSTEM, int(iters), int(seed), kstep=kstep)
+    model = build_model(*split_config(res.best_config)["model"], SYSTEM)._replace(name="MLP")
+    return model, model.fit(train, key), res
 
 
 def arx4_da_rn():

@@ -58,3 +58,21 @@ def test_commands_are_the_line_planner_formula(quiet):
 
 def test_baseline_mostly_does_not_perforate(data):
     assert data.perforated.sum() <= 8
+
+
+def test_surface_points_ride_along_without_changing_the_six_features(data):
+    d, sf = data.dataset, data.surfaces
+    N, T1 = d.x.shape[:2]
+    assert sf.shape == (N, T1, 20)
+    for i in range(N):                                    # padded like the states
+        L = d.lengths[i]
+        np.testing.assert_array_equal(sf[i, L + 1:], np.broadcast_to(sf[i, L], sf[i, L + 1:].shape))
+    ds = nd.surface_dataset(data)
+    assert ds.n == 26 and ds.m == 3
+    np.testing.assert_array_equal(ds.x[..., :6], d.x)
+    np.testing.assert_array_equal(ds.u, d.u)
+    train, val = nd.chapter_split(ds)
+    assert (train.num_trajectories, val.num_trajectories) == (24, 19)
+    # anterior above posterior by about the thickness near the apex (o = 200 µm and 600 µm are j = 8, 9)
+    gap = sf[:, 0, 8] - sf[:, 0, 18]
+    assert np.all((gap > 450) & (gap < 700))
