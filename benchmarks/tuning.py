@@ -67,7 +67,7 @@ def main():
     ap.add_argument("--refine-horizon", type=int, default=0, help="closed-loop steps in the loss (0 = the task's)")
     ap.add_argument("--focus", type=float, default=None,
                     help="fraction of the trials spent last on the incumbent's class pair (default: the tuner's, "
-                         "0.3 in auto mode; 0 = off)")
+                         "0.8 in auto mode; 0 = off)")
     ap.add_argument("--out", default="benchmarks/results/tuning")
     args = ap.parse_args()
     if args.auto or args.free:

@@ -43,8 +43,8 @@ def add_parser(sub):
                    help="with the model class free, compile every model size separately (default: sizes are "
                         "padded to moderate maxima, one program per class pair; see jmpc.tune._portfolio.AUTO_MAXIMA)")
     p.add_argument("--focus", type=float, default=None, metavar="FRACTION",
-                   help="fraction of the trials spent last on the incumbent's (model, optimizer) pair "
-                        "(default 0.3 when both classes are free, else 0; 0 = off)")
+                   help="fraction of the trials spent last on the incumbent's structure (its classes and discrete "
+                        "settings fixed; default 0.8 when model and optimizer are both free, else 0; 0 = off)")
     p.add_argument("--plausible", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"))
     p.add_argument("--no-tie-break", action="store_true", help="report J alone (no shaped secondary score)")
     p.add_argument("--import", dest="imports", action="append", default=[], help="module registering components")

@@ -35,6 +35,8 @@ from jmpc.tune._store import plot_trajectory, save_controller, write_history
 from jmpc.types import Plant, System, Task
 
 MODES = ("end-to-end", "sysid", "decoupled")
+#: default fraction of a free-class run's trials in its focus phase (``SearchSpace.focus``)
+FOCUS = 0.8
 
 
 class SearchSpace(NamedTuple):
@@ -63,8 +65,9 @@ class SearchSpace(NamedTuple):
         second SMAC phase (``"focus"``) over the same padded space with the incumbent's classes and
         discrete hyperparameters fixed (:func:`focus_narrowing`; the continuous ones stay free),
         its model started from the earlier trials of that structure, on the same workers (their
-        compiled programs are reused: nothing is compiled twice). None = 0.3 when the model and
-        optimizer classes are both free (auto mode), else 0; 0 = off.
+        compiled programs are reused: nothing is compiled twice). The first phase keeps at least
+        its portfolio. None = :data:`FOCUS` (0.8) when the model and optimizer classes are both
+        free (auto mode), else 0; 0 = off.
     """
 
     models: Sequence[str] | None = None
@@ -277,7 +280,8 @@ class AutoMPC:
                           if k.startswith("quad:") and name + k[4:] not in s.hints})
         return portfolio(cs, hints)
 
-    def _phase(self, phase: Phase, train: Dataset | None = None, shared: dict | None = None, **kw) -> PhaseResult:
+    def _phase(self, phase: Phase, train: Dataset | None = None, shared: dict | None = None,
+               initial: list | None = None, **kw) -> PhaseResult:
         if os.environ.get("PYTHONHASHSEED") is None and not getattr(self, "_hash_warned", False):
             # here, once the space is built: bad input fails with its own one-line error first
             self._hash_warned = True
@@ -285,8 +289,9 @@ class AutoMPC:
                 "PYTHONHASHSEED is not set: SMAC's model-based asks then differ between processes "
                 "(the same seed reproduces only within one process; `jmpc tune` sets it)")
         refine = self.refine if phase.spec.mode != "sysid" else Refinement()
-        initial = ([] if kw.get("prior") else self._initial(phase, train) if train is not None
-                   else list(self.space_options.initial))
+        if initial is None:   # a phase told an earlier phase's trials (focus) starts from them alone
+            initial = ([] if kw.get("prior") else self._initial(phase, train) if train is not None
+                       else list(self.space_options.initial))
         return run_phase(phase, self.execution, self.seed, self.scoring.crash_cost, initial, self.out, refine,
                          shared=shared, **kw)
 
@@ -294,23 +299,26 @@ class AutoMPC:
     def _sysid(self, iters: int, run: _Run, offset: int = 0) -> PhaseResult:
         return self._phase(Phase("sysid", self.space(("model",)), self._spec("sysid", run.train, run.holdout), iters, offset))
 
-    def _focus_trials(self, cs, iters: int) -> int:
+    def _focus_trials(self, cs, iters: int, opening: int) -> int:
+        """Trials of the focus phase: ``focus`` of ``iters``, leaving the first phase at least its
+        ``opening`` (the portfolio) and one trial."""
         s = self.space_options
         free = all(k in cs and len(cs[k].choices) > 1 for k in ("model", "optimizer"))
-        frac = s.focus if s.focus is not None else (0.3 if free else 0.0)
+        frac = s.focus if s.focus is not None else (FOCUS if free else 0.0)
         if not 0 <= frac < 1:
             raise JmpcError(f"focus must be a fraction in [0, 1), got {frac}")
-        return int(round(frac * iters)) if free and iters >= 4 else 0
+        return max(0, min(int(round(frac * iters)), iters - max(1, opening))) if free else 0
 
     def _end_to_end(self, iters: int, run: _Run) -> PhaseResult:
         cs = self.space()
         spec = self._spec("end-to-end", run.train, run.holdout, self._surrogate(run))
-        n_focus = self._focus_trials(cs, iters)
+        opening = self._initial(Phase("end-to-end", cs, spec, iters), run.train)
+        n_focus = self._focus_trials(cs, iters, len(opening))
         if not n_focus:
-            return self._phase(Phase("end-to-end", cs, spec, iters), run.train)
+            return self._phase(Phase("end-to-end", cs, spec, iters), run.train, initial=opening)
         shared: dict = {}   # one backend for both phases: the focus phase reuses its compiled programs
         try:
-            first = self._phase(Phase("end-to-end", cs, spec, iters - n_focus), run.train, shared)
+            first = self._phase(Phase("end-to-end", cs, spec, iters - n_focus), run.train, shared, initial=opening)
             if first.best is None:
                 return first
             narrow = focus_narrowing(cs, first.best["config"])
