@@ -105,6 +105,7 @@ nav:
       - jmpc.runtime: api/runtime.md
       - jmpc.io and jmpc.errors: api/io.md
   - Results:
+      - Overview: results/README.md
       - Design notes: design.md
       - Speed: results/speed.md
       - SysID (Table 5.1): results/sysid.md
