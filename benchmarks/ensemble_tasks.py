@@ -97,13 +97,10 @@ def _num(v):
 
 
 def incumbents(history: list) -> list:
-    """Per iteration, the incumbent's trial record (the rule of :func:`jmpc.plots.incumbent_curve`)."""
-    best, rows = None, []
-    for r in sorted(history, key=lambda r: r["index"]):
-        if r["status"] == "success" and (best is None or r["cost"] < best["cost"]):
-            best = r
-        rows.append(best)
-    return rows
+    """Per iteration, the incumbent's trial record (:func:`jmpc.plots.incumbent_records`)."""
+    from jmpc.plots import incumbent_records
+
+    return incumbent_records(history)
 
 
 def trial_stats(history: list, wall: float) -> dict:

@@ -37,13 +37,20 @@ def plot_rollout(xs, us, system, title: str, path: str) -> str:
     return path
 
 
-def incumbent_curve(history: list) -> dict:
-    """Best-so-far (by reported cost) per iteration: its surrogate score, true score and band."""
+def incumbent_records(history: list) -> list:
+    """Per iteration (trial index order), the incumbent's record so far (lowest reported cost of the
+    successful trials; None before the first)."""
     best, rows = None, []
     for r in sorted(history, key=lambda r: r["index"]):
         if r["status"] == "success" and (best is None or r["cost"] < best["cost"]):
             best = r
         rows.append(best)
+    return rows
+
+
+def incumbent_curve(history: list) -> dict:
+    """Best-so-far (by reported cost) per iteration: its surrogate score, true score and band."""
+    rows = incumbent_records(history)
     get = lambda key: np.array([np.nan if b is None or b.get(key) is None else b[key] for b in rows], float)
     band = np.array([[np.nan, np.nan] if b is None or not b.get("band") else b["band"] for b in rows], float)
     return {"iteration": np.arange(1, len(rows) + 1), "score": get("score"), "true_score": get("true_score"),
