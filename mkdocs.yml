@@ -109,6 +109,7 @@ nav:
       - Design notes: design.md
       - Speed: results/speed.md
       - SysID (Table 5.1): results/sysid.md
+      - Optimizers (Table 5.2): results/optimizer_table.md
       - End-to-end tuning: results/tuning.md
       - Torque-limited pendulum: results/torque_pendulum.md
       - Needle insertion: needle.md

@@ -84,11 +84,20 @@ def main(argv=None):
     ap.add_argument("--jobs", type=int, default=2, help="rows tuned at once (processes)")
     ap.add_argument("--trial-timeout", type=float, default=300.0)
     ap.add_argument("--out", default="docs/results")
+    ap.add_argument("--render", default=None, metavar="JSON",
+                    help="only re-render OUT/optimizer_table.md from a saved optimizer_table.json (no tuning)")
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)     # BENCH|ROW|SEED|ITERS|TRAJ -> JSON on stdout
     args = ap.parse_args(argv)
     if args.one:
         b, row, seed, iters, traj = args.one.split("|")
         print("RESULT " + json.dumps(run_one(b, row, int(seed), int(iters), int(traj), args.trial_timeout)), flush=True)
+        return
+    if args.render:
+        with open(args.render) as fh:
+            saved = json.load(fh)
+        cmd = "python benchmarks/optimizer_table.py" + {"full": "", "quick": " --quick", "smoke": " --smoke"}[saved["mode"]]
+        write(args.out, saved["results"], saved["config"], saved["mode"], cmd, saved["wall_s"], args,
+              machine=saved.get("machine"))
         return
     mode = "smoke" if args.smoke else "quick" if args.quick else "full"
     cfg = dict(MODES[mode])
@@ -130,8 +139,9 @@ def main(argv=None):
     write(args.out, results, cfg, mode, cmd, wall, args)
 
 
-def write(out, results, cfg, mode, cmd, wall, args):
+def write(out, results, cfg, mode, cmd, wall, args, machine=None):
     os.makedirs(out, exist_ok=True)
+    machine = machine or _machine()
     best = {}
     for r in results:
         if r.get("true_score") is not None:
@@ -140,11 +150,14 @@ def write(out, results, cfg, mode, cmd, wall, args):
     L = ["# Table 5.2: optimizers with a fixed hand-chosen SINDy model", "",
          f"- command: `{cmd}` ({mode} mode: {cfg['iters']} trials per tune, {cfg['tunes']} tune(s) per cell, "
          f"{cfg['trajectories']} trajectories, seeds 0..{cfg['tunes'] - 1})",
-         f"- machine: {_machine()}; {args.jobs} rows at a time; wall time {wall:.0f} s",
+         f"- machine: {machine}; {args.jobs} rows at a time; wall time {wall:.0f} s",
          "- model: SINDy " + ", ".join(f"{k}={v}" for k, v in SINDY_HAND.items())
          + " (both benchmarks), fitted once on D_I; objective + optimizer tuned by SMAC on an MLP surrogate "
            "(the component's default configuration, trained on D_H); jmpc's `decoupled` mode with a one-point SysID space",
          "- cell: best true score of the tunes (thesis: best of 3), met when <= the thesis", ""]
+    if mode != "full":
+        L += [f"**{mode.capitalize()} mode**: {cfg['iters']} trials and {cfg['tunes']} tune(s) per cell, against the "
+              "thesis's 100 trials and best of 3. A cell that is not met here is not the full protocol's verdict.", ""]
     benches = [b for b in ("pendulum", "cartpole") if any(r["benchmark"] == b for r in results)]
     L.append("| optimizer | " + " | ".join(f"{b} jmpc | {b} thesis | {b}" for b in benches) + " |")
     L.append("|---|" + "---|---|---|" * len(benches))
@@ -168,7 +181,7 @@ def write(out, results, cfg, mode, cmd, wall, args):
     with open(os.path.join(out, "optimizer_table.md"), "w") as fh:
         fh.write("\n".join(L) + "\n")
     with open(os.path.join(out, "optimizer_table.json"), "w") as fh:
-        json.dump({"mode": mode, "config": cfg, "wall_s": wall, "machine": _machine(), "results": results}, fh, indent=1)
+        json.dump({"mode": mode, "config": cfg, "wall_s": wall, "machine": machine, "results": results}, fh, indent=1)
     print("\n".join(L))
 
 
