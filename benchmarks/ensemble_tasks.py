@@ -50,6 +50,7 @@ MODES = {
     "full": dict(trajectories=500, iters=100, ensemble61=10, ensemble62=4, goals=(-6.0, -3.0, 0.0, 3.0, 6.0)),
 }
 BAND_TARGET = 0.8     # "consistently falls within the range" read as >= 80 % of the iterations
+CEILING = 201.0       # J of a closed loop that never reaches the goal (201 visited states)
 WITHIN = 2.0          # the "within 2 of the single-task score"
 
 
@@ -293,13 +294,16 @@ def write_markdown(path: str, rep: dict) -> None:
     if "fig61" in rep:
         r = rep["fig61"]
         frac, n = r["band_fraction"], r["band_iterations"]
-        met = frac is not None and frac >= BAND_TARGET
+        # a band and a true score both at the ceiling (no trial swung up) say nothing about the band
+        swung = any(v is not None and v < CEILING for v in r["curve"]["true_score"])
+        met = frac is not None and frac >= BAND_TARGET and swung
         improved = r["first_true"] is not None and r["final_true"] is not None and r["final_true"] < r["first_true"]
         L += [f"## Fig. 6.1: ensemble of {r['ensemble']}, aggregate {r['aggregate']}", "",
               "| | thesis | jmpc | |", "|---|---|---|---|",
               f"| true score inside the surrogate 20-80 % band | \"consistently falls within the range of estimates\" "
               f"| {r['inside_iterations']} of {n} iterations ({_fmt(frac, '.0%') if frac is not None else '-'}) "
-              f"| {'met' if met else 'not met'} (>= {BAND_TARGET:.0%}) |",
+              f"| {'met' if met else 'not met'} (>= {BAND_TARGET:.0%}"
+              f"{'' if swung else '; no trial swung up, so band and score sit at the ceiling'}) |",
               f"| true score improves over tuning | \"significant improvements in true dynamics performance\" "
               f"| {_fmt(r['first_true'])} -> {_fmt(r['final_true'])} | {'met' if improved else 'not met'} |", "",
               f"Final incumbent: surrogate p80 {_fmt(r['final_surrogate'])}, true {_fmt(r['final_true'])}; "
