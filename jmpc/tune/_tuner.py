@@ -211,8 +211,9 @@ class AutoMPC:
 
     # ------------------------------------------------------------------------------------------
     def space(self, kinds: Sequence[str] = CLASS_KEYS, fixed: Mapping | None = None, narrow: Mapping = {}):
-        """The joint ConfigSpace (see :func:`jmpc.tune.config_space`); ``narrow``: classes fixed on
-        top of it (the focus phase) with the maxima and exclusions of the space without them."""
+        """The joint ConfigSpace (see :func:`jmpc.tune.config_space`); ``narrow``: classes and
+        hyperparameters fixed on top of it (the focus phase, :func:`focus_narrowing`), with the
+        maxima and exclusions of the space without them."""
         from jmpc.tune import _catalog
 
         s = self.space_options
