@@ -22,7 +22,8 @@ import sys
 import time
 
 THESIS = {"pendulum": {"arx": 2.08, "koopman": 2.48, "sindy": 0.02, "gp": 1.52, "mlp": 0.21},
-          "cartpole": {"arx": 1.87, "koopman": 2.04, "sindy": 0.00, "gp": 3.76, "mlp": 0.17}}
+          "cartpole": {"arx": 1.87, "koopman": 2.04, "sindy": 0.00, "gp": 3.76, "mlp": 0.17},
+          "halfcheetah": {"arx": 5.68, "koopman": 5.62, "sindy": 5.70, "gp": 6.10, "mlp": 5.05}}
 TARGETS = {"pendulum": {"sindy": 0.02, "mlp": 0.21}, "cartpole": {"sindy": 0.02, "mlp": 0.17}}
 
 
@@ -116,7 +117,8 @@ def write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total, cmd=None, 
              f"Command: `{cmd}`  ", f"Machine: {platform.machine()}, {os.cpu_count()} CPU cores (shared), "
              f"{platform.system()}, Python {platform.python_version()}, jax {jax.__version__} "
              f"({jax.default_backend()}, float{'64' if jax.config.jax_enable_x64 else '32'}).  ",
-             f"Data: {ntraj} random-control trajectories x 200 steps per benchmark (BENCHMARKS.md generators), "
+             f"Data: {ntraj} random-control trajectories x 200 steps per benchmark (BENCHMARKS.md generators; "
+             f"half-cheetah through C MuJoCo, `jmpc.benchmarks.halfcheetah.generate_c`), "
              f"SMAC trials per model: {iters}; MLP {epochs} epochs (batch 256), GP {gp_steps} Adam steps "
              f"(batch 256). Total wall time {total / 60:.1f} min.", "",
              "| benchmark | model | jmpc 1 s RMSE | thesis | target | met | 1-step RMSE | trials | tune time (s) | best config |",
@@ -129,7 +131,9 @@ def write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total, cmd=None, 
                      f"| {r['rmse_1step']:.3g} | {r['trials']} | {r['seconds']:.0f} | {cfg} |")
     lines += ["", "Thesis figures: Table 5.1 (100 SMAC iterations each, AutoMPC with gPyTorch GP, PyTorch MLP,",
               "pysindy SINDy). Targets: SINDy <= 0.02, MLP <= 0.21 (pendulum) / 0.17 (cart-pole), the others",
-              "at or below the thesis figure.", "", *notes]
+              "at or below the thesis figure. jmpc's RMSE is in raw state units (no normalisation; the thesis",
+              "does not say whether its figures are normalised), so the half-cheetah's 18 dims mix positions",
+              "(m, rad) and velocities (m/s, rad/s).", "", *notes]
     with open(args.out, "w") as fh:
         fh.write("\n".join(lines))
     print("wrote", args.out)

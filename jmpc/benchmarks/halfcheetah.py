@@ -21,8 +21,9 @@ a one-off timing script): ``jit`` of one plant step 6.7 s, then 0.9 ms per step 
 :func:`generate` compiles in 17 s (8 x 20) to 64 s (64 x 200) and runs only ≈ 250 steps/s vmapped
 x 64 (the constraint solver's loops run every lane), so 500 x 200 takes ≈ 7 min. C MuJoCo
 ``mj_step`` ≈ 1e5 frames/s; :func:`generate_c` (the same random inputs from the same key, a NumPy
-loop over C MuJoCo) does ≈ 1e4 plant steps/s (500 x 200 in ≈ 10 s) and is offered for data
-generation only; closed loops must use the MJX plant (``benchmark().plant``). In float64
+loop over C MuJoCo) does ≈ 1e4 plant steps/s (500 x 200 in ≈ 10 s) and is for data generation
+only: the registry entry's ``generate`` is :func:`generate_c`; closed loops use the MJX plant
+(``benchmark().plant``). In float64
 one MJX step matches one C step to 1e-5 (tests/benchmarks/test_halfcheetah.py).
 
 Example::
@@ -170,4 +171,6 @@ def benchmark():
 
     task = make_task_default()
     plant = _plant()
-    return Benchmark("halfcheetah", SYSTEM, plant, task, (task,), generate)
+    # data through C MuJoCo (the same random inputs and physics as the MJX `generate`, 1e-5 apart in
+    # float64, ~40x faster on a CPU); every closed loop runs on the MJX plant
+    return Benchmark("halfcheetah", SYSTEM, plant, task, (task,), generate_c)

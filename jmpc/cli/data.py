@@ -38,6 +38,8 @@ def run(args):
         if bm.name != "halfcheetah":
             raise JmpcError(f"--engine mujoco-c is only available for halfcheetah, not {bm.name!r}")
         from jmpc.benchmarks.halfcheetah import generate_c as generate
+    elif bm.name == "halfcheetah":  # its registry entry generates through C MuJoCo; 'plant' means MJX here
+        from jmpc.benchmarks.halfcheetah import generate
     ds = generate(jax.random.key(args.seed), args.trajectories, args.length)
     save_npz(args.output, ds)
     out = {"benchmark": bm.name, "file": args.output, "x": list(ds.x.shape), "u": list(ds.u.shape)}

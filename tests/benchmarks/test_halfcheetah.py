@@ -94,7 +94,7 @@ def test_metric_matches_numpy(bm):
 @pytest.mark.slow  # MJX compile on CPU: 25-35 s
 def test_generators_shapes_bounds_and_agree(bm):
     key = jax.random.key(3)
-    ds = bm.generate(key, 3, 6)
+    ds = hc.generate(key, 3, 6)  # MJX
     assert ds.x.shape == (3, 7, 18) and ds.u.shape == (3, 6, 6)
     assert np.all(np.abs(ds.u) <= 1.0)
     lo, hi = hc._x0_box()
