@@ -120,6 +120,9 @@ class Component(NamedTuple):
         nonzero, this component builds the other class's program (it is a special case of it,
         e.g. the quadratic objective as quadratic + Gaussian regularisation at weight 0), so the
         two share one structure key and one compiled program.
+      applies: ``applies(system) -> bool`` (optional): whether the component suits that system
+        (e.g. an objective written for one robot's state); where it does not, the joint space
+        leaves it out unless it is named.
     """
 
     kind: str
@@ -130,6 +133,7 @@ class Component(NamedTuple):
     static: tuple = ()
     padded_by: Any = None   # Mapping[str, str] | None
     program_as: Any = None  # tuple[str, str] | None
+    applies: Any = None     # Callable[[System], bool] | None
 
 
 class Controller(NamedTuple):

@@ -21,3 +21,5 @@ class Benchmark(NamedTuple):
     tasks: tuple
     generate: Callable
     defaults: dict = {}
+    imports: tuple = ()
+    objectives: tuple = ()

@@ -165,6 +165,20 @@ def _plant() -> Plant:
     return make_plant()
 
 
+#: The thesis's half-cheetah objective (5.4): quadratic weights on the vertical position, the forward
+#: velocity and the front thigh, shin and foot angles, and a tuned target forward velocity; R = 0.1 I
+#: (the metric's control weight). Registered by importing :mod:`jmpc.benchmarks.halfcheetah_objective`.
+OBJECTIVE_DIMS = ("q_rootz", "v_rootx", "q_fthigh", "q_fshin", "q_ffoot")
+TARGET_VELOCITY = (0.0, 10.0, 2.0)   # m/s: range and default
+
+
+def objective_component():
+    """The ``cheetah`` objective component (:func:`jmpc.costs.selected_quad_component`)."""
+    from jmpc.costs.objectives import selected_quad_component
+
+    return selected_quad_component("cheetah", SYSTEM, OBJECTIVE_DIMS, {"v_rootx": TARGET_VELOCITY}, R=0.1)
+
+
 def benchmark():
     """The registry entry ``"halfcheetah"``."""
     from jmpc.benchmarks._base import Benchmark
@@ -173,4 +187,5 @@ def benchmark():
     plant = _plant()
     # data through C MuJoCo (the same random inputs and physics as the MJX `generate`, 1e-5 apart in
     # float64, ~40x faster on a CPU); every closed loop runs on the MJX plant
-    return Benchmark("halfcheetah", SYSTEM, plant, task, (task,), generate_c)
+    return Benchmark("halfcheetah", SYSTEM, plant, task, (task,), generate_c,
+                     imports=("jmpc.benchmarks.halfcheetah_objective",), objectives=("cheetah",))

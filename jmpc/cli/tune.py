@@ -108,6 +108,12 @@ def run(args):
         raise JmpcError("--iters is required")
     if not args.benchmark and not args.data:
         raise JmpcError("give --benchmark NAME or --data FILE --task TASK.json")
+    if args.benchmark:   # the benchmark's own components (its workers import them too)
+        from jmpc import benchmarks as _bms
+        bm = _bms.get(args.benchmark)
+        args.imports = list(dict.fromkeys([*bm.imports, *args.imports]))
+        if args.objective in (None, "auto") and bm.objectives:
+            args.objective = ",".join(bm.objectives)
     for mod in args.imports:
         try:
             importlib.import_module(mod)

@@ -8,14 +8,14 @@ traced parameters ``transformer.params(task, stats)``.
 from __future__ import annotations
 
 import functools
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import jax.numpy as jnp
 import numpy as np
 
 from jmpc.costs.base import Cost, TaskTransformer, add
 from jmpc.costs.gaussreg import gaussian_reg, gaussian_reg_params
-from jmpc.costs.quadratic import quadratic
+from jmpc.costs.quadratic import quadratic, quadratic_params
 from jmpc.errors import JmpcError
 from jmpc.types import Component
 
@@ -147,6 +147,69 @@ def objective_component(name: str, cost: Cost, params: Callable[[Any, Any, Any],
     """
     build = lambda config, system: TaskTransformer(cost, lambda task, stats=None: params(config, task, stats))
     return Component("objective", name, space, build, cost.traits)
+
+
+def selected_quad_component(name: str, system, weighted: tuple, targets: Mapping | None = None,
+                            R: float = 0.1, weight_range=WEIGHT_RANGE) -> Component:
+    """A quadratic objective over a few named state dims, with tunable weights and goal values.
+
+    L = sum_t (x_t - g)^T Q (x_t - g) + u_t^T R u_t + (x_H - g)^T Q (x_H - g), where Q is zero
+    except on ``weighted`` (tuned, log, ``weight_range``; hyperparameters ``w_<dim>``), R = ``R`` I
+    (fixed), and g is the task's goal with each dim of ``targets`` replaced by a tuned value
+    (hyperparameters ``target_<dim>``; ``targets = {dim: (low, high, default)}``). For systems whose
+    state is large and whose task cares about a few dims (the thesis's half-cheetah objective, 5.4:
+    vertical position, forward velocity and the front leg's angles, plus a target velocity).
+
+    Args:
+      name: component name.
+      system: the :class:`~jmpc.types.System` whose ``state_names`` name the dims.
+      weighted: names of the weighted state dims.
+      targets: names of the dims whose goal value is tuned, with their range and default.
+      R: the control weight (every control).
+    Example::
+
+        comp = selected_quad_component("cheetah", SYSTEM, ("q_rootz", "v_rootx"),
+                                       {"v_rootx": (0.0, 10.0, 2.0)})
+        jmpc.tune.register(comp)
+    """
+    import ConfigSpace as CS
+
+    names_ = tuple(system.state_names)
+    targets = dict(targets or {})
+    for d in (*weighted, *targets):
+        if d not in names_:
+            raise JmpcError(f"objective {name!r}: unknown state dim {d!r}; the system's are {', '.join(names_)}")
+    iw = np.array([names_.index(d) for d in weighted], dtype=int)
+    it = np.array([names_.index(d) for d in targets], dtype=int)
+
+    def space(sys_):
+        if tuple(sys_.state_names) != names_:
+            raise JmpcError(f"objective {name!r} is defined for the state ({', '.join(names_)})")
+        cs = CS.ConfigurationSpace()
+        cs.add([CS.Float(f"w_{d}", weight_range, default=1.0, log=True) for d in weighted])
+        cs.add([CS.Float(f"target_{d}", (float(lo), float(hi)), default=float(dflt))
+                for d, (lo, hi, dflt) in targets.items()])
+        return cs
+
+    def build(config, sys_):
+        try:
+            w = np.array([float(config[f"w_{d}"]) for d in weighted])
+            g = np.array([float(config[f"target_{d}"]) for d in targets])
+        except KeyError as e:
+            raise JmpcError(f"objective configuration is missing {e.args[0]!r}") from None
+        Q = np.zeros(system.n)
+        Q[iw] = w
+        Rv = np.full(system.m, float(R))
+
+        def params(task, stats=None):
+            goal = np.array(task.goal, dtype=float)
+            goal[it] = g
+            return quadratic_params(Q, Q, Rv, goal, key=name)
+
+        return TaskTransformer(quadratic(name), params)
+
+    return Component("objective", name, space, build, quadratic(name).traits,
+                     applies=lambda sys_: tuple(sys_.state_names) == names_)
 
 
 QUAD = Component("objective", "quad", quad_space, _build_quad, quadratic().traits,

@@ -69,6 +69,9 @@ def config_space(system: System, models: Sequence[str] | None = None, objectives
         if k in fixed:
             chosen[k] = [fixed.pop(k)]
     comps = {kind: [_catalog.get(kind, n) for n in (chosen[kind] or _catalog.names(kind))] for kind in kinds}
+    for kind in kinds:   # unnamed classes: only those that suit the system
+        if not chosen[kind]:
+            comps[kind] = [c for c in comps[kind] if c.applies is None or c.applies(system)]
     metas = {kind: {c.name: c.meta for c in cc} for kind, cc in comps.items()}
     free = "model" in metas and "optimizer" in metas and len(metas["model"]) > 1 and len(metas["optimizer"]) > 1
     excluded = {(a, o) for a, o in exclude if free and a in metas["model"] and o in metas["optimizer"]}

@@ -24,14 +24,24 @@ def _static_part(kind, built):
 
 @pytest.mark.parametrize("kind, name", ALL)
 def test_declared_static_names_fix_the_structure(kind, name):
-    comp = get(kind, name)
-    space = comp.space(SYSTEM)
+    _check_static(get(kind, name), kind, SYSTEM)
+
+
+def test_system_specific_objective_keeps_the_contract():
+    """A benchmark's own objective (the half-cheetah's ``cheetah``) on the system it is written for."""
+    from jmpc.benchmarks.halfcheetah import SYSTEM as HC, objective_component
+    _check_static(objective_component(), "objective", HC)
+
+
+def _check_static(comp, kind, system):
+    name = comp.name
+    space = comp.space(system)
     space.seed(0)
     assert set(comp.static) <= set(space.keys()), f"{name} declares static names its space lacks"
     for a, b in zip(space.sample_configuration(6), space.sample_configuration(6)):
         a, b = dict(a), dict(b)
         mixed = {**a, **{k: v for k, v in b.items() if k in a and k not in comp.static}}
-        one, two = comp.build(a, SYSTEM), comp.build(mixed, SYSTEM)
+        one, two = comp.build(a, system), comp.build(mixed, system)
         assert _static_part(kind, one) == _static_part(kind, two), (a, mixed)
 
 

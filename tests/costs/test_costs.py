@@ -102,3 +102,44 @@ def test_user_defined_objective_registers():
     comp = get("objective", "test-energy")
     tt = comp.build({"w": 2.0}, None)
     assert tt.cost.stage(tt.params(None), jnp.zeros(2), jnp.array([3.0]), 0) == 18.0
+
+
+def test_selected_quad_objective_weights_named_dims_and_tunes_their_goal():
+    """selected_quad_component: the NumPy sum over the weighted dims only, with the tuned target."""
+    from jmpc.types import System
+    system = System(("p", "z", "v", "a"), ("u1", "u2"), 0.1)
+    comp = costs.selected_quad_component("sel", system, ("z", "v"), {"v": (0.0, 5.0, 1.0)}, R=0.3)
+    cs = comp.space(system)
+    assert set(cs) == {"w_z", "w_v", "target_v"} and cs["target_v"].default_value == 1.0
+    task = benchmarks.get("cartpole").task._replace(goal=np.array([9.0, -1.0, 2.0, 7.0]))
+    tt = comp.build({"w_z": 2.0, "w_v": 5.0, "target_v": 3.5}, system)
+    rng = np.random.default_rng(2)
+    xs, us = rng.normal(size=(7, 4)), rng.normal(size=(6, 2))
+    L = costs.horizon_cost(tt.cost, tt.params(task), jnp.asarray(xs), jnp.asarray(us))
+    def stage(x):   # z's goal is the task's (-1), v's is the tuned 3.5; p and a carry no weight
+        return 2.0 * (x[1] + 1.0) ** 2 + 5.0 * (x[2] - 3.5) ** 2
+    ref = sum(stage(xs[t]) + 0.3 * us[t] @ us[t] for t in range(6)) + stage(xs[6])
+    np.testing.assert_allclose(L, ref, rtol=1e-6)
+    with pytest.raises(JmpcError, match="unknown state dim 'w'"):
+        costs.selected_quad_component("bad", system, ("w",))
+    with pytest.raises(JmpcError, match="defined for the state"):
+        comp.space(benchmarks.get("pendulum").system)
+
+
+def test_halfcheetah_objective_is_the_thesis_choice_of_dims():
+    """The registered ``cheetah`` objective weights rootz, the forward velocity and the front leg's
+    three angles (thesis 5.4) and tunes the target forward velocity."""
+    import jmpc.benchmarks.halfcheetah_objective  # noqa: F401 - registers it
+    bm = benchmarks.get("halfcheetah")
+    assert bm.objectives == ("cheetah",) and "cheetah" in names("objective")
+    cs = get("objective", "cheetah").space(bm.system)
+    assert set(cs) == {"w_q_rootz", "w_v_rootx", "w_q_fthigh", "w_q_fshin", "w_q_ffoot", "target_v_rootx"}
+    tt = get("objective", "cheetah").build(dict(cs.get_default_configuration()), bm.system)
+    p = tt.params(bm.task)["cheetah"]
+    idx = [bm.system.state_names.index(d) for d in ("q_rootz", "v_rootx", "q_fthigh", "q_fshin", "q_ffoot")]
+    assert np.flatnonzero(np.asarray(p["Q"])).tolist() == sorted(idx)
+    assert float(tt.params(bm.task)["goal"][bm.system.state_names.index("v_rootx")]) == 2.0
+    # registered, it is left out of other systems' spaces unless named
+    from jmpc.tune import config_space
+    assert "cheetah" not in config_space(benchmarks.get("pendulum").system)["objective"].choices
+    assert "cheetah" in config_space(bm.system)["objective"].choices

@@ -1,0 +1,13 @@
+"""Importing this module registers the half-cheetah objective ``cheetah`` with the tuner's catalog.
+
+``jmpc tune --benchmark halfcheetah`` imports it (and its worker processes do), and uses ``cheetah``
+as the objective when ``--objective`` is ``auto``. From Python::
+
+    import jmpc.benchmarks.halfcheetah_objective   # noqa: F401 (registers "cheetah")
+    AutoMPC(bm.system, bm.tasks, data, space=SearchSpace(["mlp"], ["cheetah"], ["ilqr"]),
+            execution=Execution(imports=("jmpc.benchmarks.halfcheetah_objective",)), ...)
+"""
+from jmpc.benchmarks.halfcheetah import objective_component
+from jmpc.tune import register
+
+OBJECTIVE = register(objective_component())
