@@ -32,7 +32,7 @@ def main(argv=None):
     ap.add_argument("--iters", type=int, default=20, help="SMAC trials per model")
     ap.add_argument("--quick", action="store_true", help="minutes-long run (fewer data, trials, epochs)")
     ap.add_argument("--trajectories", type=int, default=None)
-    ap.add_argument("--benchmarks", default="pendulum,cartpole")
+    ap.add_argument("--benchmarks", default="pendulum,cartpole,halfcheetah")
     ap.add_argument("--models", default="arx,koopman,sindy,gp,mlp")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "docs", "results", "sysid.md"))

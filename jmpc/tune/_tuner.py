@@ -424,7 +424,14 @@ def tune_model(name: str, dataset: Dataset, system: System, iters: int, seed: in
 
     train, val, test = dataset.split((0.7, 0.15, 0.15), jax.random.split(jax.random.key(int(seed)))[0])
     k = kstep or horizon_steps(system.dt)
-    tuner = AutoMPC(system, [], (train, val), mode="sysid", space=SearchSpace(models=[name]),
+    # the initial design: the model's default configuration (its hand-chosen structure), then seeded
+    # random ones (SMAC's own Sobol design leaves the default out)
+    cs = config_space(system, models=[name], kinds=("model",), seed=int(seed))
+    first = [plain(cs.get_default_configuration())]
+    n_random = min(int(iters), 5) - 1
+    drawn = cs.sample_configuration(n_random) if n_random > 1 else ([cs.sample_configuration()] if n_random else [])
+    first += [c for c in map(plain, drawn) if c not in first]
+    tuner = AutoMPC(system, [], (train, val), mode="sysid", space=SearchSpace(models=[name], initial=tuple(first)),
                     scoring=Scoring(kstep=k, crash_cost=crash_cost), execution=execution, seed=seed)
     if iters > 0:
         res = tuner.tune(int(iters))

@@ -62,3 +62,13 @@ def test_failing_or_nan_fit_costs_crash_cost(pendulum_data):
     assert boom.status == "crashed" and "ZeroDivisionError" in boom.message and boom.cost == 77.0
     assert nan.status == "nonfinite" and nan.cost == 77.0
     assert ok.status == "success" and 0 < ok.cost < 77.0 and ok.model_params is not None
+
+
+def test_sysid_tuning_evaluates_the_default_configuration_first(pendulum_data):
+    """SMAC's Sobol design leaves the default out; tune_model puts it first (the hand-chosen SINDy
+    library is the one that fits swing-up mechanics, so leaving it to chance lost Table 5.1 cells)."""
+    bm, ds = pendulum_data
+    res = tune_model("arx", ds.take(np.arange(12)), bm.system, iters=2, seed=3)
+    default = get("model", "arx").space(bm.system).get_default_configuration()["history"]
+    assert [r["config"]["arx:history"] for r in res.history][0] == default
+    assert len(res.history) == 2

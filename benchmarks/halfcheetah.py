@@ -1,0 +1,182 @@
+"""Half-cheetah end to end (thesis 5.4-5.5): random-action data -> MLP SysID -> iLQR on the
+thesis's custom objective, tuned by SMAC on an MLP surrogate, scored on the MJX plant.
+
+The true plant is MuJoCo's half-cheetah through MJX (``jmpc.benchmarks.get("halfcheetah")``: state
+18, control 6, dt 0.05, J = 200 - Gym reward, 200 steps). Data: uniform random actions, rolled out
+by C MuJoCo (same physics). The objective is ``cheetah`` (:func:`jmpc.benchmarks.halfcheetah.objective_component`):
+tuned weights on the vertical position, the forward velocity and the front thigh, shin and foot
+angles, and a tuned target forward velocity. Each seed is one ``jmpc tune --benchmark halfcheetah``
+run (its data, model weights and SMAC seed all follow the seed), then the incumbent's true score.
+
+Usage::
+
+    python benchmarks/halfcheetah.py --smoke            # a test's budget: 20 trajectories, 2 trials
+    python benchmarks/halfcheetah.py --quick --doc      # CPU minutes: 200 trajectories, 10 trials, 1 seed
+    python benchmarks/halfcheetah.py --doc              # thesis-sized: 1000 trajectories, 100 trials, 3 seeds
+
+Writes ``OUT/summary.json`` and, with ``--doc``, ``docs/results/halfcheetah.md`` and
+``docs/results/halfcheetah_tuning.png`` (surrogate and true score of every trial, per seed).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+THESIS_BEST = -29.5     # Table 5.2, iLQR on a hand-tuned MLP (the thesis's best half-cheetah controller)
+THESIS_MLP_RMSE = 5.05  # Table 5.1
+#: the MLP structure fixed in --smoke/--quick (the thesis: AutoMPC picked >= 2 layers, one > 150 wide,
+#: tanh or SeLU); the full mode keeps it fixed too unless --free-structure
+MLP_FIXED = {"mlp:numhiddenlayers": 2, "mlp:hiddensize1": 200, "mlp:hiddensize2": 200,
+             "mlp:activation": "tanh", "mlp:controlaffine": "no"}
+MODES = {"smoke": dict(trajectories=20, iters=2, seeds=[0]),
+         "quick": dict(trajectories=200, iters=10, seeds=[0]),
+         "full": dict(trajectories=1000, iters=100, seeds=[0, 1, 2])}
+
+
+def tune_one(out: str, seed: int, iters: int, trajectories: int, fixed: dict, timeout: float | None,
+             ensemble: int) -> dict:
+    """One ``jmpc tune --benchmark halfcheetah`` run in a subprocess (resumes a run in ``out``)."""
+    cmd = [sys.executable, "-m", "jmpc", "tune", "--benchmark", "halfcheetah", "--model", "mlp",
+           "--optimizer", "ilqr", "--iters", str(iters), "--trajectories", str(trajectories), "--seed", str(seed),
+           "--ensemble", str(ensemble), "--out", out, "--json"]
+    cmd += [a for k, v in fixed.items() for a in ("--fix", f"{k}={v}")]
+    cmd += ["--trial-timeout", str(timeout)] if timeout else []
+    cmd += ["--resume"] if os.path.exists(os.path.join(out, "history.jsonl")) else []
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, PYTHONHASHSEED="0"))
+    wall = time.perf_counter() - t0
+    if r.returncode != 0:
+        print(r.stderr[-3000:], file=sys.stderr)
+        raise SystemExit(f"jmpc tune failed (exit {r.returncode}): {' '.join(cmd)}")
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    hist = [json.loads(line) for line in open(os.path.join(out, "history.jsonl"))]
+    ok = [h for h in hist if h["status"] == "success" and h.get("true_score") is not None]
+    best_true = min(ok, key=lambda h: h["true_score"]) if ok else None
+    return {"seed": seed, "true_score": res["true_score"], "surrogate_score": res["surrogate_score"],
+            "iterations": res["iterations"], "wall_s": wall, "programs_compiled": res["programs_compiled"],
+            "failed": sum(h["status"] != "success" for h in hist), "best_config": res["best_config"],
+            "oracle_true": best_true["true_score"] if best_true else None,
+            "oracle_index": best_true["index"] if best_true else None,
+            "trials": [{"index": h["index"], "status": h["status"], "surrogate": h.get("score"),
+                        "true": h.get("true_score"), "seconds": h.get("seconds")} for h in hist]}
+
+
+def plot(runs: list, path: str) -> str:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(runs), figsize=(5 * len(runs), 3.6), squeeze=False)
+    for ax, run in zip(axes[0], runs):
+        t = [tr for tr in run["trials"] if tr["status"] == "success"]
+        idx = [tr["index"] for tr in t]
+        ax.plot(idx, [tr["surrogate"] for tr in t], "o", ms=4, label="surrogate score")
+        ax.plot(idx, [tr["true"] for tr in t], "x", ms=5, label="true score (MJX)")
+        ax.axhline(THESIS_BEST, color="k", ls="--", lw=0.8, label=f"thesis best ({THESIS_BEST})")
+        ax.axhline(200, color="0.6", ls=":", lw=0.8, label="standing still (200)")
+        ax.set_xlabel("trial")
+        ax.set_ylabel("J = 200 - reward")
+        ax.set_title(f"seed {run['seed']}: incumbent true J = {run['true_score']:.1f}")
+        ax.set_ylim(min(THESIS_BEST - 20, *[tr["true"] for tr in t if tr["true"] is not None]), 420)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_doc(summary: dict, path: str, png: str, command: str) -> None:
+    runs = summary["runs"]
+    trues = sorted(r["true_score"] for r in runs)
+    med = trues[len(trues) // 2] if len(trues) % 2 else 0.5 * (trues[len(trues) // 2 - 1] + trues[len(trues) // 2])
+    met = "met" if min(trues) <= THESIS_BEST else "not met"
+    lines = ["# Half-cheetah end to end (thesis 5.4-5.5)", "",
+             "MuJoCo half-cheetah through MJX as the true plant (`jmpc.benchmarks.get(\"halfcheetah\")`: state 18, "
+             "control 6, dt 0.05, 200 steps, J = 200 - Gym reward; lower is better, 200 = standing still). "
+             "Random-action data (C MuJoCo, the same physics), an MLP SysID model, iLQR on the thesis's custom "
+             "objective `cheetah` (tuned weights on the vertical position, forward velocity and front thigh, shin "
+             "and foot angles, plus a tuned target velocity), tuned end to end by SMAC on an MLP surrogate fitted "
+             "to the held-out half of the data. One seed = one `jmpc tune --benchmark halfcheetah` run (data, "
+             "weights and SMAC seed follow it).", "",
+             f"Command: `{command}`  ",
+             f"Machine: {summary['machine']}  ",
+             f"Settings: {summary['trajectories']} trajectories x 200 steps, {summary['iters']} trials a seed, "
+             f"surrogate ensemble {summary['ensemble']}, MLP structure "
+             + ("free" if summary["free_structure"] else ", ".join(f"`{k}={v}`" for k, v in MLP_FIXED.items()))
+             + f". Total wall time {summary['wall_s'] / 60:.1f} min.", "",
+             "| seed | incumbent true J | its surrogate J | best true J of any trial (not selectable) | trials | failed | programs compiled | wall (s) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in runs:
+        oracle = "-" if r["oracle_true"] is None else f"{r['oracle_true']:.1f} (trial {r['oracle_index']})"
+        lines.append(f"| {r['seed']} | {r['true_score']:.1f} | {r['surrogate_score']:.1f} | {oracle} | {r['iterations']} "
+                     f"| {r['failed']} | {r['programs_compiled']} | {r['wall_s']:.0f} |")
+    lines += ["", "| | jmpc | thesis | verdict |", "|---|---|---|---|",
+              f"| best tuned controller, true J | {min(trues):.1f} | {THESIS_BEST} (Table 5.2, iLQR) | {met} |",
+              f"| median over seeds, true J | {med:.1f} | - | - |", "",
+              f"![tuning trials]({os.path.basename(png)})", "",
+              "The 'best true J of any trial' column reads the true plant, which the tuner never sees; it says how "
+              "far the surrogate's choice is from the best controller the run produced.", ""]
+    lines += summary.get("notes", [])
+    with open(path, "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--smoke", action="store_true", help="a test's budget (minutes on a CPU)")
+    g.add_argument("--quick", action="store_true", help="CPU minutes: 200 trajectories, 10 trials, 1 seed")
+    ap.add_argument("--seeds", type=int, nargs="+", default=None)
+    ap.add_argument("--iters", type=int, default=None)
+    ap.add_argument("--trajectories", type=int, default=None)
+    ap.add_argument("--ensemble", type=int, default=1, help="surrogate ensemble size")
+    ap.add_argument("--free-structure", action="store_true", help="tune the MLP's sizes and activation too")
+    ap.add_argument("--trial-timeout", type=float, default=600.0)
+    ap.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "halfcheetah"))
+    ap.add_argument("--doc", action="store_true", help="write docs/results/halfcheetah.md and its PNG")
+    ap.add_argument("--note", action="append", default=[], help="a line on the run's conditions for the doc")
+    args = ap.parse_args(argv)
+    mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
+    cfg = dict(MODES[mode])
+    for k in ("seeds", "iters", "trajectories"):
+        if getattr(args, k) is not None:
+            cfg[k] = getattr(args, k)
+    fixed = {} if args.free_structure else dict(MLP_FIXED)
+
+    import jax
+
+    t0 = time.perf_counter()
+    runs = []
+    for seed in cfg["seeds"]:
+        row = tune_one(os.path.join(args.out, f"seed{seed}"), seed, cfg["iters"], cfg["trajectories"], fixed,
+                       args.trial_timeout, args.ensemble)
+        runs.append(row)
+        print(json.dumps({k: v for k, v in row.items() if k != "trials"}), flush=True)
+    summary = {"mode": mode, **cfg, "ensemble": args.ensemble, "free_structure": args.free_structure,
+               "wall_s": time.perf_counter() - t0, "runs": runs, "notes": args.note,
+               "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, {platform.system()}, "
+                          f"jax {jax.__version__} ({jax.default_backend()})"}
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "summary.json"), "w") as fh:
+        json.dump(summary, fh, indent=1)
+    png = os.path.join(args.out, "halfcheetah_tuning.png")
+    doc = os.path.join(args.out, "halfcheetah.md")
+    if args.doc:
+        png = os.path.join(ROOT, "docs", "results", "halfcheetah_tuning.png")
+        doc = os.path.join(ROOT, "docs", "results", "halfcheetah.md")
+    plot(runs, png)
+    command = "python benchmarks/halfcheetah.py " + " ".join(a for a in (argv if argv is not None else sys.argv[1:])
+                                                             if a not in args.note)
+    write_doc(summary, doc, png, command.strip())
+    print("wrote", doc, png)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
