@@ -59,7 +59,8 @@ def tune_one(out: str, seed: int, iters: int, trajectories: int, fixed: dict, ti
     ok = [h for h in hist if h["status"] == "success" and h.get("true_score") is not None]
     best_true = min(ok, key=lambda h: h["true_score"]) if ok else None
     return {"seed": seed, "true_score": res["true_score"], "surrogate_score": res["surrogate_score"],
-            "iterations": res["iterations"], "wall_s": wall, "programs_compiled": res["programs_compiled"],
+            "iterations": res["iterations"], "wall_s": wall,
+            "trial_seconds": sum(h.get("seconds") or 0.0 for h in hist), "programs_compiled": res["programs_compiled"],
             "failed": sum(h["status"] != "success" for h in hist), "best_config": res["best_config"],
             "oracle_true": best_true["true_score"] if best_true else None,
             "oracle_index": best_true["index"] if best_true else None,
@@ -110,12 +111,12 @@ def write_doc(summary: dict, path: str, png: str, command: str) -> None:
              f"surrogate ensemble {summary['ensemble']}, MLP structure "
              + ("free" if summary["free_structure"] else ", ".join(f"`{k}={v}`" for k, v in MLP_FIXED.items()))
              + f". Total wall time {summary['wall_s'] / 60:.1f} min.", "",
-             "| seed | incumbent true J | its surrogate J | best true J of any trial (not selectable) | trials | failed | programs compiled | wall (s) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| seed | incumbent true J | its surrogate J | best true J of any trial (not selectable) | trials | failed | programs compiled | trial seconds (sum) | wall of this call (s) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in runs:
         oracle = "-" if r["oracle_true"] is None else f"{r['oracle_true']:.1f} (trial {r['oracle_index']})"
         lines.append(f"| {r['seed']} | {r['true_score']:.1f} | {r['surrogate_score']:.1f} | {oracle} | {r['iterations']} "
-                     f"| {r['failed']} | {r['programs_compiled']} | {r['wall_s']:.0f} |")
+                     f"| {r['failed']} | {r['programs_compiled']} | {r['trial_seconds']:.0f} | {r['wall_s']:.0f} |")
     lines += ["", "| | jmpc | thesis | verdict |", "|---|---|---|---|",
               f"| best tuned controller, true J | {min(trues):.1f} | {THESIS_BEST} (Table 5.2, iLQR) | {met} |",
               f"| median over seeds, true J | {med:.1f} | - | - |", "",
