@@ -1,0 +1,32 @@
+"""``benchmarks/halfcheetah.py --smoke``: the half-cheetah runs end to end from the CLI (``jmpc tune
+--benchmark halfcheetah``: C MuJoCo data, MLP SysID, iLQR on the thesis's ``cheetah`` objective, an
+MLP surrogate, true scores on the MJX plant) and the script writes its report and plot."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+@pytest.mark.slow   # two trials and the MJX closed loop's compile (about 2-4 min on 2 cores)
+def test_halfcheetah_smoke_tunes_from_the_cli_and_reports(tmp_path):
+    p = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "halfcheetah.py"), "--smoke",
+                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=1200,
+                       env=dict(os.environ, PYTHONHASHSEED="0"), cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-3000:]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    (run,) = summary["runs"]
+    assert run["iterations"] == 2 and run["failed"] == 0 and run["programs_compiled"] >= 1
+    cfg = run["best_config"]
+    assert (cfg["model"], cfg["objective"], cfg["optimizer"]) == ("mlp", "cheetah", "ilqr")
+    assert 0.0 <= cfg["cheetah:target_v_rootx"] <= 10.0
+    # the true score is the MJX plant's J of the saved controller: finite, and each trial has one
+    assert np.isfinite(run["true_score"]) and all(np.isfinite(t["true"]) for t in run["trials"])
+    assert run["true_score"] in [t["true"] for t in run["trials"]]
+    text = (tmp_path / "halfcheetah.md").read_text()
+    assert "| best tuned controller, true J |" in text and "-29.5" in text
+    assert (tmp_path / "halfcheetah_tuning.png").stat().st_size > 10_000
