@@ -101,9 +101,14 @@ def run(args):
             raise JmpcError(f"nothing to resume in {args.out} (run.json not found)")
         with open(path) as fh:
             saved = json.load(fh)
+        extend = args.iters                  # --iters on --resume: the run's new total budget
         for k, v in saved.items():           # the original run's settings win
             if k not in ("resume", "json", "out", "workers", "scheduler", "dask", "inprocess"):
                 setattr(args, k, v)
+        if extend is not None and extend != saved.get("iters"):
+            args.iters = extend
+            with atomic_open(path) as fh:
+                json.dump({**saved, "iters": extend}, fh, indent=1)
     if args.iters is None:
         raise JmpcError("--iters is required")
     if not args.benchmark and not args.data:

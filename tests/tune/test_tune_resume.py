@@ -98,3 +98,29 @@ def test_resume_survives_a_truncated_incumbent_model(tmp_path):
     final = json.loads(r.stdout.strip().splitlines()[-1])
     assert final["iterations"] == 3 and final["best_config"] == first["best_config"]
     assert os.path.getsize(os.path.join(out, "controller", "model_params.npz")) > 0
+
+
+@pytest.mark.slow   # two toy CLI runs (about 20 s)
+def test_resume_with_a_larger_iters_extends_the_run(tmp_path):
+    """``--resume --iters M`` on a finished N-trial run: M trials, the first N kept as they were, and
+    run.json records the new budget (a later plain --resume keeps it)."""
+    ds = T.dataset(jax.random.key(0))
+    data, task = str(tmp_path / "d.npz"), str(tmp_path / "task.json")
+    save_npz(data, ds)
+    json.dump(task_to_dict(T.TASK), open(task, "w"))
+    out = str(tmp_path / "run")
+    env = dict(os.environ, PYTHONPATH=HERE + os.pathsep + os.environ.get("PYTHONPATH", ""), JAX_ENABLE_X64="1",
+               PYTHONHASHSEED="0")
+    args = ["--data", data, "--task", task, "--import", "tune_toys", "--model", "toylin", "--objective", "toyquad",
+            "--optimizer", "toygreedy", "--surrogate", "toylin", "--inprocess", "--iters", "3", "--seed", "3",
+            "--out", out, "--json"]
+    r = subprocess.run([sys.executable, "-m", "jmpc", "tune", *args], env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    first = [json.loads(l) for l in open(os.path.join(out, "history.jsonl"))]
+    r = subprocess.run([sys.executable, "-m", "jmpc", "tune", "--out", out, "--resume", "--iters", "5", "--json"],
+                       env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert json.loads(r.stdout.strip().splitlines()[-1])["iterations"] == 5
+    recs = [json.loads(l) for l in open(os.path.join(out, "history.jsonl"))]
+    assert [x["index"] for x in recs] == list(range(5)) and recs[:3] == first
+    assert json.load(open(os.path.join(out, "run.json")))["iters"] == 5
