@@ -68,6 +68,50 @@ def tune_one(out: str, seed: int, iters: int, trajectories: int, fixed: dict, ti
                         "true": h.get("true_score"), "seconds": h.get("seconds")} for h in hist]}
 
 
+def c_mujoco_score(run_dir: str, starts: int = 10, noise: float = 0.01, seed: int = 0) -> dict:
+    """The saved controller (``jmpc.load_controller``: the deployed, unpadded build) in a NumPy loop
+    against C MuJoCo in float64 (gymnasium's engine) instead of the float32 MJX plant: J from the
+    task's initial state and from ``starts`` initial states perturbed by U(-noise, noise) (root x
+    kept at 0), and the MJX closed loop of the same build from the task's initial state. The
+    half-cheetah's closed loop is chaotic (contacts), so one rollout's J moves with rounding: the
+    perturbed starts say by how much."""
+    import jax
+    import jax.numpy as jnp
+    import mujoco
+    import numpy as np
+
+    from jmpc.benchmarks import get
+    from jmpc.benchmarks.halfcheetah import c_step, mj_model
+    from jmpc.sim import closed_loop
+    from jmpc.tune import load_controller
+
+    bm = get("halfcheetah")
+    c = load_controller(run_dir, 0)
+    m, d = mj_model(), mujoco.MjData(mj_model())
+
+    def rollout(x):
+        xs, us, state = [x], [], c.init(x.astype(np.float32))
+        for _ in range(bm.task.steps):
+            u, state = c.step(state, x.astype(np.float32))
+            x = c_step(m, d, x, np.asarray(u, dtype=float))
+            xs.append(x)
+            us.append(np.asarray(u, dtype=float))
+        return float(bm.task.score(jnp.asarray(np.array(xs)), jnp.asarray(np.array(us)))), float(xs[-1][0] - xs[0][0])
+
+    x0 = np.asarray(bm.task.init_states[0], dtype=float)
+    J_c, dist = rollout(x0)
+    rng = np.random.default_rng(seed)
+    perturbed = []
+    for _ in range(starts):
+        dx = rng.uniform(-noise, noise, x0.shape)
+        dx[0] = 0.0
+        perturbed.append(rollout(x0 + dx)[0])
+    ro = closed_loop(bm.plant.step, bm.plant.params, c.controller, c.params, jnp.asarray(x0, jnp.float32),
+                     bm.task.steps, jax.random.key(0))
+    return {"J_c_mujoco": J_c, "distance_c_mujoco": dist, "J_mjx_deployed": float(bm.task.score(ro.xs, ro.us)),
+            "J_c_perturbed": perturbed, "perturb_noise": noise}
+
+
 def plot(runs: list, path: str) -> str:
     import matplotlib
     matplotlib.use("Agg")
@@ -111,18 +155,27 @@ def write_doc(summary: dict, path: str, png: str, command: str) -> None:
              f"surrogate ensemble {summary['ensemble']}, MLP structure "
              + ("free" if summary["free_structure"] else ", ".join(f"`{k}={v}`" for k, v in MLP_FIXED.items()))
              + f". Total wall time {summary['wall_s'] / 60:.1f} min.", "",
-             "| seed | incumbent true J | its surrogate J | best true J of any trial (not selectable) | trials | failed | programs compiled | trial seconds (sum) | wall of this call (s) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| seed | incumbent true J (MJX, as tuned) | deployed build, MJX | deployed build, C MuJoCo | C MuJoCo, perturbed starts: median [min, max] | distance run (m, C MuJoCo) | its surrogate J | best true J of any trial (not selectable) | trials | failed | programs compiled | trial seconds (sum) | wall of this call (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in runs:
         oracle = "-" if r["oracle_true"] is None else f"{r['oracle_true']:.1f} (trial {r['oracle_index']})"
-        lines.append(f"| {r['seed']} | {r['true_score']:.1f} | {r['surrogate_score']:.1f} | {oracle} | {r['iterations']} "
+        pert = sorted(r["J_c_perturbed"])
+        lines.append(f"| {r['seed']} | {r['true_score']:.1f} | {r['J_mjx_deployed']:.1f} | {r['J_c_mujoco']:.1f} "
+                     f"| {pert[len(pert) // 2]:.1f} [{pert[0]:.1f}, {pert[-1]:.1f}] | {r['distance_c_mujoco']:.1f} "
+                     f"| {r['surrogate_score']:.1f} | {oracle} | {r['iterations']} "
                      f"| {r['failed']} | {r['programs_compiled']} | {r['trial_seconds']:.0f} | {r['wall_s']:.0f} |")
     lines += ["", "| | jmpc | thesis | verdict |", "|---|---|---|---|",
               f"| best tuned controller, true J | {min(trues):.1f} | {THESIS_BEST} (Table 5.2, iLQR) | {met} |",
               f"| median over seeds, true J | {med:.1f} | - | - |", "",
               f"![tuning trials]({os.path.basename(png)})", "",
               "The 'best true J of any trial' column reads the true plant, which the tuner never sees; it says how "
-              "far the surrogate's choice is from the best controller the run produced.", ""]
+              "far the surrogate's choice is from the best controller the run produced. The 'deployed build' columns "
+              "run the saved controller (`jmpc.load_controller`: its horizon unpadded, so its plans equal the tuned "
+              "ones up to float32 rounding) on MJX and, in a NumPy loop, on C MuJoCo in float64 "
+              "(`jmpc.benchmarks.halfcheetah.c_step`, gymnasium's engine): a check that the score is not an "
+              "artefact of MJX. The half-cheetah's closed loop is chaotic (contacts), so a single rollout's J "
+              "moves with rounding; the perturbed starts (10 initial states, U(-0.01, 0.01) on every dim but "
+              "root x) show how far.", ""]
     lines += summary.get("notes", [])
     with open(path, "w") as fh:
         fh.write("\n".join(lines) + "\n")
@@ -157,6 +210,7 @@ def main(argv=None):
     for seed in cfg["seeds"]:
         row = tune_one(os.path.join(args.out, f"seed{seed}"), seed, cfg["iters"], cfg["trajectories"], fixed,
                        args.trial_timeout, args.ensemble)
+        row.update(c_mujoco_score(os.path.join(args.out, f"seed{seed}")))
         runs.append(row)
         print(json.dumps({k: v for k, v in row.items() if k != "trials"}), flush=True)
     summary = {"mode": mode, **cfg, "ensemble": args.ensemble, "free_structure": args.free_structure,

@@ -27,6 +27,9 @@ def test_halfcheetah_smoke_tunes_from_the_cli_and_reports(tmp_path):
     # the true score is the MJX plant's J of the saved controller: finite, and each trial has one
     assert np.isfinite(run["true_score"]) and all(np.isfinite(t["true"]) for t in run["trials"])
     assert run["true_score"] in [t["true"] for t in run["trials"]]
+    # the deployed controller also runs on MJX and on C MuJoCo (a NumPy loop), from perturbed starts too
+    assert np.isfinite(run["J_mjx_deployed"]) and np.isfinite(run["J_c_mujoco"])
+    assert len(run["J_c_perturbed"]) == 10 and np.all(np.isfinite(run["J_c_perturbed"]))
     text = (tmp_path / "halfcheetah.md").read_text()
     assert "| best tuned controller, true J |" in text and "-29.5" in text
     assert (tmp_path / "halfcheetah_tuning.png").stat().st_size > 10_000
