@@ -25,6 +25,7 @@ inf) — such a rollout has diverged anyway.
 from __future__ import annotations
 
 import functools
+import math
 import warnings
 from typing import NamedTuple
 
@@ -39,6 +40,21 @@ from jmpc.sysid.base import Model, ModelTraits, markov_model
 from jmpc.types import Component
 
 TRAITS = ModelTraits(markov=True, linear=False, differentiable=True, jittable_fit=False)
+
+
+#: the largest library pysindy is asked to fit: its design matrix (features x samples, float64)
+#: and STLSQ's least squares grow with it; a polynomial of degree 8 on the half-cheetah's 24
+#: inputs has 10.5 million features, so such a configuration fails at once (its trial costs the
+#: crash cost) instead of exhausting memory
+MAX_FEATURES = 20_000
+MAX_DESIGN_ENTRIES = 250_000_000
+
+
+def library_size(lib: "Library") -> int:
+    """Number of columns of Theta for ``lib`` (closed form; equals ``len(feature_ids(lib))``)."""
+    d = lib.n + lib.m
+    four = 2 * lib.n * lib.trigfreq
+    return math.comb(d + lib.polydegree, lib.polydegree) + four + (four * d if lib.interaction else 0)
 
 
 class SINDyParams(NamedTuple):
@@ -154,6 +170,11 @@ def sindy(usepolybasis: bool = False, polydegree: int = 2, usetrigbasis: bool = 
         lib = Library(dataset.n, dataset.m, D, F, inter)
         X, U = np.asarray(dataset.x), np.asarray(dataset.u)
         L = np.asarray(dataset.lengths)
+        size = library_size(lib)
+        if size > MAX_FEATURES or size * int(L.sum()) > MAX_DESIGN_ENTRIES:
+            raise JmpcError(f"SINDy library too large: {size} features x {int(L.sum())} samples (polydegree {D}, "
+                            f"trigfreq {F} on {dataset.n + dataset.m} inputs; limits {MAX_FEATURES} features, "
+                            f"{MAX_DESIGN_ENTRIES:.0e} design-matrix entries)")
         xs = [X[i, : L[i] + 1] for i in range(len(L))]
         us = [U[i, : L[i]] for i in range(len(L))]
         # pysindy's discrete fit pairs x[k] -> x[k+1] and needs u with one row per x row

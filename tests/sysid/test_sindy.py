@@ -78,3 +78,29 @@ def test_config_space():
     assert {"usepolybasis", "polydegree", "usetrigbasis", "trigfreq"} <= set(cs)
     parents = {c.child.name: c.parent.name for c in cs.conditions}
     assert parents["polydegree"] == "usepolybasis" and parents["trigfreq"] == "usetrigbasis"
+
+
+@pytest.mark.parametrize("D, F, inter", [(1, 0, False), (3, 0, False), (2, 2, True), (1, 3, True), (4, 1, False)])
+def test_library_size_counts_pysindys_features(D, F, inter):
+    """The closed-form count equals pysindy's own number of library features (the size guard's basis)."""
+    import pysindy as ps
+    from jmpc.sysid.sindy import Library, library_size, pysindy_library
+
+    lib = Library(3, 2, D, F, inter)
+    X = np.random.default_rng(0).normal(size=(7, 5))
+    fl = pysindy_library(lib)
+    fl.fit(X)
+    assert library_size(lib) == np.asarray(fl.transform(X)).shape[1]   # the columns pysindy regresses on
+
+
+def test_too_large_a_library_fails_the_fit_at_once():
+    """A polynomial of degree 8 on 24 inputs (the half-cheetah) is 10.5 million features: one clear
+    error before pysindy builds anything."""
+    from jmpc.data import make_dataset
+    from jmpc.errors import JmpcError
+    from jmpc.sysid import sindy
+
+    rng = np.random.default_rng(0)
+    ds = make_dataset(rng.normal(size=(2, 6, 18)), rng.normal(size=(2, 5, 6)))
+    with pytest.raises(JmpcError, match="SINDy library too large: 10518300 features"):
+        sindy(usepolybasis=True, polydegree=8).fit(ds, None)
