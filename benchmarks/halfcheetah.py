@@ -56,11 +56,14 @@ def tune_one(out: str, seed: int, iters: int, trajectories: int, fixed: dict, ti
         raise SystemExit(f"jmpc tune failed (exit {r.returncode}): {' '.join(cmd)}")
     res = json.loads(r.stdout.strip().splitlines()[-1])
     hist = [json.loads(line) for line in open(os.path.join(out, "history.jsonl"))]
+    res["programs_compiled"] = int(sum(h.get("compiles", 0) for h in hist))   # the whole run's, across resumes
+    res["programs_loaded"] = int(sum(h.get("loaded", 0) for h in hist))       # from the persistent compile cache
     ok = [h for h in hist if h["status"] == "success" and h.get("true_score") is not None]
     best_true = min(ok, key=lambda h: h["true_score"]) if ok else None
     return {"seed": seed, "true_score": res["true_score"], "surrogate_score": res["surrogate_score"],
             "iterations": res["iterations"], "wall_s": wall,
             "trial_seconds": sum(h.get("seconds") or 0.0 for h in hist), "programs_compiled": res["programs_compiled"],
+            "programs_loaded": res["programs_loaded"],
             "failed": sum(h["status"] != "success" for h in hist), "best_config": res["best_config"],
             "oracle_true": best_true["true_score"] if best_true else None,
             "oracle_index": best_true["index"] if best_true else None,
@@ -128,7 +131,13 @@ def plot(runs: list, path: str) -> str:
         ax.set_xlabel("trial")
         ax.set_ylabel("J = 200 - reward")
         ax.set_title(f"seed {run['seed']}: incumbent true J = {run['true_score']:.1f}")
-        ax.set_ylim(min(THESIS_BEST - 20, *[tr["true"] for tr in t if tr["true"] is not None]), 420)
+        inc, best = [], None   # the incumbent (lowest surrogate score so far) and its true score
+        for tr in t:
+            best = tr if best is None or tr["surrogate"] < best["surrogate"] else best
+            inc.append(best["true"])
+        ax.plot(idx, inc, drawstyle="steps-post", color="C3", lw=1.2, label="incumbent's true score")
+        vals = [v for tr in t for v in (tr["true"], tr["surrogate"]) if v is not None]
+        ax.set_ylim(min(THESIS_BEST, *vals) - 20, max(vals) + 20)
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -154,8 +163,10 @@ def write_doc(summary: dict, path: str, png: str, command: str) -> None:
              f"Settings: {summary['trajectories']} trajectories x 200 steps, {summary['iters']} trials a seed, "
              f"surrogate ensemble {summary['ensemble']}, MLP structure "
              + ("free" if summary["free_structure"] else ", ".join(f"`{k}={v}`" for k, v in MLP_FIXED.items()))
-             + f". Total wall time {summary['wall_s'] / 60:.1f} min.", "",
-             "| seed | incumbent true J (MJX, as tuned) | deployed build, MJX | deployed build, C MuJoCo | C MuJoCo, perturbed starts: median [min, max] | distance run (m, C MuJoCo) | its surrogate J | best true J of any trial (not selectable) | trials | failed | programs compiled | trial seconds (sum) | wall of this call (s) |",
+             + f". Data: {summary['trajectories']} trajectories (the thesis: 1000). This call's wall time "
+             f"{summary['wall_s'] / 60:.1f} min (a resumed run's earlier calls are not in it; the trial seconds are "
+             "the run's own, summed over its trials).", "",
+             "| seed | incumbent true J (MJX, as tuned) | deployed build, MJX | deployed build, C MuJoCo | C MuJoCo, perturbed starts: median [min, max] | distance run (m, C MuJoCo) | its surrogate J | best true J of any trial (not selectable) | trials | failed | programs compiled / loaded from the cache | trial seconds (sum) | wall of this call (s) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in runs:
         oracle = "-" if r["oracle_true"] is None else f"{r['oracle_true']:.1f} (trial {r['oracle_index']})"
@@ -163,10 +174,11 @@ def write_doc(summary: dict, path: str, png: str, command: str) -> None:
         lines.append(f"| {r['seed']} | {r['true_score']:.1f} | {r['J_mjx_deployed']:.1f} | {r['J_c_mujoco']:.1f} "
                      f"| {pert[len(pert) // 2]:.1f} [{pert[0]:.1f}, {pert[-1]:.1f}] | {r['distance_c_mujoco']:.1f} "
                      f"| {r['surrogate_score']:.1f} | {oracle} | {r['iterations']} "
-                     f"| {r['failed']} | {r['programs_compiled']} | {r['trial_seconds']:.0f} | {r['wall_s']:.0f} |")
+                     f"| {r['failed']} | {r['programs_compiled']} / {r.get('programs_loaded', 0)} | {r['trial_seconds']:.0f} "
+                     f"| {r['wall_s']:.0f} |")
     lines += ["", "| | jmpc | thesis | verdict |", "|---|---|---|---|",
               f"| best tuned controller, true J | {min(trues):.1f} | {THESIS_BEST} (Table 5.2, iLQR) | {met} |",
-              f"| median over seeds, true J | {med:.1f} | - | - |", "",
+              f"| median over {len(trues)} seed(s), true J | {med:.1f} | - | - |", "",
               f"![tuning trials]({os.path.basename(png)})", "",
               "The 'best true J of any trial' column reads the true plant, which the tuner never sees; it says how "
               "far the surrogate's choice is from the best controller the run produced. The 'deployed build' columns "
