@@ -142,7 +142,15 @@ def main(argv=None):
     ap.add_argument("--trajectories", type=int, default=None)
     ap.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "surrogate_fidelity"))
     ap.add_argument("--doc", action="store_true", help="write docs/results/surrogate_fidelity.md and its PNG")
+    ap.add_argument("--render", metavar="JSON", default=None,
+                    help="only re-render the page and PNG from a saved surrogate_fidelity.json (with --doc: into docs/results)")
     args = ap.parse_args(argv)
+    if args.render:
+        with open(args.render) as fh:
+            saved = json.load(fh)
+        render(saved, os.path.join(ROOT, "docs", "results") if args.doc else args.out,
+               saved.get("command", "python benchmarks/surrogate_fidelity.py") + f" (rendered by --render {os.path.basename(args.render)})")
+        return 0
     mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
     cfg = dict(MODES[mode])
     for k in ("configs", "draws", "trajectories"):
@@ -150,8 +158,6 @@ def main(argv=None):
             cfg[k] = getattr(args, k)
 
     import jax
-    import numpy as np
-    from scipy import stats
 
     from jmpc import benchmarks
 
@@ -161,25 +167,47 @@ def main(argv=None):
     os.makedirs(args.out, exist_ok=True)
     records = configurations(bm, data, cfg["configs"], args.seed, args.out, mode == "smoke")
     rows = scores(bm, data, records, cfg["draws"], args.seed, mode == "smoke")
-    J, med = np.array([r["J"] for r in rows]), np.array([r["median"] for r in rows])
-    rho, p_rho = stats.spearmanr(J, med) if len(rows) > 2 and np.ptp(J) > 0 and np.ptp(med) > 0 else (float("nan"),) * 2
-    tau, p_tau = stats.kendalltau(J, med) if len(rows) > 2 and np.ptp(J) > 0 and np.ptp(med) > 0 else (float("nan"),) * 2
     gap = max((abs(r["J"] - r["J_tuner"]) for r in rows if r["J_tuner"] is not None), default=float("nan"))
     summary = {"mode": mode, **cfg, "benchmark": args.benchmark, "seed": args.seed, "rows": rows,
-               "spearman": [float(rho), float(p_rho)], "kendall": [float(tau), float(p_tau)],
-               "max_gap_to_tuner_true": float(gap), "wall_s": time.perf_counter() - t0,
+               "command": "python benchmarks/surrogate_fidelity.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+               **correlations(rows), "max_gap_to_tuner_true": float(gap), "wall_s": time.perf_counter() - t0,
                "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, {platform.system()}, "
                           f"jax {jax.__version__} ({jax.default_backend()})"}
     with open(os.path.join(args.out, "surrogate_fidelity.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
-    base = os.path.join(ROOT, "docs", "results") if args.doc else args.out
-    png = plot(rows, os.path.join(base, "surrogate_fidelity.png"),
-               f"{args.benchmark}, MLP-iLQR-quad: {len(rows)} configurations, {cfg['draws']} D_H draws\n"
-               f"Spearman rho = {rho:.2f}, Kendall tau = {tau:.2f}")
     command = "python benchmarks/surrogate_fidelity.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    write_doc(summary, os.path.join(base, "surrogate_fidelity.md"), png, command.strip())
+    render(summary, os.path.join(ROOT, "docs", "results") if args.doc else args.out, command.strip())
     print(json.dumps({k: v for k, v in summary.items() if k != "rows"}))
     return 0
+
+
+def correlations(rows: list) -> dict:
+    """Spearman's and Kendall's rank correlation of J and median J^: over every configuration, and
+    over those that reach the goal on the plant or on the surrogate (leaving out the failures
+    scored 201 by both, whose ties would otherwise carry the figure)."""
+    import numpy as np
+    from scipy import stats
+
+    J, med = np.array([r["J"] for r in rows]), np.array([r["median"] for r in rows])
+    out = {}
+    for name, keep in (("", np.ones(len(J), bool)), ("_reaching", (J < 201) | (med < 201))):
+        a, b = J[keep], med[keep]
+        ok = len(a) > 2 and np.ptp(a) > 0 and np.ptp(b) > 0
+        out["spearman" + name] = [float(v) for v in stats.spearmanr(a, b)] if ok else [float("nan")] * 2
+        out["kendall" + name] = [float(v) for v in stats.kendalltau(a, b)] if ok else [float("nan")] * 2
+        out["n" + name] = int(keep.sum())
+    return out
+
+
+def render(summary: dict, base: str, command: str) -> None:
+    """The PNG and the Markdown page from a summary (``--render JSON`` re-renders a saved one)."""
+    summary.update(correlations(summary["rows"]))
+    rho, tau = summary["spearman"][0], summary["kendall"][0]
+    png = plot(summary["rows"], os.path.join(base, "surrogate_fidelity.png"),
+               f"{summary['benchmark']}, MLP-iLQR-quad: {len(summary['rows'])} configurations, "
+               f"{summary['draws']} D_H draws\nSpearman rho = {rho:.2f} (reaching the goal: "
+               f"{summary['spearman_reaching'][0]:.2f}), Kendall tau = {tau:.2f}")
+    write_doc(summary, os.path.join(base, "surrogate_fidelity.md"), png, command)
 
 
 def write_doc(s: dict, path: str, png: str, command: str) -> None:
@@ -198,12 +226,16 @@ def write_doc(s: dict, path: str, png: str, command: str) -> None:
              f"| Spearman rank correlation of J and median J^ | {s['spearman'][0]:.2f} (p = {s['spearman'][1]:.2g}) "
              "| not given; 'mostly monotonic' |",
              f"| Kendall's tau | {s['kendall'][0]:.2f} (p = {s['kendall'][1]:.2g}) | not given |",
+             f"| the same over the {s['n_reaching']} configurations that reach the goal on the plant or the surrogate: "
+             f"Spearman / Kendall | {s['spearman_reaching'][0]:.2f} (p = {s['spearman_reaching'][1]:.2g}) / "
+             f"{s['kendall_reaching'][0]:.2f} (p = {s['kendall_reaching'][1]:.2g}) | - |",
              f"| configurations whose J^ has zero inter-quartile range | {n_same} of {len(rows)} | 'some' |", "",
              f"![surrogate vs true]({os.path.basename(png)})", "",
              f"Check: each configuration's J recomputed here against the J the tuner recorded for it: largest "
              f"difference {s['max_gap_to_tuner_true']:.3g}.", "",
              "| trial | J | J^ median | J^ 25 % | J^ 75 % |", "|---|---|---|---|---|"]
     lines += [f"| {r['index']} | {r['J']:.0f} | {r['median']:.1f} | {r['q25']:.1f} | {r['q75']:.1f} |" for r in rows]
+    lines += ["", *s.get("notes", [])]
     with open(path, "w") as fh:
         fh.write("\n".join(lines) + "\n")
 
