@@ -110,6 +110,8 @@ nav:
       - Speed: results/speed.md
       - SysID (Table 5.1): results/sysid.md
       - Optimizers (Table 5.2): results/optimizer_table.md
+      - Half-cheetah end to end: results/halfcheetah.md
+      - Surrogate vs true (Fig. 5.1): results/surrogate_fidelity.md
       - End-to-end tuning: results/tuning.md
       - Torque-limited pendulum: results/torque_pendulum.md
       - Needle insertion: needle.md
