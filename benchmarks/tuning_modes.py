@@ -102,8 +102,9 @@ def plot(summary: dict, path: str) -> str:
     for proc in PROCEDURES:
         curves = [r["curve"] for r in summary["runs"] if r["procedure"] == proc]
         arr = np.array([[np.nan if v is None else v for v in c] for c in curves], dtype=float)
-        med = np.nanmedian(arr, axis=0) if np.isfinite(arr).any() else arr[0]
-        ax.plot(np.arange(1, arr.shape[1] + 1), med, drawstyle="steps-post", label=proc)
+        med = np.array([np.nanmedian(c) if np.isfinite(c).any() else np.nan for c in arr.T])
+        x = np.arange(1, arr.shape[1] + 1)
+        ax.plot(x, med, drawstyle="steps-post", label=f"{proc} (final {med[-1]:.0f})", marker="o", markevery=[-1])
     b = [r["true_score"] for r in summary["runs"] if r["procedure"] == "baseline"]
     ax.axhline(float(np.median(b)), color="k", ls="--", lw=1, label="hand-tuned baseline")
     ax.set_xlabel("tuning iteration")
@@ -146,7 +147,7 @@ def write_doc(summary: dict, path: str, png: str, command: str) -> None:
                      f"| {thesis[proc]} |")
     lines += ["", f"![tuning procedures]({os.path.basename(png)})", "",
               "The curve of a procedure starts where its first controller is scored: the SysID-only phases "
-              "score no controller."]
+              "score no controller.", "", *summary.get("notes", [])]
     with open(path, "w") as fh:
         fh.write("\n".join(lines) + "\n")
 
@@ -161,7 +162,17 @@ def main(argv=None):
     ap.add_argument("--trajectories", type=int, default=None)
     ap.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "tuning_modes"))
     ap.add_argument("--doc", action="store_true")
+    ap.add_argument("--note", action="append", default=[], help="a line on the run's conditions for the page")
+    ap.add_argument("--render", metavar="JSON", default=None, help="only re-render a saved tuning_modes.json")
     args = ap.parse_args(argv)
+    if args.render:
+        with open(args.render) as fh:
+            saved = json.load(fh)
+        saved["notes"] = saved.get("notes", []) + args.note
+        base = os.path.join(ROOT, "docs", "results") if args.doc else args.out
+        write_doc(saved, os.path.join(base, "tuning_modes.md"), plot(saved, os.path.join(base, "tuning_modes.png")),
+                  saved.get("command", "python benchmarks/tuning_modes.py") + f" (rendered by --render {os.path.basename(args.render)})")
+        return 0
     mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
     cfg = dict(MODES[mode])
     for k in ("seeds", "iters", "trajectories"):
@@ -181,7 +192,10 @@ def main(argv=None):
             row = run(bm, data, proc, cfg["iters"], seed, args.out, mode == "smoke")
             runs.append(row)
             print(json.dumps({k: v for k, v in row.items() if k != "curve"}), flush=True)
-    summary = {"mode": mode, **cfg, "runs": runs, "wall_s": time.perf_counter() - t0,
+    command = "python benchmarks/tuning_modes.py " + " ".join(a for a in (argv if argv is not None else sys.argv[1:])
+                                                              if a not in args.note)
+    summary = {"mode": mode, **cfg, "runs": runs, "wall_s": time.perf_counter() - t0, "notes": args.note,
+               "command": command.strip(),
                "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, {platform.system()}, "
                           f"jax {jax.__version__} ({jax.default_backend()})"}
     os.makedirs(args.out, exist_ok=True)
@@ -189,8 +203,7 @@ def main(argv=None):
         json.dump(summary, fh, indent=1)
     base = os.path.join(ROOT, "docs", "results") if args.doc else args.out
     png = plot(summary, os.path.join(base, "tuning_modes.png"))
-    command = "python benchmarks/tuning_modes.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    write_doc(summary, os.path.join(base, "tuning_modes.md"), png, command.strip())
+    write_doc(summary, os.path.join(base, "tuning_modes.md"), png, summary["command"])
     print("wrote", os.path.join(base, "tuning_modes.md"))
     return 0
 
