@@ -42,12 +42,13 @@ from jmpc.types import Component
 TRAITS = ModelTraits(markov=True, linear=False, differentiable=True, jittable_fit=False)
 
 
-#: the largest library pysindy is asked to fit: its design matrix (features x samples, float64)
-#: and STLSQ's least squares grow with it; a polynomial of degree 8 on the half-cheetah's 24
-#: inputs has 10.5 million features, so such a configuration fails at once (its trial costs the
-#: crash cost) instead of exhausting memory
+#: the largest library pysindy is asked to fit. Its least squares cost about samples x features^2
+#: per STLSQ pass: a polynomial of degree 8 on the half-cheetah's 24 inputs has 10.5 million
+#: features, and degree 3 (2,925 features on 70,000 samples) ran a sysid-table trial for over 20
+#: minutes; such a configuration fails at once with one clear error (its trial costs the crash
+#: cost) instead of exhausting memory or time
 MAX_FEATURES = 20_000
-MAX_DESIGN_ENTRIES = 250_000_000
+MAX_LSTSQ_COST = 1e11   # samples x features^2
 
 
 def library_size(lib: "Library") -> int:
@@ -171,10 +172,10 @@ def sindy(usepolybasis: bool = False, polydegree: int = 2, usetrigbasis: bool = 
         X, U = np.asarray(dataset.x), np.asarray(dataset.u)
         L = np.asarray(dataset.lengths)
         size = library_size(lib)
-        if size > MAX_FEATURES or size * int(L.sum()) > MAX_DESIGN_ENTRIES:
+        if size > MAX_FEATURES or int(L.sum()) * size ** 2 > MAX_LSTSQ_COST:
             raise JmpcError(f"SINDy library too large: {size} features x {int(L.sum())} samples (polydegree {D}, "
-                            f"trigfreq {F} on {dataset.n + dataset.m} inputs; limits {MAX_FEATURES} features, "
-                            f"{MAX_DESIGN_ENTRIES:.0e} design-matrix entries)")
+                            f"trigfreq {F} on {dataset.n + dataset.m} inputs; limits {MAX_FEATURES} features and "
+                            f"samples x features^2 <= {MAX_LSTSQ_COST:.0e})")
         xs = [X[i, : L[i] + 1] for i in range(len(L))]
         us = [U[i, : L[i]] for i in range(len(L))]
         # pysindy's discrete fit pairs x[k] -> x[k+1] and needs u with one row per x row

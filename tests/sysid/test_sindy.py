@@ -104,3 +104,5 @@ def test_too_large_a_library_fails_the_fit_at_once():
     ds = make_dataset(rng.normal(size=(2, 6, 18)), rng.normal(size=(2, 5, 6)))
     with pytest.raises(JmpcError, match="SINDy library too large: 10518300 features"):
         sindy(usepolybasis=True, polydegree=8).fit(ds, None)
+    # a small library on the same data fits
+    assert np.all(np.isfinite(np.asarray(sindy(usepolybasis=True, polydegree=2).fit(ds, None).coef)))
