@@ -112,6 +112,7 @@ nav:
       - Optimizers (Table 5.2): results/optimizer_table.md
       - Half-cheetah end to end: results/halfcheetah.md
       - Surrogate vs true (Fig. 5.1): results/surrogate_fidelity.md
+      - Tuning procedures (Fig. 5.2): results/tuning_modes.md
       - End-to-end tuning: results/tuning.md
       - Torque-limited pendulum: results/torque_pendulum.md
       - Needle insertion: needle.md
