@@ -113,6 +113,7 @@ nav:
       - Half-cheetah end to end: results/halfcheetah.md
       - Surrogate vs true (Fig. 5.1): results/surrogate_fidelity.md
       - Tuning procedures (Fig. 5.2): results/tuning_modes.md
+      - Ensembles and multi-task (Figs. 6.1, 6.2): results/ensemble_tasks.md
       - End-to-end tuning: results/tuning.md
       - Torque-limited pendulum: results/torque_pendulum.md
       - Needle insertion: needle.md
