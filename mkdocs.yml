@@ -114,6 +114,7 @@ nav:
       - Surrogate vs true (Fig. 5.1): results/surrogate_fidelity.md
       - Tuning procedures (Fig. 5.2): results/tuning_modes.md
       - Ensembles and multi-task (Figs. 6.1, 6.2): results/ensemble_tasks.md
+      - Tuning-time scaling (Table 6.1): results/scaling.md
       - End-to-end tuning: results/tuning.md
       - Torque-limited pendulum: results/torque_pendulum.md
       - Needle insertion: needle.md
