@@ -22,12 +22,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _report import machine, mode_config, save_figure  # noqa: E402
 THESIS_BEST = -29.5     # Table 5.2, iLQR on a hand-tuned MLP (the thesis's best half-cheetah controller)
 THESIS_MLP_RMSE = 5.05  # Table 5.1
 #: the MLP structure fixed in --smoke/--quick (the thesis: AutoMPC picked >= 2 layers, one > 150 wide,
@@ -139,10 +140,7 @@ def plot(runs: list, path: str) -> str:
         vals = [v for tr in t for v in (tr["true"], tr["surrogate"]) if v is not None]
         ax.set_ylim(min(THESIS_BEST, *vals) - 20, max(vals) + 20)
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def write_doc(summary: dict, path: str, png: str, command: str) -> None:
@@ -209,13 +207,8 @@ def main(argv=None):
     ap.add_argument("--note", action="append", default=[], help="a line on the run's conditions for the doc")
     args = ap.parse_args(argv)
     mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
-    cfg = dict(MODES[mode])
-    for k in ("seeds", "iters", "trajectories"):
-        if getattr(args, k) is not None:
-            cfg[k] = getattr(args, k)
+    cfg = mode_config(args, MODES, mode, ("seeds", "iters", "trajectories"))
     fixed = {} if args.free_structure else dict(MLP_FIXED)
-
-    import jax
 
     t0 = time.perf_counter()
     runs = []
@@ -227,8 +220,7 @@ def main(argv=None):
         print(json.dumps({k: v for k, v in row.items() if k != "trials"}), flush=True)
     summary = {"mode": mode, **cfg, "ensemble": args.ensemble, "free_structure": args.free_structure,
                "wall_s": time.perf_counter() - t0, "runs": runs, "notes": args.note,
-               "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, {platform.system()}, "
-                          f"jax {jax.__version__} ({jax.default_backend()})"}
+               "machine": machine()}
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "summary.json"), "w") as fh:
         json.dump(summary, fh, indent=1)

@@ -21,13 +21,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _report import machine, mode_config, save_figure  # noqa: E402
 THESIS = {"1 worker": "1 h 51 min 25 s", "5 workers": "22 min 36 s", "10 workers": "12 min 13 s",
           "40 workers": "5 min 58 s"}   # Dask on an HPC cluster (Delta, NCSA)
 ROWS = (("in-process (vmapped ensemble)", ["--inprocess"]),
@@ -76,8 +77,6 @@ def main(argv=None):
         return 0
     members, trajectories = (4, 40) if args.smoke else (40, 200)
 
-    import jax
-
     rows = []
     for label, flags in ROWS:
         row = {"label": label, **run_row(flags, members, trajectories, args.seed)}
@@ -85,8 +84,7 @@ def main(argv=None):
         print(json.dumps(row), flush=True)
     summary = {"members": members, "trajectories": trajectories, "seed": args.seed, "rows": rows,
                "command": "python benchmarks/scaling.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-               "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, {platform.system()}, "
-                          f"jax {jax.__version__} ({jax.default_backend()})"}
+               "machine": machine()}
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "scaling.json"), "w") as fh:
         json.dump(summary, fh, indent=1)

@@ -29,11 +29,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _report import machine, mode_config, save_figure  # noqa: E402
 MODES = {"smoke": dict(trajectories=40, configs=3, draws=3),
          "quick": dict(trajectories=200, configs=20, draws=10),
          "full": dict(trajectories=500, configs=60, draws=10)}
@@ -124,10 +125,7 @@ def plot(rows: list, path: str, title: str) -> str:
     ax.set_ylabel("surrogate score J^ (median, 25-75 %)")
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def main(argv=None):
@@ -152,10 +150,7 @@ def main(argv=None):
                saved.get("command", "python benchmarks/surrogate_fidelity.py") + f" (rendered by --render {os.path.basename(args.render)})")
         return 0
     mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
-    cfg = dict(MODES[mode])
-    for k in ("configs", "draws", "trajectories"):
-        if getattr(args, k) is not None:
-            cfg[k] = getattr(args, k)
+    cfg = mode_config(args, MODES, mode, ("configs", "draws", "trajectories"))
 
     import jax
 
@@ -171,8 +166,7 @@ def main(argv=None):
     summary = {"mode": mode, **cfg, "benchmark": args.benchmark, "seed": args.seed, "rows": rows,
                "command": "python benchmarks/surrogate_fidelity.py " + " ".join(argv if argv is not None else sys.argv[1:]),
                **correlations(rows), "max_gap_to_tuner_true": float(gap), "wall_s": time.perf_counter() - t0,
-               "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, {platform.system()}, "
-                          f"jax {jax.__version__} ({jax.default_backend()})"}
+               "machine": machine()}
     with open(os.path.join(args.out, "surrogate_fidelity.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
     command = "python benchmarks/surrogate_fidelity.py " + " ".join(argv if argv is not None else sys.argv[1:])

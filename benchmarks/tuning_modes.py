@@ -30,11 +30,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _report import machine, mode_config, save_figure  # noqa: E402
 MODES = {"smoke": dict(trajectories=40, iters=3, seeds=[0]),
          "quick": dict(trajectories=200, iters=20, seeds=[0]),
          "full": dict(trajectories=500, iters=100, seeds=[0, 1, 2, 3, 4])}
@@ -111,10 +112,7 @@ def plot(summary: dict, path: str) -> str:
     ax.set_ylabel(f"true J of the incumbent (median of {len(summary['seeds'])} seeds)")
     ax.set_title("cart-pole, MLP-iLQR-quadratic: tuning procedures", fontsize=9)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def write_doc(summary: dict, path: str, png: str, command: str) -> None:
@@ -174,10 +172,7 @@ def main(argv=None):
                   saved.get("command", "python benchmarks/tuning_modes.py") + f" (rendered by --render {os.path.basename(args.render)})")
         return 0
     mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
-    cfg = dict(MODES[mode])
-    for k in ("seeds", "iters", "trajectories"):
-        if getattr(args, k) is not None:
-            cfg[k] = getattr(args, k)
+    cfg = mode_config(args, MODES, mode, ("seeds", "iters", "trajectories"))
 
     import jax
 
@@ -196,8 +191,7 @@ def main(argv=None):
                                                               if a not in args.note)
     summary = {"mode": mode, **cfg, "runs": runs, "wall_s": time.perf_counter() - t0, "notes": args.note,
                "command": command.strip(),
-               "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, {platform.system()}, "
-                          f"jax {jax.__version__} ({jax.default_backend()})"}
+               "machine": machine()}
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "tuning_modes.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
