@@ -167,7 +167,7 @@ def _plant() -> Plant:
 
 #: The thesis's half-cheetah objective (5.4): quadratic weights on the vertical position, the forward
 #: velocity and the front thigh, shin and foot angles, and a tuned target forward velocity; R = 0.1 I
-#: (the metric's control weight). Registered by importing :mod:`jmpc.benchmarks.halfcheetah_objective`.
+#: (the metric's control weight). Registered by importing :mod:`jmpc.tune.halfcheetah_objective`.
 OBJECTIVE_DIMS = ("q_rootz", "v_rootx", "q_fthigh", "q_fshin", "q_ffoot")
 TARGET_VELOCITY = (0.0, 10.0, 2.0)   # m/s: range and default
 
@@ -188,4 +188,4 @@ def benchmark():
     # data through C MuJoCo (the same random inputs and physics as the MJX `generate`, 1e-5 apart in
     # float64, ~40x faster on a CPU); every closed loop runs on the MJX plant
     return Benchmark("halfcheetah", SYSTEM, plant, task, (task,), generate_c,
-                     imports=("jmpc.benchmarks.halfcheetah_objective",), objectives=("cheetah",))
+                     imports=("jmpc.tune.halfcheetah_objective",), objectives=("cheetah",))

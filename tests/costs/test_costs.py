@@ -129,7 +129,7 @@ def test_selected_quad_objective_weights_named_dims_and_tunes_their_goal():
 def test_halfcheetah_objective_is_the_thesis_choice_of_dims():
     """The registered ``cheetah`` objective weights rootz, the forward velocity and the front leg's
     three angles (thesis 5.4) and tunes the target forward velocity."""
-    import jmpc.benchmarks.halfcheetah_objective  # noqa: F401 - registers it
+    import jmpc.tune.halfcheetah_objective  # noqa: F401 - registers it
     bm = benchmarks.get("halfcheetah")
     assert bm.objectives == ("cheetah",) and "cheetah" in names("objective")
     cs = get("objective", "cheetah").space(bm.system)
