@@ -20,7 +20,8 @@ def test_halfcheetah_smoke_tunes_from_the_cli_and_reports(tmp_path):
     assert p.returncode == 0, p.stderr[-3000:]
     summary = json.loads((tmp_path / "summary.json").read_text())
     (run,) = summary["runs"]
-    assert run["iterations"] == 2 and run["failed"] == 0 and run["programs_compiled"] >= 1
+    # one program, compiled, or loaded from the persistent compilation cache of an earlier run
+    assert run["iterations"] == 2 and run["failed"] == 0 and run["programs_compiled"] + run["programs_loaded"] >= 1
     cfg = run["best_config"]
     assert (cfg["model"], cfg["objective"], cfg["optimizer"]) == ("mlp", "cheetah", "ilqr")
     assert 0.0 <= cfg["cheetah:target_v_rootx"] <= 10.0
