@@ -113,17 +113,21 @@ def run(args):
         raise JmpcError("--iters is required")
     if not args.benchmark and not args.data:
         raise JmpcError("give --benchmark NAME or --data FILE --task TASK.json")
-    if args.benchmark:   # the benchmark's own components (its workers import them too)
+    def _import(mods):
+        for mod in mods:
+            try:
+                importlib.import_module(mod)
+            except ImportError as e:
+                raise JmpcError(f"cannot import {mod!r}: {e}") from None
+
+    _import(args.imports)   # first: a user's module may register the benchmark itself
+    if args.benchmark:      # then the benchmark's own components (its workers import them too)
         from jmpc import benchmarks as _bms
         bm = _bms.get(args.benchmark)
-        args.imports = list(dict.fromkeys([*bm.imports, *args.imports]))
+        _import(bm.imports)
+        args.imports = list(dict.fromkeys([*args.imports, *bm.imports]))
         if args.objective in (None, "auto") and bm.objectives:
             args.objective = ",".join(bm.objectives)
-    for mod in args.imports:
-        try:
-            importlib.import_module(mod)
-        except ImportError as e:
-            raise JmpcError(f"cannot import {mod!r}: {e}") from None
 
     import jax
 

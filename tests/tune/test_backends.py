@@ -44,6 +44,16 @@ def test_inprocess_refuses_a_time_limit(tmp_path, capsys, monkeypatch):
     assert rc == 2 and "cannot honour --trial-timeout" in err and len(err.strip().splitlines()) == 1
 
 
+def test_a_benchmark_registered_by_an_imported_module_is_found_in_a_fresh_process(tmp_path):
+    """--import runs before --benchmark is looked up (in-process above, tune_toys is already
+    imported by this test module, so only a fresh interpreter catches the order)."""
+    env = dict(os.environ, PYTHONPATH=HERE + os.pathsep + os.environ.get("PYTHONPATH", ""), JMPC_NO_REEXEC="1")
+    r = subprocess.run([sys.executable, "-m", "jmpc", "tune", "--benchmark", "toy-di", "--import", "tune_toys",
+                        "--inprocess", "--trial-timeout", "5", "--iters", "2", "--out", str(tmp_path / "o")],
+                       env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "cannot honour --trial-timeout" in r.stderr, r.stderr[-2000:]
+
+
 @pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
 def test_process_watchdog_turns_a_hang_into_a_failed_trial(tmp_path):
     """A trial stuck at 0 % CPU (the jaxlib LAPACK deadlock looks like this; here: a sleep) with no
