@@ -45,6 +45,37 @@ def test_control_lqr_runs_and_qp_refuses_a_nonlinear_model(benchmark, capsys):
     assert rc == 2 and "needs a linear model" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow   # compile ~100 s + run ~330 s on this 2-core CPU (true MJX model inside iLQR)
+def test_control_runs_the_half_cheetah_forward_with_its_own_objective(capsys):
+    """The defaults (--objective auto = cheetah with its hand-set weights) run forward: 200 is
+    standing still (the quad default scored 200.4 before cheetah was the auto choice)."""
+    rc, out, err = _control(capsys, "--benchmark", "halfcheetah")
+    assert rc == 0, err
+    res = json.loads(out.strip().splitlines()[-1])
+    assert res["objective"] == "cheetah" and res["finite"] and res["score"] < 170, res
+
+
+def _toy_control(*argv):
+    """``jmpc control`` in a fresh interpreter on a benchmark that a user's module registers."""
+    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "tune")
+    env = dict(os.environ, PYTHONPATH=here + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "jmpc", "control", "--import", "tune_toys", "--optimizer",
+                           "toygreedy", *argv, "--json"], env=env, capture_output=True, text=True, timeout=300)
+
+
+def test_control_uses_the_benchmarks_own_objective_and_names_a_wrong_one():
+    """--objective auto takes ``Benchmark.objectives`` (half-cheetah: cheetah), else quad; the
+    benchmark may come from an --import module; an unknown objective is a one-line error."""
+    r = _toy_control("--benchmark", "toy-di-own")
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert res["objective"] == "toyquad" and res["finite"] and "toyquad:q1" in res["config"], res
+    r = _toy_control("--benchmark", "toy-di")
+    assert r.returncode == 0 and json.loads(r.stdout.strip().splitlines()[-1])["objective"] == "quad", r.stderr
+    r = _toy_control("--benchmark", "toy-di-own", "--objective", "nope")
+    assert r.returncode == 2 and "unknown objective 'nope'" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
 def _history(out):
     path = os.path.join(out, "history.jsonl")
     return [json.loads(l) for l in open(path)] if os.path.exists(path) else []

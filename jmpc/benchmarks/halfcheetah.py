@@ -179,6 +179,12 @@ def objective_component():
     return selected_quad_component("cheetah", SYSTEM, OBJECTIVE_DIMS, {"v_rootx": TARGET_VELOCITY}, R=0.1)
 
 
+#: hand-set ``jmpc control`` settings for ``cheetah`` (flat tuner names): round values near the
+#: 100-trial tuned incumbent of docs/results/halfcheetah.md (run fast, keep the front leg in check)
+CONTROL_DEFAULTS = {"cheetah:target_v_rootx": 8.0, "cheetah:w_v_rootx": 0.02, "cheetah:w_q_rootz": 0.03,
+                    "cheetah:w_q_fthigh": 0.2, "cheetah:w_q_fshin": 0.01, "cheetah:w_q_ffoot": 0.1}
+
+
 def benchmark():
     """The registry entry ``"halfcheetah"``."""
     from jmpc.benchmarks._base import Benchmark
@@ -188,4 +194,5 @@ def benchmark():
     # data through C MuJoCo (the same random inputs and physics as the MJX `generate`, 1e-5 apart in
     # float64, ~40x faster on a CPU); every closed loop runs on the MJX plant
     return Benchmark("halfcheetah", SYSTEM, plant, task, (task,), generate_c,
-                     imports=("jmpc.tune.halfcheetah_objective",), objectives=("cheetah",))
+                     imports=("jmpc.tune.halfcheetah_objective",), objectives=("cheetah",),
+                     defaults=CONTROL_DEFAULTS)

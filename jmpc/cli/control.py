@@ -19,10 +19,13 @@ def add_parser(sub):
 
     p = sub.add_parser("control", help="run one closed loop of a benchmark (default settings)")
     p.add_argument("--benchmark", required=True)
-    p.add_argument("--model", default="true", choices=["true", *names("model")],
-                   help="'true': the benchmark's own dynamics; else a SysID model fitted at its defaults")
-    p.add_argument("--optimizer", default="ilqr", choices=names("optimizer"))
-    p.add_argument("--objective", default="quad", choices=names("objective"))
+    p.add_argument("--model", default="true",
+                   help="'true': the benchmark's own dynamics; else a SysID model fitted at its defaults "
+                        f"({', '.join(names('model'))}, or one an --import module registers)")
+    p.add_argument("--optimizer", default="ilqr", help=f"{', '.join(names('optimizer'))}, or a registered one")
+    p.add_argument("--objective", default="auto",
+                   help="an objective class; 'auto': the benchmark's own (half-cheetah: cheetah), else quad")
+    p.add_argument("--import", dest="imports", action="append", default=[], help="module registering components")
     p.add_argument("--horizon", type=int, default=None)
     p.add_argument("--trajectories", type=int, default=200, help="training trajectories for learned models")
     p.add_argument("--seed", type=int, default=0)
@@ -45,7 +48,23 @@ def run(args):
 
     if args.horizon is not None and args.horizon < 1:
         raise JmpcError("--horizon must be a positive integer")
+    import importlib
+
+    from jmpc.tune import names
+
+    for mod in args.imports:   # first: a user's module may register the benchmark itself
+        try:
+            importlib.import_module(mod)
+        except ImportError as e:
+            raise JmpcError(f"cannot import {mod!r}: {e}") from None
     bm = benchmarks.get(args.benchmark)
+    for mod in bm.imports:     # the benchmark's own components (half-cheetah: its objective)
+        importlib.import_module(mod)
+    if args.objective == "auto":
+        args.objective = bm.objectives[0] if bm.objectives else "quad"
+    for kind, name in (("model", args.model), ("objective", args.objective), ("optimizer", args.optimizer)):
+        if name not in names(kind) and not (kind == "model" and name == "true"):
+            raise JmpcError(f"unknown {kind} {name!r}; choose from {', '.join(names(kind))}")
     system, task = bm.system, bm.task
     k_data, k_fit, k_run = jax.random.split(jax.random.key(args.seed), 3)
     values = dict(bm.defaults)
@@ -76,10 +95,10 @@ def run(args):
     run_seconds = time.perf_counter() - t0
     out = {"score": float(J), "steps": int(task.steps), "compile_seconds": round(compile_seconds, 3),
            "run_seconds": round(run_seconds, 4), "benchmark": bm.name, "model": args.model,
-           "optimizer": args.optimizer, "fit_seconds": round(fit_seconds, 3), "config": config,
+           "optimizer": args.optimizer, "objective": args.objective, "fit_seconds": round(fit_seconds, 3), "config": config,
            "finite": bool(jnp.all(jnp.isfinite(ro.xs)))}
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{bm.name} {args.model}/{args.optimizer}: J = {out['score']:g} over {task.steps} steps "
+        print(f"{bm.name} {args.model}/{args.objective}/{args.optimizer}: J = {out['score']:g} over {task.steps} steps "
               f"(compile {compile_seconds:.2f} s, run {run_seconds:.3f} s)")

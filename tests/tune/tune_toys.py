@@ -210,6 +210,14 @@ def _benchmark():
     return Benchmark("toy-di", SYSTEM, PLANT, TASK, (TASK,), lambda key, n, T: dataset(key, n, T))
 
 
+def _benchmark_own():
+    """toy-di naming its own objective (``Benchmark.objectives``), as the half-cheetah does."""
+    from jmpc.benchmarks import Benchmark
+    return Benchmark("toy-di-own", SYSTEM, PLANT, TASK, (TASK,), lambda key, n, T: dataset(key, n, T),
+                     imports=("tune_toys",), objectives=("toyquad",))
+
+
 from jmpc import benchmarks as _benchmarks  # noqa: E402
 
 _benchmarks.register("toy-di", _benchmark)
+_benchmarks.register("toy-di-own", _benchmark_own)
