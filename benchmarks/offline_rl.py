@@ -1,0 +1,242 @@
+"""Offline RL baseline (thesis Fig. 5.3): BCQ trained on the random-control data of jmpc's tuning runs.
+
+For each benchmark and seed ``s``, BCQ (d3rlpy's, Fujimoto et al. 2019) learns from exactly the data
+that ``benchmarks/tuning.py --seeds s`` tuned on: ``bm.generate(key(1000 + s), 500, 200)``, 500
+random-action trajectories of 200 steps. Its reward is the task's own metric, split per step:
+``r_t = J([x_t], []) - J([x_t, x_{t+1}], [u_t])`` (cart-pole, pendulum: -1 for every step outside
+the goal; half-cheetah: the Gym reward), so the return of a rollout is ``J(x_0) - J`` for the
+additive metrics here. The learned policy is run in closed loop on the true plant from the task's
+initial state and scored with the task's J, as jmpc's controllers are.
+
+jmpc's side is read from the committed tuning histories (10 runs per task: the incumbent's true
+score after each trial, as the thesis plots it); nothing of jmpc is re-run here.
+
+BCQ needs PyTorch and d3rlpy, which jmpc never does: ``pip install -e '.[baselines]'`` (the local
+CPU wheel ``torch==2.13.0``; d3rlpy pins gymnasium 1.0.0, so use a separate environment).
+
+Usage::
+
+    python benchmarks/offline_rl.py --quick                       # 1 seed, 1000 steps: minutes
+    python benchmarks/offline_rl.py --seeds 0 1 2 3 4 5 6 7 8 9 --steps 10000 --doc
+    python benchmarks/offline_rl.py --render docs/results/offline_rl.json   # tables + plot again
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+from _report import machine, save_figure  # noqa: E402
+
+ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+DOCS = os.path.join(ROOT, "docs", "results")
+#: jmpc's ten 100-trial auto-mode tuning runs per task (focus 0.8; docs/results/tuning.md)
+JMPC_RUNS = {
+    "cartpole": ["docs/results/tuning_s12/focus80_cartpole_seed[0-4].jsonl", "docs/results/tuning_s14/cartpole_seed[5-9].jsonl"],
+    "pendulum": ["docs/results/tuning_s12/focus80_pendulum_seed[0-4].jsonl", "docs/results/tuning_s14/pendulum_seed[5-9].jsonl"],
+}
+THESIS = {"cartpole": "BCQ worse than the tuning median", "pendulum": "BCQ worse than the tuning median"}
+
+
+def step_rewards(task, x, u):
+    """(N, T) per-step rewards of trajectories x (N, T+1, n), u (N, T, m) under the task's metric."""
+    import jax
+    import jax.numpy as jnp
+
+    def one(xs, us):
+        def r(t):
+            pair = jax.lax.dynamic_slice_in_dim(xs, t, 2)
+            return task.score(pair[:1], us[:0]) - task.score(pair, jax.lax.dynamic_slice_in_dim(us, t, 1))
+        return jax.vmap(r)(jnp.arange(us.shape[0]))
+
+    return np.asarray(jax.jit(jax.vmap(one))(jnp.asarray(x), jnp.asarray(u)))
+
+
+def mdp_dataset(data, task):
+    """The Dataset as d3rlpy's MDPDataset: every valid transition, a timeout at each trajectory's end."""
+    from d3rlpy.dataset import MDPDataset
+
+    rew = step_rewards(task, data.x, data.u)
+    obs, act, r, timeouts = [], [], [], []
+    for i, L in enumerate(np.asarray(data.lengths)):
+        obs.append(data.x[i, :L]); act.append(data.u[i, :L]); r.append(rew[i, :L])
+        t = np.zeros(L, np.float32); t[-1] = 1.0; timeouts.append(t)
+    obs, act, r, timeouts = map(np.concatenate, (obs, act, r, timeouts))
+    return MDPDataset(obs.astype(np.float32), act.astype(np.float32), r.astype(np.float32)[:, None],
+                      np.zeros_like(timeouts), timeouts=timeouts)
+
+
+def train_bcq(dataset, task, steps, seed, action_samples=10):
+    """d3rlpy's BCQ with its default networks, observation standardisation and actions scaled to the
+    box; ``action_samples`` candidate actions per state (d3rlpy's default 100 costs ~3x the time a step)."""
+    import d3rlpy
+    import torch
+
+    torch.set_num_threads(1)
+    d3rlpy.seed(seed)
+    algo = d3rlpy.algos.BCQConfig(
+        observation_scaler=d3rlpy.preprocessing.StandardObservationScaler(),
+        action_scaler=d3rlpy.preprocessing.MinMaxActionScaler(minimum=np.asarray(task.u_min, np.float32),
+                                                              maximum=np.asarray(task.u_max, np.float32)),
+        n_action_samples=action_samples,
+    ).create(device="cpu:0")
+    algo.fit(dataset, n_steps=steps, n_steps_per_epoch=min(steps, 5000), show_progress=False,
+             logger_adapter=d3rlpy.logging.NoopAdapterFactory(), save_interval=10 ** 9)
+    return algo
+
+
+def rollout(algo, bm, x0):
+    """The policy in closed loop on the true plant from x0; J, states, controls."""
+    import jax
+    import jax.numpy as jnp
+
+    task, plant = bm.task, bm.plant
+    step = jax.jit(plant.step)
+    xs, us = [np.asarray(x0, np.float64)], []
+    for _ in range(task.steps):
+        u = np.clip(algo.predict(xs[-1][None].astype(np.float32))[0], task.u_min, task.u_max)
+        us.append(u)
+        xs.append(np.asarray(step(plant.params, jnp.asarray(xs[-1], jnp.float32), jnp.asarray(u, jnp.float32))))
+    xs, us = np.stack(xs), np.stack(us)
+    return float(task.score(jnp.asarray(xs), jnp.asarray(us))), xs, us
+
+
+def run_bcq(benchmark, seeds, steps, trajectories):
+    import jax
+
+    from jmpc import benchmarks
+
+    bm = benchmarks.get(benchmark)
+    rows = []
+    for seed in seeds:
+        t0 = time.perf_counter()
+        data = bm.generate(jax.random.key(1000 + seed), trajectories, 200)   # benchmarks/tuning.py's data
+        ds = mdp_dataset(data, bm.task)
+        t1 = time.perf_counter()
+        algo = train_bcq(ds, bm.task, steps, seed)
+        t2 = time.perf_counter()
+        J, xs, _ = rollout(algo, bm, bm.task.init_states[0])
+        rows.append({"seed": seed, "true_score": J, "train_seconds": t2 - t1, "data_seconds": t1 - t0,
+                     "transitions": int(ds.transition_count), "finite": bool(np.all(np.isfinite(xs)))})
+        print(f"{benchmark} seed {seed}: BCQ J = {J:g} ({steps} steps, {t2 - t1:.0f} s)", flush=True)
+    return rows
+
+
+def jmpc_curves(benchmark):
+    """Per run: the incumbent's (lowest surrogate cost so far) true score after every trial."""
+    runs = []
+    for pattern in JMPC_RUNS.get(benchmark, []):
+        for path in sorted(glob.glob(os.path.join(ROOT, pattern))):
+            hist = sorted((json.loads(l) for l in open(path)), key=lambda r: r["index"])
+            best, curve = float("inf"), []
+            inc_true = None
+            for r in hist:
+                if r["status"] == "success" and r["cost"] < best:
+                    best, inc_true = r["cost"], r.get("true_score")
+                curve.append(inc_true)
+            runs.append({"history": os.path.relpath(path, ROOT), "curve": curve, "final": curve[-1]})
+    return runs
+
+
+def render(res, out_dir):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    benches = list(res["bcq"])
+    fig, axes = plt.subplots(1, len(benches), figsize=(5.2 * len(benches), 3.8), squeeze=False)
+    L = ["# Offline RL baseline: BCQ against full-pipeline tuning (thesis Fig. 5.3)", "",
+         "BCQ (d3rlpy's) is trained on the same random-control data as each jmpc tuning run (seed s: "
+         "`bm.generate(key(1000 + s), 500, 200)`, 100,000 transitions), with the task's metric split per step as "
+         "its reward, and run in closed loop on the true plant from the task's initial state. jmpc's numbers are "
+         "the true scores of its tuning runs' incumbents (100-trial auto mode, focus 0.8: `docs/results/tuning.md`), "
+         "read from the committed histories. Lower J is better (201 = never at the goal).", "",
+         f"- command: `{res['command']}`",
+         f"- BCQ: d3rlpy {res['d3rlpy']}, torch {res['torch']}, default networks and hyperparameters but 10 sampled actions per state (default 100), "
+         f"**{res['steps']} gradient steps** per seed (the thesis: 1,000,000; about 30 steps/s on one core of this "
+         "CPU, so a million would take ~9 h per seed), one torch thread",
+         f"- machine: {res['machine']}; wall time {res['wall_s']:.0f} s", "",
+         "| task | jmpc runs | jmpc median | jmpc best | jmpc worst | BCQ seeds | BCQ median | BCQ best | "
+         "jmpc median beats BCQ median? |", "|---|---|---|---|---|---|---|---|---|"]
+    for ax, b in zip(axes[0], benches):
+        runs = res["jmpc"].get(b, [])
+        bcq = [r["true_score"] for r in res["bcq"][b]]
+        finals = [r["final"] for r in runs if r["final"] is not None]
+        jm = float(np.median(finals)) if finals else float("nan")
+        bm_ = float(np.median(bcq))
+        L.append(f"| {b} | {len(finals)} | {jm:g} | {min(finals):g} | {max(finals):g} | {len(bcq)} | {bm_:g} | "
+                 f"{min(bcq):g} | {'**met**' if jm < bm_ else 'not met'} |" if finals else
+                 f"| {b} | 0 | - | - | - | {len(bcq)} | {bm_:g} | {min(bcq):g} | - |")
+        curves = [r["curve"] for r in runs]
+        for c in curves:
+            ax.plot(range(1, len(c) + 1), [np.nan if v is None else v for v in c], color="0.75", lw=0.8)
+        if curves:
+            arr = np.array([[np.nan if v is None else v for v in c] for c in curves], float)
+            ax.plot(range(1, arr.shape[1] + 1), np.nanmedian(arr, 0), color="C0", lw=2, label="jmpc median")
+            ax.plot(range(1, arr.shape[1] + 1), np.nanmin(arr, 0), color="C2", lw=1.5, label="jmpc best")
+        ax.axhline(bm_, color="C3", lw=2, label=f"BCQ median ({len(bcq)} seeds)")
+        ax.axhspan(min(bcq), max(bcq), color="C3", alpha=0.12, label="BCQ range")
+        ax.set(title=b, xlabel="tuning iteration", ylabel="true J (lower is better)")
+        ax.legend(fontsize=8)
+    save_figure(fig, os.path.join(out_dir, "offline_rl.png"))
+    L += ["", "![offline RL](offline_rl.png)", "", "Per BCQ seed:", "",
+          "| task | seed | BCQ J | training s |", "|---|---|---|---|"]
+    for b in benches:
+        for r in res["bcq"][b]:
+            L.append(f"| {b} | {r['seed']} | {r['true_score']:g} | {r['train_seconds']:.0f} |")
+    L += ["", "jmpc histories: " + ", ".join(f"`{r['history']}`" for b in benches for r in res["jmpc"].get(b, [])), ""]
+    if res.get("note"):
+        L += [res["note"], ""]
+    with open(os.path.join(out_dir, "offline_rl.md"), "w") as fh:
+        fh.write("\n".join(L))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--benchmarks", nargs="+", default=["cartpole", "pendulum"])
+    ap.add_argument("--seeds", type=int, nargs="+", default=None)
+    ap.add_argument("--steps", type=int, default=None, help="BCQ gradient steps per seed")
+    ap.add_argument("--trajectories", type=int, default=500)
+    ap.add_argument("--quick", action="store_true", help="1 seed, 1000 steps")
+    ap.add_argument("--doc", action="store_true", help="write docs/results/offline_rl.{md,png,json}")
+    ap.add_argument("--out", default=None, help="folder for the report (default: a temporary one; --doc: docs/results)")
+    ap.add_argument("--render", default=None, help="re-render the report from this JSON")
+    args = ap.parse_args(argv)
+    out = args.out or (DOCS if args.doc or args.render else os.path.join("benchmarks", "results", "offline_rl"))
+    os.makedirs(out, exist_ok=True)
+    if args.render:
+        render(json.load(open(args.render)), out)
+        return 0
+    try:
+        import d3rlpy
+        import torch
+    except ImportError as e:
+        print(f"offline_rl: needs the baselines extra (pip install -e '.[baselines]'): {e}", file=sys.stderr)
+        return 2
+    seeds = args.seeds or ([0] if args.quick else list(range(10)))
+    steps = args.steps or (1000 if args.quick else 10000)
+    t0 = time.perf_counter()
+    res = {"command": "python benchmarks/offline_rl.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+           "d3rlpy": d3rlpy.__version__, "torch": torch.__version__, "steps": steps, "seeds": seeds,
+           "machine": machine(), "bcq": {}, "jmpc": {}}
+    for b in args.benchmarks:
+        res["bcq"][b] = run_bcq(b, seeds, steps, args.trajectories)
+        res["jmpc"][b] = jmpc_curves(b)
+    res["wall_s"] = time.perf_counter() - t0
+    with open(os.path.join(out, "offline_rl.json"), "w") as fh:
+        json.dump(res, fh, indent=1)
+    render(res, out)
+    print(json.dumps({b: {"bcq_median": float(np.median([r["true_score"] for r in res["bcq"][b]]))}
+                      for b in res["bcq"]}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
