@@ -211,8 +211,10 @@ def main(argv=None):
     args = ap.parse_args(argv)
     out = args.out or (DOCS if args.doc or args.render else os.path.join("benchmarks", "results", "offline_rl"))
     os.makedirs(out, exist_ok=True)
-    if args.render:
-        render(json.load(open(args.render)), out)
+    if args.render:   # BCQ's saved rows; jmpc's side read again from the committed histories
+        res = json.load(open(args.render))
+        res["jmpc"] = {b: jmpc_curves(b) for b in res["bcq"]}
+        render(res, out)
         return 0
     try:
         import d3rlpy
