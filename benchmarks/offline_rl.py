@@ -40,8 +40,9 @@ DOCS = os.path.join(ROOT, "docs", "results")
 JMPC_RUNS = {
     "cartpole": ["docs/results/tuning_s12/focus80_cartpole_seed[0-4].jsonl", "docs/results/tuning_s14/cartpole_seed[5-9].jsonl"],
     "pendulum": ["docs/results/tuning_s12/focus80_pendulum_seed[0-4].jsonl", "docs/results/tuning_s14/pendulum_seed[5-9].jsonl"],
+    # one 100-trial run (docs/results/halfcheetah.md); the same data convention: key(1000 + seed)
+    "halfcheetah": ["docs/results/halfcheetah_s13/history_seed[0-9].jsonl"],
 }
-THESIS = {"cartpole": "BCQ worse than the tuning median", "pendulum": "BCQ worse than the tuning median"}
 
 
 def step_rewards(task, x, u):
@@ -157,7 +158,9 @@ def render(res, out_dir):
          "`bm.generate(key(1000 + s), 500, 200)`, 100,000 transitions), with the task's metric split per step as "
          "its reward, and run in closed loop on the true plant from the task's initial state. jmpc's numbers are "
          "the true scores of its tuning runs' incumbents (100-trial auto mode, focus 0.8: `docs/results/tuning.md`), "
-         "read from the committed histories. Lower J is better (201 = never at the goal).", "",
+         "read from the committed histories. Lower J is better (cart-pole, pendulum: 201 = never at the goal; "
+         "half-cheetah: 200 - Gym reward, 200 = standing still; its jmpc run: `docs/results/halfcheetah.md`).", "",
+         "The thesis (Fig. 5.3): the tuning median beats BCQ's on all three tasks, BCQ trained 1M iterations.", "",
          f"- command: `{res['command']}`",
          f"- BCQ: d3rlpy {res['d3rlpy']}, torch {res['torch']}, default networks and hyperparameters but 10 sampled actions per state (default 100), "
          f"**{res['steps']} gradient steps** per seed (the thesis: 1,000,000; about 30 steps/s on one core of this "
