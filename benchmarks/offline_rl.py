@@ -18,7 +18,7 @@ Usage::
 
     python benchmarks/offline_rl.py --quick                       # 1 seed, 1000 steps: minutes
     python benchmarks/offline_rl.py --seeds 0 1 2 3 4 5 6 7 8 9 --steps 10000 --doc
-    python benchmarks/offline_rl.py --render docs/results/offline_rl.json   # tables + plot again
+    python benchmarks/offline_rl.py --render a.json b.json        # tables + plot from saved runs, merged
 """
 from __future__ import annotations
 
@@ -122,8 +122,11 @@ def run_bcq(benchmark, seeds, steps, trajectories):
         t1 = time.perf_counter()
         algo = train_bcq(ds, bm.task, steps, seed)
         t2 = time.perf_counter()
-        J, xs, _ = rollout(algo, bm, bm.task.init_states[0])
+        J, xs, us = rollout(algo, bm, bm.task.init_states[0])
+        span = np.asarray(bm.task.u_max) - np.asarray(bm.task.u_min)
         rows.append({"seed": seed, "true_score": J, "train_seconds": t2 - t1, "data_seconds": t1 - t0,
+                     "u_mean_abs_over_span": float(np.mean(np.abs(us) / span)),
+                     "u_at_bounds": float(np.mean((us <= bm.task.u_min + 1e-3 * span) | (us >= bm.task.u_max - 1e-3 * span))),
                      "transitions": int(ds.transition_count), "finite": bool(np.all(np.isfinite(xs)))})
         print(f"{benchmark} seed {seed}: BCQ J = {J:g} ({steps} steps, {t2 - t1:.0f} s)", flush=True)
     return rows
@@ -152,10 +155,14 @@ def render(res, out_dir):
     import matplotlib.pyplot as plt
 
     benches = list(res["bcq"])
+    rates = [res["steps"] / r["train_seconds"] for b in benches for r in res["bcq"][b]]
+    lo, hi = min(rates), max(rates)
+    ntrans = sorted({r.get("transitions") for b in benches for r in res["bcq"][b]} - {None})
     fig, axes = plt.subplots(1, len(benches), figsize=(5.2 * len(benches), 3.8), squeeze=False)
     L = ["# Offline RL baseline: BCQ against full-pipeline tuning (thesis Fig. 5.3)", "",
          "BCQ (d3rlpy's) is trained on the same random-control data as each jmpc tuning run (seed s: "
-         "`bm.generate(key(1000 + s), 500, 200)`, 100,000 transitions), with the task's metric split per step as "
+         "`bm.generate(key(1000 + s), 500, 200)`, "
+         f"{', '.join(f'{n:,}' for n in ntrans) or '-'} transitions), with the task's metric split per step as "
          "its reward, and run in closed loop on the true plant from the task's initial state. jmpc's numbers are "
          "the true scores of its tuning runs' incumbents (100-trial auto mode, focus 0.8: `docs/results/tuning.md`), "
          "read from the committed histories. Lower J is better (cart-pole, pendulum: 201 = never at the goal; "
@@ -163,8 +170,8 @@ def render(res, out_dir):
          "The thesis (Fig. 5.3): the tuning median beats BCQ's on all three tasks, BCQ trained 1M iterations.", "",
          f"- command: `{res['command']}`",
          f"- BCQ: d3rlpy {res['d3rlpy']}, torch {res['torch']}, default networks and hyperparameters but 10 sampled actions per state (default 100), "
-         f"**{res['steps']} gradient steps** per seed (the thesis: 1,000,000; about 30 steps/s on one core of this "
-         "CPU, so a million would take ~9 h per seed), one torch thread",
+         f"**{res['steps']} gradient steps** per seed (the thesis: 1,000,000; {lo:.0f}-{hi:.0f} steps/s here on one "
+         f"core, so a million would take {1e6 / hi / 3600:.0f}-{1e6 / lo / 3600:.0f} h per seed), one torch thread",
          f"- machine: {res['machine']}; wall time {res['wall_s']:.0f} s", "",
          "| task | jmpc runs | jmpc median | jmpc best | jmpc worst | BCQ seeds | BCQ median | BCQ best | "
          "jmpc median beats BCQ median? |", "|---|---|---|---|---|---|---|---|---|"]
@@ -210,12 +217,16 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="1 seed, 1000 steps")
     ap.add_argument("--doc", action="store_true", help="write docs/results/offline_rl.{md,png,json}")
     ap.add_argument("--out", default=None, help="folder for the report (default: a temporary one; --doc: docs/results)")
-    ap.add_argument("--render", default=None, help="re-render the report from this JSON")
+    ap.add_argument("--render", nargs="+", default=None, help="re-render the report from these result JSONs (merged)")
     args = ap.parse_args(argv)
     out = args.out or (DOCS if args.doc or args.render else os.path.join("benchmarks", "results", "offline_rl"))
     os.makedirs(out, exist_ok=True)
-    if args.render:   # BCQ's saved rows; jmpc's side read again from the committed histories
-        res = json.load(open(args.render))
+    if args.render:   # BCQ's saved rows (several runs' files merged); jmpc's side read again from the histories
+        parts = [json.load(open(f)) for f in args.render]
+        res = dict(parts[0], bcq={}, command="; ".join(p["command"] for p in parts),
+                   wall_s=sum(p["wall_s"] for p in parts))
+        for p in parts:
+            res["bcq"].update(p["bcq"])
         res["jmpc"] = {b: jmpc_curves(b) for b in res["bcq"]}
         render(res, out)
         return 0
