@@ -113,6 +113,7 @@ nav:
       - Half-cheetah end to end: results/halfcheetah.md
       - Surrogate vs true (Fig. 5.1): results/surrogate_fidelity.md
       - Tuning procedures (Fig. 5.2): results/tuning_modes.md
+      - Offline RL, BCQ (Fig. 5.3): results/offline_rl.md
       - Ensembles and multi-task (Figs. 6.1, 6.2): results/ensemble_tasks.md
       - Tuning-time scaling (Table 6.1): results/scaling.md
       - End-to-end tuning: results/tuning.md
