@@ -93,7 +93,8 @@ def train_bcq(dataset, task, steps, seed, action_samples=10):
 
 
 def rollout(algo, bm, x0):
-    """The policy in closed loop on the true plant from x0; J, states, controls."""
+    """The policy in closed loop on the true plant from x0; J, states, controls. A Python loop on
+    purpose: the torch policy cannot run inside a JAX scan (one jitted plant step per time step)."""
     import jax
     import jax.numpy as jnp
 

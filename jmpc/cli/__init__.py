@@ -17,6 +17,17 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"jmpc: error: {message}\n")
 
 
+def import_modules(mods) -> None:
+    """Import modules that register components or benchmarks; a missing one is a one-line error."""
+    from jmpc.errors import JmpcError
+
+    for mod in mods:
+        try:
+            importlib.import_module(mod)
+        except ImportError as e:
+            raise JmpcError(f"cannot import {mod!r}: {e}") from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jmpc", description="Automatic synthesis of data-driven MPC controllers in JAX.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)

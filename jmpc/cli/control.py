@@ -48,18 +48,12 @@ def run(args):
 
     if args.horizon is not None and args.horizon < 1:
         raise JmpcError("--horizon must be a positive integer")
-    import importlib
-
+    from jmpc.cli import import_modules
     from jmpc.tune import names
 
-    for mod in args.imports:   # first: a user's module may register the benchmark itself
-        try:
-            importlib.import_module(mod)
-        except ImportError as e:
-            raise JmpcError(f"cannot import {mod!r}: {e}") from None
+    import_modules(args.imports)   # first: a user's module may register the benchmark itself
     bm = benchmarks.get(args.benchmark)
-    for mod in bm.imports:     # the benchmark's own components (half-cheetah: its objective)
-        importlib.import_module(mod)
+    import_modules(bm.imports)     # the benchmark's own components (half-cheetah: its objective)
     if args.objective == "auto":
         args.objective = bm.objectives[0] if bm.objectives else "quad"
     for kind, name in (("model", args.model), ("objective", args.objective), ("optimizer", args.optimizer)):

@@ -88,8 +88,6 @@ def fixed_hash_seed(argv=None) -> None:
 
 
 def run(args):
-    import importlib
-
     from jmpc.errors import JmpcError
     from jmpc.io import atomic_open
 
@@ -113,18 +111,13 @@ def run(args):
         raise JmpcError("--iters is required")
     if not args.benchmark and not args.data:
         raise JmpcError("give --benchmark NAME or --data FILE --task TASK.json")
-    def _import(mods):
-        for mod in mods:
-            try:
-                importlib.import_module(mod)
-            except ImportError as e:
-                raise JmpcError(f"cannot import {mod!r}: {e}") from None
+    from jmpc.cli import import_modules
 
-    _import(args.imports)   # first: a user's module may register the benchmark itself
+    import_modules(args.imports)   # first: a user's module may register the benchmark itself
     if args.benchmark:      # then the benchmark's own components (its workers import them too)
         from jmpc import benchmarks as _bms
         bm = _bms.get(args.benchmark)
-        _import(bm.imports)
+        import_modules(bm.imports)
         args.imports = list(dict.fromkeys([*args.imports, *bm.imports]))
         if args.objective in (None, "auto") and bm.objectives:
             args.objective = ",".join(bm.objectives)
