@@ -118,6 +118,7 @@ nav:
       - Tuning-time scaling (Table 6.1): results/scaling.md
       - End-to-end tuning: results/tuning.md
       - Torque-limited pendulum: results/torque_pendulum.md
+      - jmpc control defaults (half-cheetah): results/control_defaults.md
       - Needle insertion: needle.md
       - Needle results: results/needle.md
       - Soft arm: softarm.md
