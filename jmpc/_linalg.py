@@ -21,6 +21,7 @@ their scans; :func:`solve` by implicit differentiation (``lax.custom_linear_solv
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 
 import jax
@@ -112,6 +113,49 @@ def _spd_inverse_jvp(primals, tangents):
     (A,), (dA,) = primals, tangents
     X = spd_inverse(A)
     return X, -X @ dA @ X
+
+
+def scipy_cho_factor(a, lower: bool = False, overwrite_a: bool = False, check_finite: bool = True):
+    """``jax.scipy.linalg.cho_factor`` without LAPACK: ``(c, lower)``, ``c`` the lower or upper
+    factor (zeros in the other triangle). Batched inputs (..., M, M) are vectorised."""
+    del overwrite_a, check_finite
+    L = jnp.vectorize(cholesky, signature="(m,m)->(m,m)")(jnp.asarray(a))
+    return (L, True) if lower else (jnp.swapaxes(L, -1, -2), False)
+
+
+def scipy_cho_solve(c_and_lower, b, overwrite_b: bool = False, check_finite: bool = True):
+    """``jax.scipy.linalg.cho_solve`` without LAPACK, for a factor from either ``cho_factor``."""
+    del overwrite_b, check_finite
+    c, lower = c_and_lower
+    c = jnp.asarray(c)
+    L = jnp.tril(c) if lower else jnp.swapaxes(jnp.triu(c), -1, -2)
+    b = jnp.asarray(b)
+    sig = "(m,m),(m)->(m)" if b.ndim == c.ndim - 1 else "(m,m),(m,k)->(m,k)"
+    return jnp.vectorize(cho_solve, signature=sig)(L, b)
+
+
+@contextlib.contextmanager
+def scipy_cholesky_without_lapack():
+    """While active (trace time), ``jax.scipy.linalg.cho_factor``/``cho_solve`` are
+    :func:`scipy_cho_factor`/:func:`scipy_cho_solve`.
+
+    For third-party code that calls them by module attribute and cannot be told otherwise: MJX's
+    dense mass-matrix factorisation (``smooth.factor_m``/``solve_m``) and its Newton constraint
+    solver. Under ``jacfwd``/``vmap`` (iLQR's linearisation of the half-cheetah) they lowered to
+    batched ``lapack_dpotrf_ffi``/``lapack_dtrsm_ffi``, and two of them at once hung the 2-core CI
+    machine at 0 % CPU (module docstring). The jitted program traced inside keeps the plain-JAX
+    version; it is the same factorisation, equal to rounding. Not thread-safe against another
+    thread tracing LAPACK Cholesky at the same moment (that thread then gets this version too,
+    which is only slower).
+    """
+    import jax.scipy.linalg as jsl
+
+    saved = jsl.cho_factor, jsl.cho_solve
+    jsl.cho_factor, jsl.cho_solve = scipy_cho_factor, scipy_cho_solve
+    try:
+        yield
+    finally:
+        jsl.cho_factor, jsl.cho_solve = saved
 
 
 # ----------------------------------------------------------------------------------------------

@@ -249,3 +249,37 @@ def test_lstsq_vmap_and_gradient():
     g = jax.grad(f_ours)(jnp.asarray(A0), Bs[0])
     np.testing.assert_allclose(float(jnp.sum(g * E)), fd, rtol=1e-6, atol=1e-9)
     assert _lapack_calls(jax.vmap(jax.grad(f_ours, (0, 1))), As, Bs) == []
+
+
+@pytest.mark.parametrize("lower", [False, True])
+def test_scipy_cholesky_stand_ins_against_scipy(lower):
+    """``scipy_cho_factor``/``scipy_cho_solve`` (what MJX plants trace instead of LAPACK): the
+    factor's triangle and the solves equal SciPy's, for vector, matrix and batched right-hand sides,
+    with a factor from either implementation; gradients match jax.scipy's."""
+    import jax.scipy.linalg as jsl
+
+    rng = np.random.default_rng(1)
+    A, b, B = _spd(rng, 7), rng.normal(size=7), rng.normal(size=(7, 3))
+    c_ref = scipy.linalg.cho_factor(A, lower=lower)
+    factor = jax.jit(la.scipy_cho_factor, static_argnames="lower")
+    solve = jax.jit(lambda c, rhs: la.scipy_cho_solve((c, lower), rhs))
+    c = factor(A, lower=lower)
+    tri = np.tril if lower else np.triu
+    assert c[1] == lower
+    np.testing.assert_allclose(np.asarray(c[0]), tri(c_ref[0]), atol=1e-12)
+    for rhs in (b, B):
+        ref = scipy.linalg.cho_solve(c_ref, rhs)
+        np.testing.assert_allclose(np.asarray(solve(c[0], rhs)), ref, atol=1e-10)
+        np.testing.assert_allclose(np.asarray(solve(jsl.cho_factor(A, lower=lower)[0], rhs)), ref, atol=1e-10)
+    As = np.stack([A, _spd(rng, 7)])
+    cs = factor(As, lower=lower)
+    for i in range(2):
+        np.testing.assert_allclose(np.asarray(solve(cs[0], np.stack([b, b]))[i]),
+                                   scipy.linalg.cho_solve(scipy.linalg.cho_factor(As[i], lower=lower), b), atol=1e-10)
+
+    def f(impl_factor, impl_solve):
+        return lambda a: jnp.sum(impl_solve(impl_factor(a @ a.T + 7 * jnp.eye(7), lower=lower), jnp.asarray(b)) ** 2)
+
+    g = jax.jit(jax.grad(f(la.scipy_cho_factor, la.scipy_cho_solve)))(jnp.asarray(A))
+    g_ref = jax.grad(f(jsl.cho_factor, jsl.cho_solve))(jnp.asarray(A))
+    np.testing.assert_allclose(np.asarray(g), np.asarray(g_ref), rtol=1e-8, atol=1e-12)

@@ -68,6 +68,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jmpc._linalg import scipy_cholesky_without_lapack
 from jmpc.errors import JmpcError
 from jmpc.tasks import goal_region_metric, make_task, quadratic_metric, threshold_metric
 from jmpc.types import Plant, PRNGKey, System
@@ -171,9 +172,10 @@ class BraxStep:
 
     def __call__(self, params: BraxParams, x, u):
         env = make_env(self.name)
-        st = to_state(env, x, params.sys)
-        dtype = jnp.asarray(params.sys.opt.timestep).dtype
-        nxt = _with_sys(env, params.sys).step(st, jnp.asarray(u).astype(dtype))
+        with scipy_cholesky_without_lapack():   # MJX's Cholesky, LAPACK-free (see jmpc._linalg)
+            st = to_state(env, x, params.sys)
+            dtype = jnp.asarray(params.sys.opt.timestep).dtype
+            nxt = _with_sys(env, params.sys).step(st, jnp.asarray(u).astype(dtype))
         return from_state(nxt).astype(jnp.asarray(x).dtype)
 
 
@@ -185,7 +187,11 @@ def reset_states(name: str, key: PRNGKey, num: int) -> np.ndarray:
 @functools.lru_cache(maxsize=None)
 def _jit_reset(name: str):
     env = make_env(name)
-    return jax.jit(jax.vmap(lambda k: from_state(env.reset(k))))
+    def reset(k):
+        with scipy_cholesky_without_lapack():
+            return from_state(env.reset(k))
+
+    return jax.jit(jax.vmap(reset))
 
 
 def _default_init_states(name: str, num: int) -> np.ndarray:

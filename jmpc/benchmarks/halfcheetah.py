@@ -43,6 +43,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from jmpc._linalg import scipy_cholesky_without_lapack
 from jmpc.benchmarks._datagen import generate_dataset, random_inputs
 from jmpc.data import Dataset, make_dataset
 from jmpc.tasks import halfcheetah_metric, make_task
@@ -77,6 +78,10 @@ def make_step(frame_skip: int = FRAME_SKIP):
     """Plant step ``step(params, x (18,), u (6,)) -> x_next (18,)``: ``frame_skip`` ``mjx.step`` calls."""
 
     def step(p: HalfCheetahParams, x, u):
+        with scipy_cholesky_without_lapack():   # MJX's Cholesky, LAPACK-free (jmpc._linalg)
+            return _step(p, x, u)
+
+    def _step(p: HalfCheetahParams, x, u):
         m = p.model
         d = mjx.make_data(m)
         dtype = d.qpos.dtype

@@ -209,5 +209,26 @@ def test_compiled_vmapped_bootstrap_fit_has_no_lapack_call(name):
     assert _lapack_targets(jax.vmap(member_fit(model, ds)), jax.random.split(jax.random.key(0), 4)) == []
 
 
+@pytest.mark.parametrize("name", ["halfcheetah", "brax:inverted_pendulum"])
+def test_mjx_plant_step_and_its_jacobian_have_no_lapack_call(name):
+    """MJX's dense Cholesky (mass matrix, Newton solver) lowered to batched ``lapack_dpotrf_ffi``
+    and ``lapack_dtrsm_ffi`` under ``jacfwd``; two at once hung `jmpc control --benchmark
+    halfcheetah` at 0 % CPU on 2 cores (gdb: both pool threads in ``lapack_dtrsm_ffi`` ->
+    ``ParallelBatchMap``), which timed CI out at stop 22. The plants trace it LAPACK-free."""
+    import jax
+    import jax.numpy as jnp
+    import jax.scipy.linalg as jsl
+
+    from jmpc import benchmarks
+
+    before = jsl.cho_factor, jsl.cho_solve
+    bm = benchmarks.get(name)
+    x, u = jnp.asarray(bm.task.init_states[0]), jnp.zeros(bm.system.m)
+    step = bm.plant.step
+    assert _lapack_targets(jax.jacfwd(step, argnums=(1, 2)), bm.plant.params, x, u) == []
+    assert _lapack_targets(jax.vmap(step, (None, 0, 0)), bm.plant.params, jnp.stack([x, x]), jnp.stack([u, u])) == []
+    assert (jsl.cho_factor, jsl.cho_solve) == before   # the substitution ends with the trace
+
+
 if __name__ == "__main__":   # the stress worker alone: python test_lapack_free.py dt,arx 32 5
     exec(compile(WORKER, "worker", "exec"))
