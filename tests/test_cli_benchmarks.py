@@ -1,8 +1,10 @@
 """A new user's first tries on every built-in benchmark, through the command line.
 
 ``jmpc control --model true`` swings cart-pole and pendulum up with every optimizer that can
-(J <= 40 of 201); ``jmpc tune`` runs on pendulum, cart-pole, its multi-task set and half-cheetah
-through the default (process) backend, is killed mid-run (SIGKILL) and resumed to the full count.
+(J <= 40 of 201); ``jmpc tune`` runs on pendulum, cart-pole and its multi-task set through the default (process)
+backend, is killed mid-run (SIGKILL) and resumed to the full count. The half-cheetah's first
+tries are in ``test_cli_halfcheetah.py`` (a file of their own, so the two CI workers share the slow
+tier's longest tests); its ``jmpc tune`` from the CLI is ``tests/benchmarks/test_halfcheetah_script.py``.
 """
 import json
 import os
@@ -43,16 +45,6 @@ def test_control_lqr_runs_and_qp_refuses_a_nonlinear_model(benchmark, capsys):
     assert json.loads(out.strip().splitlines()[-1])["finite"]
     rc, out, err = _control(capsys, "--benchmark", benchmark, "--optimizer", "qp")
     assert rc == 2 and "needs a linear model" in err and len(err.strip().splitlines()) == 1
-
-
-@pytest.mark.slow   # compile ~100 s + run ~330 s on this 2-core CPU (true MJX model inside iLQR)
-def test_control_runs_the_half_cheetah_forward_with_its_own_objective(capsys):
-    """The defaults (--objective auto = cheetah with its hand-set weights) run forward: 200 is
-    standing still (the quad default scored 200.4 before cheetah was the auto choice)."""
-    rc, out, err = _control(capsys, "--benchmark", "halfcheetah")
-    assert rc == 0, err
-    res = json.loads(out.strip().splitlines()[-1])
-    assert res["objective"] == "cheetah" and res["finite"] and res["score"] < 170, res
 
 
 def _toy_control(*argv):
@@ -117,8 +109,3 @@ def kill_and_resume(benchmark, tmp_path, iters=3, extra=(), first_timeout=600):
                                        pytest.param("cartpole-multitask", marks=pytest.mark.slow)])
 def test_tune_every_benchmark_killed_and_resumed(benchmark, tmp_path):   # ~1 min each on 2 cores
     kill_and_resume(benchmark, tmp_path, extra=("--trajectories", "16", "--length", "60"))
-
-
-@pytest.mark.slow   # MJX data generation and the half-cheetah closed loop compile for minutes on 2 cores
-def test_tune_halfcheetah_killed_and_resumed(tmp_path):
-    kill_and_resume("halfcheetah", tmp_path, extra=("--trajectories", "8", "--length", "40"), first_timeout=1500)
