@@ -12,6 +12,10 @@ traced argument to ``jit``/``vmap``/``scan`` -- a perturbed copy (``model.replac
 recompile. Each step starts from fresh ``mjx.Data`` (qpos, qvel, ctrl set; solver warm start
 zero), so the step is a pure function of (x, u) -- the C MuJoCo reference is run the same way.
 The result has the dtype of ``x``.
+MJX's dense Cholesky (mass matrix, Newton solver) is traced in plain JAX
+(:func:`jmpc._linalg.scipy_cholesky_without_lapack`): its batched LAPACK kernels hung iLQR's
+``jacfwd`` linearisation on a 2-core CPU (docs/design.md, "Linear algebra inside batched CPU
+programs"). The timings below were measured before that change.
 
 Task metric (200-step task, Gym reward r_t = (x0_{t+1} - x0_t)/dt - 0.1 ||u_t||^2):
 J = 200 - sum_t r_t (kind ``"halfcheetah"``, :func:`jmpc.tasks.halfcheetah_metric`).
