@@ -5,3 +5,40 @@ os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+
+import sys  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+class _CurrentStderr:
+    """A stream that writes to whatever ``sys.stderr`` is at the moment and is never closed."""
+
+    def write(self, s):
+        return sys.stderr.write(s)
+
+    def flush(self):
+        sys.stderr.flush()
+
+    def isatty(self):
+        return False
+
+    def close(self):
+        pass
+
+
+@pytest.fixture(autouse=True)
+def _absl_handler_writes_to_the_current_stderr():
+    """absl's log handler keeps the ``sys.stderr`` of absl's import (in a test process: pytest's
+    capture stream of the test module that imported optax/flax at collection). SMAC's logging setup
+    (``logging.config.dictConfig``) closes every existing handler, and absl's ``close`` closes its
+    stream unless it is the ``sys.stderr`` of that moment: the capture file of another test, which
+    pytest then fails to read at teardown ('I/O operation on closed file'), and every later test
+    in that worker errors at setup (the slow tier's 39 errors of 2026-12-21, after
+    test_auto_tune_first_trial_swings_up ran SMAC in-process). Point it at a proxy instead."""
+    absl = sys.modules.get("absl.logging")
+    if absl is not None:
+        handler = absl.get_absl_handler().python_handler
+        if not isinstance(handler.stream, _CurrentStderr):
+            handler.stream = _CurrentStderr()
+    yield

@@ -152,20 +152,8 @@ def test_importance_categorical_and_failed_trials():
 PNGS = ("tuning_curve.png", "importance.png", "trajectory.png", "kstep_heatmap.png")
 
 
-@pytest.fixture
-def _absl_keeps_pytest_stderr(monkeypatch):
-    """absl's log handler holds the sys.stderr of its import (pytest's global capture when a test module
-    imported optax at collection) and SMAC's logging setup closes it, unless it is the sys.stderr of the
-    moment: then pytest fails at teardown ('I/O operation on closed file'). Point it at capsys's."""
-    import sys
-
-    absl = sys.modules.get("absl.logging")
-    if absl is not None:
-        monkeypatch.setattr(absl.get_absl_handler().python_handler, "stream", sys.stderr)
-
-
 @pytest.mark.slow
-def test_report_on_a_tiny_tuning_run(tmp_path, capsys, _absl_keeps_pytest_stderr):
+def test_report_on_a_tiny_tuning_run(tmp_path, capsys):   # absl vs SMAC logging: tests/conftest.py
     """`jmpc tune` (2 trials, ARX + LQR, ARX surrogate, 10 trajectories of 30 steps), then `jmpc report`
     into the run directory (data rebuilt from run.json) and into another one with --data FILE.
     28 s here on a quiet moment, 44 s under load: a tuner run, marked slow like the others."""
