@@ -78,10 +78,16 @@ def mj_model() -> mujoco.MjModel:
     return m
 
 
-def make_step(frame_skip: int = FRAME_SKIP):
-    """Plant step ``step(params, x (18,), u (6,)) -> x_next (18,)``: ``frame_skip`` ``mjx.step`` calls."""
+def make_step(frame_skip: int = FRAME_SKIP, lapack: bool = False):
+    """Plant step ``step(params, x (18,), u (6,)) -> x_next (18,)``: ``frame_skip`` ``mjx.step`` calls.
+
+    ``lapack=True`` keeps MJX's own (LAPACK) Cholesky: only for ``benchmarks/mjx_cholesky.py``,
+    which times the two; batched on a small CPU it can hang (see the module docstring).
+    """
 
     def step(p: HalfCheetahParams, x, u):
+        if lapack:
+            return _step(p, x, u)
         with scipy_cholesky_without_lapack():   # MJX's Cholesky, LAPACK-free (jmpc._linalg)
             return _step(p, x, u)
 
