@@ -68,6 +68,8 @@ def main():
     ap.add_argument("--focus", type=float, default=None,
                     help="fraction of the trials spent last on the incumbent's class pair (default: the tuner's, "
                          "0.8 in auto mode; 0 = off)")
+    ap.add_argument("--padded-focus", action="store_true",
+                    help="run the focus phase in the first phase's padded program (default: the incumbent's sizes)")
     ap.add_argument("--out", default="benchmarks/results/tuning")
     args = ap.parse_args()
     if args.auto or args.free:
@@ -93,7 +95,7 @@ def main():
         if args.pad_mlp:
             fixed.update({"mlp:numhiddenlayers_max": args.pad_mlp[0], "mlp:hiddensize_max": args.pad_mlp[1]})
         space = SearchSpace(fixed=fixed) if args.auto else SearchSpace(["mlp"], ["quad"], ["ilqr"], fixed=fixed)
-    space = space._replace(focus=args.focus)
+    space = space._replace(focus=args.focus, unpad_focus=not args.padded_focus)
     rows = []
     for seed in args.seeds:
         out = os.path.join(args.out, args.benchmark, f"seed{seed}")
@@ -136,7 +138,7 @@ def main():
     trues = [r["true_score"] for r in rows if r["true_score"] is not None]
     summary = {"benchmark": args.benchmark, "iters": args.iters, "trajectories": args.trajectories,
                "auto": args.auto, "free": args.free, "pad_mlp": args.pad_mlp, "fixed": fixed,
-               "focus": args.focus, "refine": [args.refine, args.refine_steps, args.refine_members, args.refine_horizon], "surrogate": ["mlp", surrogate_cfg], "ensemble": args.ensemble, "aggregate": args.aggregate, "median_true_score": float(np.median(trues)) if trues else None,
+               "focus": args.focus, "unpad_focus": not args.padded_focus, "refine": [args.refine, args.refine_steps, args.refine_members, args.refine_horizon], "surrogate": ["mlp", surrogate_cfg], "ensemble": args.ensemble, "aggregate": args.aggregate, "median_true_score": float(np.median(trues)) if trues else None,
                "target": TARGET.get(args.benchmark), "runs": rows}
     os.makedirs(os.path.join(args.out, args.benchmark), exist_ok=True)
     with open(path, "w") as fh:

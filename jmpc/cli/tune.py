@@ -45,6 +45,9 @@ def add_parser(sub):
     p.add_argument("--focus", type=float, default=None, metavar="FRACTION",
                    help="fraction of the trials spent last on the incumbent's structure (its classes and discrete "
                         "settings fixed; default 0.8 when model and optimizer are both free, else 0; 0 = off)")
+    p.add_argument("--padded-focus", action="store_true",
+                   help="run the focus phase in the first phase's padded program (default: its solver and "
+                        "objective at the incumbent's own sizes, one more compile, cheaper trials)")
     p.add_argument("--plausible", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"))
     p.add_argument("--no-tie-break", action="store_true", help="report J alone (no shaped secondary score)")
     p.add_argument("--import", dest="imports", action="append", default=[], help="module registering components")
@@ -157,7 +160,8 @@ def run(args):
             json.dump(keep, fh, indent=1)
     space = SearchSpace(_names(args.model), _names(args.objective), _names(args.optimizer), fixed=fixed,
                         portfolio=False if getattr(args, "no_portfolio", False) else None,
-                        pad=False if getattr(args, "no_pad", False) else None, focus=getattr(args, "focus", None))
+                        pad=False if getattr(args, "no_pad", False) else None, focus=getattr(args, "focus", None),
+                        unpad_focus=not getattr(args, "padded_focus", False))
     scoring = Scoring(args.surrogate, ensemble=args.ensemble, aggregate=args.aggregate, holdout=args.holdout,
                       plausible=tuple(args.plausible) if args.plausible else None, tie_break=not args.no_tie_break,
                       kstep=args.kstep)

@@ -21,7 +21,7 @@ from jmpc.tune._batch import ask_batch
 from jmpc.errors import JmpcError
 from jmpc.tune._backends import Execution, make_backend
 from jmpc.tune._evaluate import STATUS_OK, ProblemSpec, TrialResult
-from jmpc.tune._pipeline import structure_key
+from jmpc.tune._pipeline import deploy_config, structure_key
 from jmpc.tune._refine import Refinement, refine as refine_config
 from jmpc.tune._space import plain
 
@@ -38,6 +38,8 @@ class Phase(NamedTuple):
     spec: ProblemSpec
     trials: int
     offset: int = 0             # index of its first trial in the run's history
+    unpad: bool = False         # evaluate each configuration with its objective's and optimizer's
+                                # padded maxima dropped (:func:`deploy_config`): the focus phase
 
 
 class PhaseResult(NamedTuple):
@@ -181,13 +183,17 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
             shared["backend"] = backend
         results: dict = {}
         groups: dict = {}
-        for b, c in enumerate(configs):
+        # the focus phase's structure is fixed: its solver runs at the tuned sizes, not the maxima
+        # (the plans are the padded ones; the model keeps its padded shapes, so its fit is too)
+        run = [deploy_config(c) for c in configs] if phase.unpad else configs
+        for b, c in enumerate(run):
             groups.setdefault(structure_key(c), []).append(b)
         jobs = list(groups.values()) if backend.name != "inprocess" else [sum(groups.values(), [])]
 
         def on_result(j, p, tr: TrialResult):
             b = jobs[j][p]
-            rec = results[b] = {**_record(indices[b], phase.name, configs[b], tr), **(extra or {})}
+            rec = results[b] = {**_record(indices[b], phase.name, configs[b], tr), **(extra or {}),
+                                **({"solver_unpadded": True} if phase.unpad else {})}
             if hist_path:
                 with open(hist_path, "a") as fh:
                     fh.write(json.dumps(rec) + "\n")
@@ -198,7 +204,7 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
                 bar.set_postfix(best=None if kept["best"] is None else round(kept["best"]["score"], 3))
                 bar.update(1)
 
-        backend.run([[configs[b] for b in job] for job in jobs], on_result)
+        backend.run([[run[b] for b in job] for job in jobs], on_result)
         return [results[b] for b in range(len(configs))]
 
     def tell(info, r):

@@ -64,10 +64,15 @@ class SearchSpace(NamedTuple):
       focus: the fraction of an end-to-end run's trials spent last on the incumbent's structure: a
         second SMAC phase (``"focus"``) over the same padded space with the incumbent's classes and
         discrete hyperparameters fixed (:func:`focus_narrowing`; the continuous ones stay free),
-        its model started from the earlier trials of that structure, on the same workers (their
-        compiled programs are reused: nothing is compiled twice). The first phase keeps at least
-        its portfolio. None = :data:`FOCUS` (0.8) when the model and optimizer classes are both
-        free (auto mode), else 0; 0 = off.
+        its model started from the earlier trials of that structure, on the same workers. The
+        first phase keeps at least its portfolio. None = :data:`FOCUS` (0.8) when the model and
+        optimizer classes are both free (auto mode), else 0; 0 = off.
+      unpad_focus: in the focus phase, run the solver and objective at the incumbent's own sizes
+        (their padded maxima dropped, as a deployed controller is: :func:`deploy_config`; the
+        plans are the padded ones, and the model keeps its padded shapes, so its fit is the same).
+        One more program is compiled, and each focus trial stops paying for the maxima (an iLQR
+        horizon of 20 padded to 40 plans twice the steps). False: the focus phase reuses the
+        first phase's padded program.
     """
 
     models: Sequence[str] | None = None
@@ -81,6 +86,7 @@ class SearchSpace(NamedTuple):
     hints: Mapping = {}
     pad: bool | None = None
     focus: float | None = None
+    unpad_focus: bool = True
 
 
 class Scoring(NamedTuple):
@@ -324,9 +330,12 @@ class AutoMPC:
                 return first
             narrow = focus_narrowing(cs, first.best["config"])
             prior = [r for r in first.history if all(r["config"].get(k) == v for k, v in narrow.items())]
-            logging.getLogger("jmpc.tune").info("focus: the last %d trials on %s + %s, structure fixed (%d earlier "
-                                                "trials of it)", n_focus, narrow["model"], narrow["optimizer"], len(prior))
-            phase = Phase("focus", self.space(narrow=narrow), spec, n_focus, offset=len(first.history))
+            logging.getLogger("jmpc.tune").info(
+                "focus: the last %d trials on %s + %s, structure fixed (%d earlier trials of it)%s", n_focus,
+                narrow["model"], narrow["optimizer"], len(prior),
+                ", solver at the incumbent's sizes" if self.space_options.unpad_focus else "")
+            phase = Phase("focus", self.space(narrow=narrow), spec, n_focus, offset=len(first.history),
+                          unpad=self.space_options.unpad_focus)
             focus = self._phase(phase, None, shared, prior=prior, incumbent=(first.best, first.model_params))
         finally:
             if shared.get("backend") is not None:

@@ -205,6 +205,59 @@ register(Component("optimizer", "toylinonly", _greedy_space, _build_linonly, Req
                    static=("candidates",)))
 
 
+def padded_greedy(top: int) -> Solver:
+    """``greedy`` over the first ``params.solver["candidates"]`` of ``top`` grid slots (a padded
+    size, traced): the grid i / (G - 1), the slots past G masked out of the argmin."""
+
+    def init(problem, params, z0, key):
+        return GreedyState(jnp.zeros((1, params.u_min.shape[0]), z0.dtype), key)
+
+    def solve(problem, params, state, z0):
+        G = params.solver["candidates"]
+        i = jnp.arange(top)
+        s = (jnp.minimum(i, G - 1).astype(z0.dtype) / (G - 1).astype(z0.dtype))[:, None]
+        us = jnp.clip(params.u_min + s * (params.u_max - params.u_min) * params.solver["scale"],
+                      params.u_min, params.u_max)
+
+        def hold(u):
+            z = z0
+            for _ in range(LOOKAHEAD):
+                z = problem.dynamics(params.model, z, u)
+            return problem.observe(params.model, z)
+
+        xn = jax.vmap(hold)(us)
+        c = jax.vmap(lambda x, u: problem.cost.stage(params.cost, x, u, 0))(xn, us)
+        c = jnp.where(i < G, c, jnp.inf)
+        k = jnp.argmin(c)
+        U = (us[k] + 0.0 * c[k])[None]
+        return U, state._replace(U=U), {"cost": c[k], "converged": jnp.array(True), "iterations": jnp.array(1),
+                                        "result": jnp.array(0)}
+
+    return Solver("padded-greedy", init, solve, Requirements(differentiable_model=True))
+
+
+def _padgreedy_space(system):
+    cs = _greedy_space(system)
+    cs.add(CS.Constant("candidates_max", 9))
+    return cs
+
+
+def _build_padgreedy(config, system):
+    top = int(config.get("candidates_max") or 0)
+    if not top:   # the maximum dropped (a deployed or unpadded configuration): plain greedy
+        return _build_greedy(config, system)
+    key = ("padded", top)
+    if key not in _GREEDY:
+        _GREEDY[key] = padded_greedy(top)
+    return _GREEDY[key], {"scale": jnp.asarray(float(config["scale"])),
+                          "candidates": jnp.asarray(int(config["candidates"]), jnp.int32)}
+
+
+# toygreedy with its grid size padded to candidates_max (one program for every size)
+register(Component("optimizer", "toypadgreedy", _padgreedy_space, _build_padgreedy,
+                   Requirements(differentiable_model=True), static=("candidates", "candidates_max")))
+
+
 def _benchmark():
     from jmpc.benchmarks import Benchmark
     return Benchmark("toy-di", SYSTEM, PLANT, TASK, (TASK,), lambda key, n, T: dataset(key, n, T))
