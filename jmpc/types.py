@@ -123,6 +123,10 @@ class Component(NamedTuple):
       applies: ``applies(system) -> bool`` (optional): whether the component suits that system
         (e.g. an objective written for one robot's state); where it does not, the joint space
         leaves it out unless it is named.
+      unpadded: ``unpadded(config) -> config`` (optional, models): the unpadded configuration that
+        fits the same model as this padded one, to rounding (its declared maxima replaced, e.g.
+        by an MLP's ``init_width``), for a run whose structure is fixed (the focus phase); its
+        parameters may have other shapes. None: the model keeps its maxima there.
     """
 
     kind: str
@@ -134,6 +138,7 @@ class Component(NamedTuple):
     padded_by: Any = None   # Mapping[str, str] | None
     program_as: Any = None  # tuple[str, str] | None
     applies: Any = None     # Callable[[System], bool] | None
+    unpadded: Any = None    # Callable[[dict], dict] | None
 
 
 class Controller(NamedTuple):

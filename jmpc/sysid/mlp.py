@@ -370,14 +370,25 @@ def builder(epochs: int = 30, batch_size: int = 256, schedule: str = "cosine"):
         if bool(depth_max) != bool(width_max):
             raise ValueError("a padded MLP needs both numhiddenlayers_max and hiddensize_max (0 = unpadded)")
         return mlp(int(c["numhiddenlayers"]), *(int(c.get(f"hiddensize{i}", 128)) for i in range(1, 5)),
-                   pad=(depth_max, width_max) if depth_max else None,
+                   pad=(depth_max, width_max) if depth_max else None, init_width=int(c.get("init_width") or 0) or None,
                    activation=c["activation"], learnrate=float(c["learnrate"]), epochs=int(c.get("epochs", epochs)),
                    batch_size=int(c.get("batch_size", batch_size)), schedule=str(c.get("schedule", schedule)),
                    controlaffine=str(c.get("controlaffine", False)).lower() in ("true", "yes", "1"))
     return build
 
 
+def unpadded_config(config: dict) -> dict:
+    """The unpadded MLP that trains to the same network as a padded one (``init_width``: the padded
+    draw, :func:`mlp`), its maxima dropped; an unpadded configuration is returned unchanged."""
+    c = dict(config)
+    depth_max, width_max = c.pop("numhiddenlayers_max", 0), c.pop("hiddensize_max", 0)
+    if not (depth_max and width_max):
+        return dict(config)
+    return {**c, "init_width": int(width_max)}
+
+
 COMPONENT = Component("model", "mlp", config_space, builder(), TRAITS,
                       static=("numhiddenlayers", "hiddensize1", "hiddensize2", "hiddensize3", "hiddensize4",
-                              "numhiddenlayers_max", "hiddensize_max", "activation", "controlaffine"),
-                      padded_by={"activation": "hiddensize_max"})   # padded: the activation is an index
+                              "numhiddenlayers_max", "hiddensize_max", "activation", "controlaffine", "init_width"),
+                      padded_by={"activation": "hiddensize_max"},   # padded: the activation is an index
+                      unpadded=unpadded_config)

@@ -21,7 +21,7 @@ from jmpc.tune._batch import ask_batch
 from jmpc.errors import JmpcError
 from jmpc.tune._backends import Execution, make_backend
 from jmpc.tune._evaluate import STATUS_OK, ProblemSpec, TrialResult
-from jmpc.tune._pipeline import deploy_config, structure_key
+from jmpc.tune._pipeline import fixed_structure_config, structure_key
 from jmpc.tune._refine import Refinement, refine as refine_config
 from jmpc.tune._space import plain
 
@@ -38,8 +38,8 @@ class Phase(NamedTuple):
     spec: ProblemSpec
     trials: int
     offset: int = 0             # index of its first trial in the run's history
-    unpad: bool = False         # evaluate each configuration with its objective's and optimizer's
-                                # padded maxima dropped (:func:`deploy_config`): the focus phase
+    unpad: bool = False         # evaluate each configuration at its own sizes
+                                # (:func:`fixed_structure_config`): the focus phase
 
 
 class PhaseResult(NamedTuple):
@@ -77,6 +77,12 @@ def _record(index: int, phase: str, config: dict, tr: TrialResult) -> dict:
             "loaded": int(tr.loaded)}
 
 
+def run_config(record: dict) -> dict:
+    """The configuration a trial ran (``"run_config"``, where it differs from SMAC's ``"config"``:
+    the focus phase's unpadded one); its fitted model and saved controller belong to it."""
+    return record.get("run_config", record["config"])
+
+
 def _complete(cs, config: dict) -> dict:
     """An initial configuration restricted to the space, with the Constants of its chosen classes
     (declared settings such as padded maxima, which a hand-written configuration may omit) added."""
@@ -96,15 +102,20 @@ def _refined_trial(phase: Phase, opts: Refinement, recorded: dict | None, kept: 
     if recorded is not None:
         return recorded if recorded.get("origin") == "refine" else None
     t0 = time.perf_counter()
-    try:
-        res = refine_config(phase.spec, kept["best"]["config"], kept["params"], opts, cs)
+    best = kept["best"]
+    try:   # from the configuration that ran (its fitted params have its shapes)
+        res = refine_config(phase.spec, run_config(best), kept["params"], opts, cs)
     except Exception as e:  # noqa: BLE001 - a failed refinement costs nothing but itself
         _log.warning("refinement of trial %d failed: %s: %s", kept["best"]["index"], type(e).__name__, e)
         return None
     _log.info("refinement of trial %d: %s", kept["best"]["index"], res.message)
-    if res.config is None or any(r["config"] == res.config for r in history):
+    if res.config is None:
         return None
-    return {"config": res.config, "origin": "refine", "refined_from": kept["best"]["index"],
+    # SMAC's form: the refined numbers on the incumbent's own configuration (its padded maxima kept)
+    refined = {k: res.config.get(k, v) for k, v in best["config"].items()}
+    if any(r["config"] == refined for r in history):
+        return None
+    return {"config": refined, "origin": "refine", "refined_from": kept["best"]["index"],
             "refine_seconds": time.perf_counter() - t0, "refine_losses": res.losses}
 
 
@@ -183,9 +194,9 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
             shared["backend"] = backend
         results: dict = {}
         groups: dict = {}
-        # the focus phase's structure is fixed: its solver runs at the tuned sizes, not the maxima
-        # (the plans are the padded ones; the model keeps its padded shapes, so its fit is too)
-        run = [deploy_config(c) for c in configs] if phase.unpad else configs
+        # the focus phase's structure is fixed: it runs at the tuned sizes, not the maxima (the same
+        # plans and fits); the record keeps SMAC's configuration and, apart, the one that ran
+        run = [fixed_structure_config(c) for c in configs] if phase.unpad else configs
         for b, c in enumerate(run):
             groups.setdefault(structure_key(c), []).append(b)
         jobs = list(groups.values()) if backend.name != "inprocess" else [sum(groups.values(), [])]
@@ -193,7 +204,7 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
         def on_result(j, p, tr: TrialResult):
             b = jobs[j][p]
             rec = results[b] = {**_record(indices[b], phase.name, configs[b], tr), **(extra or {}),
-                                **({"solver_unpadded": True} if phase.unpad else {})}
+                                **({"run_config": run[b]} if run[b] != configs[b] else {})}
             if hist_path:
                 with open(hist_path, "a") as fh:
                     fh.write(json.dumps(rec) + "\n")

@@ -130,6 +130,23 @@ def deploy_config(config: Mapping) -> dict:
     return out
 
 
+def fixed_structure_config(config: Mapping) -> dict:
+    """The configuration a run over one fixed structure evaluates (the focus phase): the
+    objective's and optimizer's padded maxima dropped (:func:`deploy_config`: the same plans), and
+    the model's replaced by its unpadded equivalent where its component declares one
+    (:attr:`~jmpc.types.Component.unpadded`: the same fit, to rounding). The padding bought one
+    program for many sizes; with the sizes fixed it only costs run time."""
+    out = deploy_config(config)
+    name = config.get("model")
+    comp = _catalog.get("model", name) if name is not None else None
+    if comp is not None and comp.unpadded is not None:
+        pre = f"{name}:"
+        own = {k[len(pre):]: v for k, v in out.items() if k.startswith(pre)}
+        out = {**{k: v for k, v in out.items() if not k.startswith(pre)},
+               **{pre + k: v for k, v in comp.unpadded(own).items()}}
+    return out
+
+
 def _padded(name: str, cfg: Mapping, padded_by: Mapping | None = None) -> bool:
     """Whether size ``name`` (``w`` or ``w1``, ``w2``, ...) is traced data: a nonzero ``w_max`` is
     declared, or the maximum that ``padded_by`` (:attr:`Component.padded_by`) names for it."""

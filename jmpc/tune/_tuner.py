@@ -26,7 +26,7 @@ from jmpc.io import atomic_open, load_pytree, save_pytree
 from jmpc.plots import plot_tuning_curve
 from jmpc.tasks import check_aggregate, integer_valued, task_to_dict
 from jmpc.tune._evaluate import ProblemSpec, fit_surrogates, new_token
-from jmpc.tune._loop import HISTORY, Phase, PhaseResult, best_record, read_history, run_phase
+from jmpc.tune._loop import HISTORY, Phase, PhaseResult, best_record, read_history, run_config, run_phase
 from jmpc.tune._pipeline import KeySchedule, build_model, key_schedule
 from jmpc.tune._portfolio import AUTO_EXCLUDED, auto_maxima, portfolio, task_weights
 from jmpc.tune._refine import Refinement
@@ -386,25 +386,28 @@ class AutoMPC:
         res = mode(iters, run)
         best, params = res.best, res.model_params
         if best is not None and params is None and self.mode != "decoupled":   # resumed without the kept file
-            params = build_model(*split_config(best["config"])["model"], self.system).fit(d_i, keys.fit)
+            params = build_model(*split_config(run_config(best))["model"], self.system).fit(d_i, keys.fit)
         out = TuneResult(best["config"] if best else {}, best["score"] if best else None,
                          best.get("true_score") if best else None, len(res.history), time.perf_counter() - t_start,
                          res.history, self.out, params)
         if self.out:
-            self._save(out, d_i)
+            self._save(out, d_i, run_config(best) if best else {})
         return out
 
-    def _save(self, res: TuneResult, d_i: Dataset):
+    def _save(self, res: TuneResult, d_i: Dataset, ran: dict):
+        """History, incumbent and the saved controller; ``ran``: the configuration the incumbent's
+        trial ran (its model parameters have its shapes: the focus phase's are unpadded)."""
         write_history(self.out, res.history)
         with atomic_open(os.path.join(self.out, "incumbent.json")) as fh:
-            json.dump({"best_config": res.best_config, "surrogate_score": res.surrogate_score,
+            json.dump({"best_config": res.best_config, **({"run_config": ran} if ran != res.best_config else {}),
+                       "surrogate_score": res.surrogate_score,
                        "true_score": res.true_score, "iterations": res.iterations, "mode": self.mode}, fh, indent=1)
         if not res.best_config:
             return
         if self.mode == "sysid":
             plot_tuning_curve(res.history, "validation RMSE", os.path.join(self.out, "tuning_curve.png"))
             return
-        d = save_controller(self.out, res.best_config, self.system, [task_to_dict(t) for t in self.tasks],
+        d = save_controller(self.out, ran, self.system, [task_to_dict(t) for t in self.tasks],
                             res.model_params, self.seed, self.execution.imports,
                             {"surrogate": list(self._surrogate_config()), "mode": self.mode})
         save_pytree(os.path.join(d, "stats.npz"), list(d_i.statistics()))

@@ -37,7 +37,12 @@ def _check_static(comp, kind, system):
     name = comp.name
     space = comp.space(system)
     space.seed(0)
-    assert set(comp.static) <= set(space.keys()), f"{name} declares static names its space lacks"
+    # a static name outside the space is one its ``unpadded`` hook writes (an MLP's init_width)
+    extra = set()
+    if comp.unpadded is not None:
+        tops = {hp.name: 4 for hp in space.values() if hp.name.endswith("_max")}
+        extra = set(comp.unpadded({**dict(space.get_default_configuration()), **tops})) - set(space.keys())
+    assert set(comp.static) <= set(space.keys()) | extra, f"{name} declares static names its space lacks"
     for a, b in zip(space.sample_configuration(6), space.sample_configuration(6)):
         a, b = dict(a), dict(b)
         mixed = {**a, **{k: v for k, v in b.items() if k in a and k not in comp.static}}

@@ -113,14 +113,10 @@ def test_the_narrowed_auto_space_keeps_the_pair_structure():
 
 def test_the_focus_phase_runs_the_incumbents_own_sizes_with_the_padded_scores():
     """``unpad_focus`` (the default): the focus trials run the optimizer with its padded maximum
-    dropped (one more program, compiled at the first focus trial), and score as the padded
-    program does: the same history, to rounding, as a focus phase in the first phase's program."""
-    # a good padded configuration first and toylinonly held to one weak setting (a grid of 9 over
-    # half the control range), so the incumbent pair is the padded one
-    good = {"model": "toylin", "toylin:ridge": 1e-3, "objective": "toyquad", "toyquad:q1": 1.0, "toyquad:q2": 1.0,
-            "toyquad:r": 0.1, "optimizer": "toypadgreedy", "toypadgreedy:candidates": 6, "toypadgreedy:scale": 0.65}
-    classes = dict(CLASSES, optimizers=["toypadgreedy", "toylinonly"], fixed={"toylinonly:candidates": 9, "toylinonly:scale": 0.5},
-                   initial=[good])
+    dropped (``fixed_structure_config``; one more program, compiled at the first focus trial),
+    and score as the padded program does: the same history, to rounding, as a focus phase in the
+    first phase's program."""
+    classes = dict(CLASSES, optimizers=["toypadgreedy", "toypadlinonly"])   # both padded
     runs = {}
     for unpad in (True, False):
         data = T.dataset(jax.random.key(0))
@@ -129,12 +125,16 @@ def test_the_focus_phase_runs_the_incumbents_own_sizes_with_the_padded_scores():
                               plant=T.PLANT, seed=0).tune(8)
     for unpad, res in runs.items():
         focus = [r for r in res.history if r["phase"] == "focus"]
-        assert len(focus) == 4 and {_pair(r["config"]) for r in focus} == {("toylin", "toypadgreedy")}
-        assert all(r["config"]["toypadgreedy:candidates_max"] == 9 for r in focus)   # SMAC's padded space
-        assert all(r.get("solver_unpadded", False) is unpad for r in focus)
+        assert len(focus) == 4 and len({_pair(r["config"]) for r in focus}) == 1
+        opt = focus[0]["config"]["optimizer"]
+        assert all(r["config"][f"{opt}:candidates_max"] == 9 for r in focus)   # SMAC's padded space
+        # the record keeps SMAC's configuration; the one that ran has the maximum dropped
+        ran = [r.get("run_config") for r in focus]
+        assert ran == ([{k: v for k, v in r["config"].items() if k != f"{opt}:candidates_max"} for r in focus]
+                       if unpad else [None] * 4)
         # the unpadded program is new: compiled once, at the first focus trial; padded: none
         assert [r["compiles"] > 0 for r in focus] == ([True, False, False, False] if unpad else [False] * 4)
-        assert {r["config"]["toypadgreedy:candidates"] for r in focus} == {6}   # the incumbent's size, fixed
+        assert len({r["config"][f"{opt}:candidates"] for r in focus}) == 1   # the incumbent's size, fixed
     strip = lambda h: [(r["index"], r["config"]) for r in h]   # noqa: E731
     assert strip(runs[True].history) == strip(runs[False].history)
     np.testing.assert_allclose([r["cost"] for r in runs[True].history], [r["cost"] for r in runs[False].history],

@@ -253,9 +253,18 @@ def _build_padgreedy(config, system):
                           "candidates": jnp.asarray(int(config["candidates"]), jnp.int32)}
 
 
-# toygreedy with its grid size padded to candidates_max (one program for every size)
+# toygreedy and toylinonly with their grid size padded to candidates_max (one program for every size)
 register(Component("optimizer", "toypadgreedy", _padgreedy_space, _build_padgreedy,
                    Requirements(differentiable_model=True), static=("candidates", "candidates_max")))
+
+
+def _build_padlinonly(config, system):
+    solver, sp = _build_padgreedy(config, system)
+    return solver._replace(requirements=Requirements(linear_model=True)), sp
+
+
+register(Component("optimizer", "toypadlinonly", _padgreedy_space, _build_padlinonly,
+                   Requirements(linear_model=True), static=("candidates", "candidates_max")))
 
 
 def _benchmark():
