@@ -1,9 +1,12 @@
 """What running the focus phase at the incumbent's own sizes buys (issue 11; ``SearchSpace.unpad_focus``).
 
 Auto mode pads every size to a declared maximum so that one program serves a class pair: the
-first phase's iLQR plans over ``horizon_max`` = 40 steps whatever its ``horizon``. The focus phase
-fixes the structure, so since this change it drops the objective's and optimizer's maxima (as a
-deployed controller does: ``jmpc.tune._pipeline.deploy_config``) at the cost of one more compile.
+first phase's iLQR plans over ``horizon_max`` = 40 steps whatever its ``horizon``, and its MLP is a
+3 x 64 network with masked units and every activation computed. The focus phase fixes the
+structure, so it now runs each trial at its own sizes
+(``jmpc.tune._pipeline.fixed_structure_config``): the objective's and optimizer's maxima dropped,
+as a deployed controller does, and the MLP replaced by the unpadded network that trains to the
+same weights (``init_width``), at the cost of one more compile.
 
 Protocol: each committed 100-trial auto-mode history (docs/results/tuning_s14/, cart-pole and
 pendulum seeds 5-9) is cut after its 20-trial first phase and resumed twice with

@@ -46,8 +46,8 @@ def add_parser(sub):
                    help="fraction of the trials spent last on the incumbent's structure (its classes and discrete "
                         "settings fixed; default 0.8 when model and optimizer are both free, else 0; 0 = off)")
     p.add_argument("--padded-focus", action="store_true",
-                   help="run the focus phase in the first phase's padded program (default: its solver and "
-                        "objective at the incumbent's own sizes, one more compile, cheaper trials)")
+                   help="run the focus phase in the first phase's padded program (default: each trial at its own "
+                        "sizes, model, objective and solver: one more compile, cheaper trials)")
     p.add_argument("--plausible", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"))
     p.add_argument("--no-tie-break", action="store_true", help="report J alone (no shaped secondary score)")
     p.add_argument("--import", dest="imports", action="append", default=[], help="module registering components")

@@ -67,12 +67,15 @@ class SearchSpace(NamedTuple):
         its model started from the earlier trials of that structure, on the same workers. The
         first phase keeps at least its portfolio. None = :data:`FOCUS` (0.8) when the model and
         optimizer classes are both free (auto mode), else 0; 0 = off.
-      unpad_focus: in the focus phase, run the solver and objective at the incumbent's own sizes
-        (their padded maxima dropped, as a deployed controller is: :func:`deploy_config`; the
-        plans are the padded ones, and the model keeps its padded shapes, so its fit is the same).
-        One more program is compiled, and each focus trial stops paying for the maxima (an iLQR
-        horizon of 20 padded to 40 plans twice the steps). False: the focus phase reuses the
-        first phase's padded program.
+      unpad_focus: in the focus phase, run each trial at its own sizes
+        (:func:`~jmpc.tune._pipeline.fixed_structure_config`): the objective's and optimizer's
+        padded maxima dropped, as a deployed controller is (the plans are the padded ones), and
+        the model's replaced where its component declares an unpadded equivalent
+        (``Component.unpadded``; the MLP's trains to the same network). One more program is
+        compiled, and each focus trial stops paying for the maxima (an iLQR horizon of 20 padded
+        to 40 plans twice the steps). SMAC's configuration stays the record's ``"config"``; the
+        one that ran is its ``"run_config"``. False: the focus phase reuses the first phase's
+        padded program.
     """
 
     models: Sequence[str] | None = None
