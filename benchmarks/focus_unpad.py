@@ -17,8 +17,9 @@ replayed from the record, not evaluated, so the two arms differ only in their 80
 since the plans are the padded ones, SMAC should ask the same configurations in both and get the
 same scores to rounding, which the table checks.
 
-    PYTHONHASHSEED=0 python benchmarks/focus_unpad.py --json docs/results/focus_unpad.json
+    python benchmarks/focus_unpad.py --json docs/results/focus_unpad.json      # all ten, ~2 h of a core
     python benchmarks/focus_unpad.py --histories docs/results/tuning_s14/cartpole_seed6.jsonl  # one run pair
+    python benchmarks/focus_unpad.py --render docs/results/focus_unpad_*.json  # the table of saved runs
 
 Prints a Markdown table; ``--json`` keeps every arm's figures.
 """
@@ -78,7 +79,11 @@ def main() -> None:
     ap.add_argument("--histories", nargs="+", default=sorted(glob.glob(os.path.join(ROOT, "docs", "results",
                                                                                    "tuning_s14", "*_seed*.jsonl"))))
     ap.add_argument("--json", default=None, help="write every arm's figures here")
+    ap.add_argument("--render", nargs="+", default=None, metavar="JSON", help="only print the table of saved runs")
     args = ap.parse_args()
+    if args.render:
+        table([a for path in args.render for a in json.load(open(path))["arms"]])
+        return
     rows = []
     for h in args.histories:
         with tempfile.TemporaryDirectory() as tmp:
@@ -92,17 +97,25 @@ def main() -> None:
         if args.json:
             with open(args.json, "w") as fh:
                 json.dump({"command": " ".join(["python", *sys.argv]), "flags": FLAGS, "arms": rows}, fh, indent=1)
-    print("| history | pair | focus seconds padded / unpadded (session 14) | ratio | median focus trial s | "
-          "focus compiles | same 80 configurations | max cost difference | true padded / unpadded | wall padded / unpadded |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    table(rows)
+
+
+def table(rows: list) -> None:
+    """The Markdown table of arm pairs (padded, unpadded). "saved in a run": the focus seconds the
+    unpadded phase saves in a whole run, where the padded program was compiled in the first phase:
+    the padded arm's focus seconds less its first trial's excess over its median, less the
+    unpadded arm's (which pays its compile)."""
+    print("| history | pair | focus s padded / unpadded (session 14) | ratio | median focus trial s | "
+          "same 80 configurations | max cost difference | true padded / unpadded | saved in a run |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for a, b in zip(rows[::2], rows[1::2]):
         dev = "-" if a["max_cost_difference"] is None else f'{a["max_cost_difference"]:.1e}'
+        saved = a["focus_seconds"] - (a["first_focus_trial_s"] - a["median_focus_trial_s"]) - b["focus_seconds"]
         print(f'| {a["history"]} | {a["pair"]} | {a["focus_seconds"]:.0f} / {b["focus_seconds"]:.0f} '
               f'({a["recorded_focus_seconds"]:.0f}) | {b["focus_seconds"] / a["focus_seconds"]:.2f} | '
-              f'{a["median_focus_trial_s"]:.2f} / {b["median_focus_trial_s"]:.2f} | {a["focus_compiles"]} / '
-              f'{b["focus_compiles"]} | {"yes" if a["same_configs"] else "no"} | '
-              f'{dev} | '
-              f'{a["true_score"]:.0f} / {b["true_score"]:.0f} | {a["wall_s"]:.0f} / {b["wall_s"]:.0f} |')
+              f'{a["median_focus_trial_s"]:.2f} / {b["median_focus_trial_s"]:.2f} | '
+              f'{"yes" if a["same_configs"] else "no"} | {dev} | '
+              f'{a["true_score"]:.0f} / {b["true_score"]:.0f} | {saved:.0f} s |')
 
 
 if __name__ == "__main__":
