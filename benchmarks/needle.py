@@ -130,6 +130,27 @@ def grade(ins):
     return d, v, dp, ins.perforated[jnp.arange(fi.shape[0]), fi]
 
 
+def perforation_report(ins, thickness, u_min_y=-60.0) -> list:
+    """One row per perforated insertion (at its graded frame): its cornea's thickness, the frame
+    it perforated, where replanning stopped (MPC) and its true depth there, the frames after that
+    with the vertical control at its bound, and the first frame's perception error in depth
+    (a frame-0 outlier has no earlier measurement to be rejected against)."""
+    d, _, _, perf = (np.asarray(a) for a in grade(ins))
+    rows = []
+    true, xs, us = np.asarray(ins.true), np.asarray(ins.xs), np.asarray(ins.us)
+    replanned = np.asarray(ins.info["replanned"]) if "replanned" in ins.info else None
+    for i in np.flatnonzero(perf):
+        at = int(np.argmax(np.asarray(ins.perforated[i])))
+        row = {"insertion": int(i), "thickness": float(thickness[i]), "perforated_at": at,
+               "final_depth_error": float(d[i]), "frame0_depth_error": float(abs(xs[i, 0, 5] - true[i, 0, 5]))}
+        if replanned is not None:
+            last = int(np.flatnonzero(replanned[i])[-1]) if replanned[i].any() else -1
+            row.update(replan_stop=last + 1, depth_at_stop=float(true[i, last + 1, 5]),
+                       bound_after_stop=int(np.sum(us[i, last + 1:at, 1] <= u_min_y + 1e-6)))
+        rows.append(row)
+    return rows
+
+
 def plan_tracking(plans, tips, valid, max_h):
     """Fig. 3.8a: mean over plan times t of the distance from the actual tip at t + h to the planned
     path made at t (a polyline), for h = 1..max_h. plans (T, K, 2), tips (T+1, 2), valid (T,)."""
@@ -251,9 +272,10 @@ def main(argv=None):
     ins_line = nd.insert_chunked(nd.LINE_PLANNER, STEPS, take(cor, ~assign), take(s0, ~assign),
                                  stack(nd.line_params(noise=(0.0, 0.0, 0.0)), len(assign) - n_mpc), keys[~assign])
     vivo = {}
-    for name, ins in (("MPC", ins_mpc), ("Baseline", ins_line)):
+    for name, ins, mask in (("MPC", ins_mpc, assign), ("Baseline", ins_line, ~assign)):
         d, v, dp, perf = (np.asarray(a) for a in grade(ins))
-        vivo[name] = dict(depth=d, vertical=v, perf=int(perf.sum()), depth_auto=dp, ins=ins)
+        vivo[name] = dict(depth=d, vertical=v, perf=int(perf.sum()), depth_auto=dp, ins=ins,
+                          perforations=perforation_report(ins, np.asarray(take(cor, mask).thickness)))
     from scipy import stats
     p_depth = stats.ttest_ind(vivo["MPC"]["depth"], vivo["Baseline"]["depth"]).pvalue
     p_vert = stats.ttest_ind(vivo["MPC"]["vertical"], vivo["Baseline"]["vertical"]).pvalue
@@ -376,6 +398,27 @@ def main(argv=None):
     L += [f"| p-value (two-sample t-test, scipy.stats.ttest_ind) | | | {p_depth:.3g} | | {p_auto:.3g} | {p_vert:.3g} | |", "",
           "Thesis (Table 3.2, 22 MPC / 24 baseline on 6 corneas): perforations 0 / 2; depth 3.96 ± 1.48 % vs "
           "7.80 ± 3.37 % (p = 0.039); vertical 43.29 ± 15.78 µm vs 75.71 ± 33.90 µm (p = 0.082).", ""]
+    rows = vivo["MPC"]["perforations"]
+    if rows:
+        L += ["### The MPC's perforations", "",
+              "Each perforated MPC insertion (`perforation_report`): replanning stops within "
+              "`stop_dist` (0.5 mm) of the apex and the rest of the last plan runs open loop.", "",
+              "| insertion | thickness (µm) | replanning stopped at frame | true depth there | perforated at frame "
+              "| frames after the stop at u_y = -60 (the bound) | frame-0 depth perception error | final depth error (%) |",
+              "|---|---|---|---|---|---|---|---|"]
+        for r in rows:
+            L.append(f"| {r['insertion']} | {r['thickness']:.0f} | {r['replan_stop']} | {r['depth_at_stop']:.2f} | "
+                     f"{r['perforated_at']} | {r['bound_after_stop']} | {r['frame0_depth_error']:.2f} | "
+                     f"{r['final_depth_error']:.1f} |")
+        late = [r for r in rows if r["perforated_at"] >= r["replan_stop"]]
+        L += ["", f"{len(late)} of {len(rows)} perforated after replanning had stopped, i.e. while the last plan "
+              "ran open loop. Where the true depth at the stop is far below the goal of 0.9, that plan must "
+              "make the whole descent in a few frames, at the vertical-control bound; the needle's deflection "
+              "lag carries it past the plan. A large frame-0 depth error is a perception outlier on the first "
+              "frame, which the rejection (against the rigid prediction from the last accepted frame) cannot "
+              "catch. Not changed here: `t_lag` (0 in `needle_params`), `stop_dist` and the "
+              "frame-0 check are the controller's levers, and choosing them belongs to cross-simulation on the "
+              "training corneas, not to these held-out ones.", ""]
     L += ["## Plan-tracking error (Fig. 3.8a analogue)", "",
           "Distance from the true tip at t + h to the path planned at t (MPC: its predicted tip path; baseline:",
           "the straight line to the goal), averaged over insertions and plan times.", "",
