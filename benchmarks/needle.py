@@ -412,7 +412,8 @@ def main(argv=None):
                      f"{r['final_depth_error']:.1f} |")
         late = [r for r in rows if r["perforated_at"] >= r["replan_stop"]]
         L += ["", f"{len(late)} of {len(rows)} perforated after replanning had stopped, i.e. while the last plan "
-              "ran open loop. Where the true depth at the stop is far below the goal of 0.9, that plan must "
+              "ran open loop" + (f"; {len(rows) - len(late)} while still replanning" if len(late) < len(rows) else "")
+              + ". Where the true depth at the stop is far below the goal of 0.9, that plan must "
               "make the whole descent in a few frames, at the vertical-control bound; the needle's deflection "
               "lag carries it past the plan. A large frame-0 depth error is a perception outlier on the first "
               "frame, which the rejection (against the rigid prediction from the last accepted frame) cannot "
