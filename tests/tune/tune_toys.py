@@ -150,6 +150,19 @@ class GreedyState(NamedTuple):
     key: jax.Array    # PRNG key
 
 
+def _lookahead_costs(problem, params, z0, us):
+    """The stage cost of each candidate control ``us`` (G, m) held for LOOKAHEAD steps from z0."""
+
+    def hold(u):
+        z = z0
+        for _ in range(LOOKAHEAD):
+            z = problem.dynamics(params.model, z, u)
+        return problem.observe(params.model, z)
+
+    xn = jax.vmap(hold)(us)
+    return jax.vmap(lambda x, u: problem.cost.stage(params.cost, x, u, 0))(xn, us)
+
+
 def greedy(candidates: int) -> Solver:
     """u = argmin_{u in grid(G)} stage(p, f(z, u), u) with G = ``candidates`` grid points in the box."""
 
@@ -160,14 +173,7 @@ def greedy(candidates: int) -> Solver:
         s = jnp.linspace(0.0, 1.0, candidates, dtype=z0.dtype)[:, None]
         us = params.u_min + s * (params.u_max - params.u_min) * params.solver["scale"]
         us = jnp.clip(us, params.u_min, params.u_max)
-        def hold(u):  # apply u for LOOKAHEAD steps
-            z = z0
-            for _ in range(LOOKAHEAD):
-                z = problem.dynamics(params.model, z, u)
-            return problem.observe(params.model, z)
-
-        xn = jax.vmap(hold)(us)
-        c = jax.vmap(lambda x, u: problem.cost.stage(params.cost, x, u, 0))(xn, us)
+        c = _lookahead_costs(problem, params, z0, us)
         i = jnp.argmin(c)
         U = (us[i] + 0.0 * c[i])[None]   # a NaN cost propagates into the plan
         return U, state._replace(U=U), {"cost": c[i], "converged": jnp.array(True), "iterations": jnp.array(1),
@@ -218,16 +224,7 @@ def padded_greedy(top: int) -> Solver:
         s = (jnp.minimum(i, G - 1).astype(z0.dtype) / (G - 1).astype(z0.dtype))[:, None]
         us = jnp.clip(params.u_min + s * (params.u_max - params.u_min) * params.solver["scale"],
                       params.u_min, params.u_max)
-
-        def hold(u):
-            z = z0
-            for _ in range(LOOKAHEAD):
-                z = problem.dynamics(params.model, z, u)
-            return problem.observe(params.model, z)
-
-        xn = jax.vmap(hold)(us)
-        c = jax.vmap(lambda x, u: problem.cost.stage(params.cost, x, u, 0))(xn, us)
-        c = jnp.where(i < G, c, jnp.inf)
+        c = jnp.where(i < G, _lookahead_costs(problem, params, z0, us), jnp.inf)
         k = jnp.argmin(c)
         U = (us[k] + 0.0 * c[k])[None]
         return U, state._replace(U=U), {"cost": c[k], "converged": jnp.array(True), "iterations": jnp.array(1),
