@@ -336,7 +336,7 @@ class AutoMPC:
             logging.getLogger("jmpc.tune").info(
                 "focus: the last %d trials on %s + %s, structure fixed (%d earlier trials of it)%s", n_focus,
                 narrow["model"], narrow["optimizer"], len(prior),
-                ", solver at the incumbent's sizes" if self.space_options.unpad_focus else "")
+                ", each trial at its own sizes" if self.space_options.unpad_focus else "")
             phase = Phase("focus", self.space(narrow=narrow), spec, n_focus, offset=len(first.history),
                           unpad=self.space_options.unpad_focus)
             focus = self._phase(phase, None, shared, prior=prior, incumbent=(first.best, first.model_params))
