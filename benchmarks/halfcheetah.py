@@ -45,7 +45,8 @@ def tune_one(out: str, seed: int, iters: int, trajectories: int, fixed: dict, ti
     """One ``jmpc tune --benchmark halfcheetah`` run in a subprocess (resumes a run in ``out``)."""
     cmd = [sys.executable, "-m", "jmpc", "tune", "--benchmark", "halfcheetah", "--model", "mlp",
            "--optimizer", "ilqr", "--iters", str(iters), "--trajectories", str(trajectories), "--seed", str(seed),
-           "--ensemble", str(ensemble), "--out", out, "--json"]
+           "--ensemble", str(ensemble), "--out", out, "--json",
+           "--true-scores", "all"]   # every trial's true J: the plot and the oracle column
     cmd += [a for k, v in fixed.items() for a in ("--fix", f"{k}={v}")]
     cmd += ["--trial-timeout", str(timeout)] if timeout else []
     cmd += ["--resume"] if os.path.exists(os.path.join(out, "history.jsonl")) else []

@@ -48,7 +48,7 @@ def configurations(bm, data, n: int, seed: int, out: str, smoke: bool) -> list:
 
     fixed = dict(FIXED, **({"mlp:numhiddenlayers": 1, "mlp:hiddensize1": 16, "ilqr:horizon": 5} if smoke else {}))
     res = AutoMPC(bm.system, bm.task, data, space=SearchSpace(["mlp"], ["quad"], ["ilqr"], fixed=fixed),
-                  scoring=Scoring("mlp", _surrogate_cfg(smoke)), execution=Execution("inprocess", progress=False),
+                  scoring=Scoring("mlp", _surrogate_cfg(smoke), true_scores="all"), execution=Execution("inprocess", progress=False),
                   plant=bm.plant, seed=seed, out=os.path.join(out, "tuning")).tune(n, resume=os.path.exists(
                       os.path.join(out, "tuning", "history.jsonl")))
     return [r for r in res.history if r["status"] == "success"]

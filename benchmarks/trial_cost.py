@@ -35,6 +35,9 @@ def main():
     ap.add_argument("--ensemble", type=int, default=4)
     ap.add_argument("--maxima", nargs="*", default=[], metavar="NAME=VALUE", help="override auto maxima")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--true-scores", default="all", choices=["all", "incumbent"],
+                    help="all: every trial also runs the true plant, in the same program (the protocol "
+                         "before session 17); incumbent: only new incumbents, in a program of their own")
     ap.add_argument("--json", default=None, help="write the rows here")
     args = ap.parse_args()
     for kv in args.maxima:
@@ -59,7 +62,7 @@ def main():
     sur = dict(mlp_space().get_default_configuration(), controlaffine="yes")
     t0 = time.perf_counter()
     res = AutoMPC(bm.system, bm.task, data, space=SearchSpace(fixed=fixed, initial=initial),
-                  scoring=Scoring("mlp", sur, ensemble=args.ensemble, aggregate="median"),
+                  scoring=Scoring("mlp", sur, ensemble=args.ensemble, aggregate="median", true_scores=args.true_scores),
                   execution=Execution("inprocess"), plant=bm.plant, seed=args.seed).tune(len(initial))
     wall = time.perf_counter() - t0
     rows = []

@@ -70,6 +70,8 @@ def main():
                          "0.8 in auto mode; 0 = off)")
     ap.add_argument("--padded-focus", action="store_true",
                     help="run the focus phase in the first phase's padded program (default: the incumbent's sizes)")
+    ap.add_argument("--true-scores", default="incumbent", choices=["incumbent", "all"],
+                    help="score each new incumbent on the true plant (default) or every trial")
     ap.add_argument("--out", default="benchmarks/results/tuning")
     args = ap.parse_args()
     if args.auto or args.free:
@@ -103,7 +105,8 @@ def main():
         data = bm.generate(jax.random.key(1000 + seed), args.trajectories, 200)
         t0 = time.perf_counter()
         res = AutoMPC(bm.system, bm.task, data, space=space,
-                      scoring=Scoring("mlp", surrogate_cfg, ensemble=args.ensemble, aggregate=args.aggregate),
+                      scoring=Scoring("mlp", surrogate_cfg, ensemble=args.ensemble, aggregate=args.aggregate,
+                                      true_scores=args.true_scores),
                       execution=Execution(args.backend, trial_timeout=args.trial_timeout, progress=True), plant=bm.plant, seed=seed,
                       refine=Refinement(args.refine, args.refine_steps, members=args.refine_members,
                                         horizon=args.refine_horizon),
@@ -118,6 +121,7 @@ def main():
                "failed": sum(r["status"] != "success" for r in res.history),
                "programs_compiled": int(sum(r.get("compiles", 0) for r in res.history)),
                "programs_loaded": int(sum(r.get("loaded", 0) for r in res.history)),
+               "true_programs_compiled": int(sum(r.get("true_compiles", 0) for r in res.history)),
                "structure_keys": len({structure_key(r["config"]) for r in res.history}),
                "refined": [{"index": r["index"], "true_score": r["true_score"], "score": r["score"]}
                            for r in res.history if r.get("origin") == "refine"],

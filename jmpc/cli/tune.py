@@ -32,6 +32,8 @@ def add_parser(sub):
     p.add_argument("--trial-timeout", type=float, default=None, help="seconds per configuration")
     p.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE", help="fix a hyperparameter")
     p.add_argument("--kstep", type=int, default=1, help="SysID validation horizon")
+    p.add_argument("--true-scores", default="incumbent", choices=["incumbent", "all"],
+                   help="with a benchmark's true plant: score each new incumbent on it (default) or every trial")
     p.add_argument("--refine", type=int, default=0, metavar="EVERY",
                    help="after every EVERY trials, refine the incumbent's quadratic weights by gradient "
                         "descent on the surrogate and score the result as a trial (0 = off)")
@@ -164,7 +166,7 @@ def run(args):
                         unpad_focus=not getattr(args, "padded_focus", False))
     scoring = Scoring(args.surrogate, ensemble=args.ensemble, aggregate=args.aggregate, holdout=args.holdout,
                       plausible=tuple(args.plausible) if args.plausible else None, tie_break=not args.no_tie_break,
-                      kstep=args.kstep)
+                      kstep=args.kstep, true_scores=getattr(args, "true_scores", "incumbent"))
     execution = Execution(backend, workers, args.scheduler, args.trial_timeout, batch=args.batch,
                           imports=tuple(args.imports), progress=not args.json,
                           batch_pool=getattr(args, "batch_pool", 3))
@@ -178,11 +180,14 @@ def run(args):
     new = max(0, res.iterations - before)
     # programs_compiled: XLA programs compiled over the whole run, all workers (each trial record
     # counts those its evaluation compiled); programs_loaded: those a worker loaded from the
-    # persistent compilation cache instead (a replacement worker, a second run); trials_per_second: trials evaluated by this call / its wall time
+    # persistent compilation cache instead (a replacement worker, a second run); true_programs_compiled:
+    # the true plant's own scorers (--true-scores incumbent), a diagnostic outside the tuning's
+    # programs; trials_per_second: trials evaluated by this call / its wall time
     out = {"best_config": res.best_config, "surrogate_score": res.surrogate_score, "true_score": res.true_score,
            "iterations": res.iterations, "seconds": round(res.seconds, 3),
            "programs_compiled": int(sum(r.get("compiles", 0) for r in res.history)),
            "programs_loaded": int(sum(r.get("loaded", 0) for r in res.history)),
+           "true_programs_compiled": int(sum(r.get("true_compiles", 0) for r in res.history)),
            "trials_per_second": round(new / res.seconds, 4) if res.seconds > 0 else None}
     if args.json:
         print(json.dumps(out))

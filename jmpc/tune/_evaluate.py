@@ -54,6 +54,7 @@ class ProblemSpec(NamedTuple):
     sys_path: tuple = ()
     x64: bool = False               # the tuner's jax_enable_x64: workers compute in the same precision
     token: str = ""                 # identifies this problem on long-lived (Dask) workers
+    true_scores: str = "all"        # with a plant: "all" trials or each new "incumbent" (Scoring.true_scores)
 
 
 def new_token() -> str:
@@ -72,6 +73,7 @@ class TrialResult(NamedTuple):
     model_params: Any = None        # the fitted model (NumPy pytree) of a successful trial: kept, not refitted
     compiles: int = 0               # XLA programs this evaluation compiled
     loaded: int = 0                 # programs it loaded from the persistent compilation cache instead
+    true_compiles: int = 0          # programs of the true plant's own scorer it compiled (a diagnostic)
 
 
 def failed(crash_cost: float, status: str, seconds: float, message: str) -> TrialResult:
@@ -137,12 +139,19 @@ class Evaluator:
             self.x0s = np.stack([t.init_states for t in self.tasks])     # (N, S, n)
             self.goals = np.stack([t.goal for t in self.tasks])          # (N, n)
         self._programs: dict = {}
+        self._true_programs: dict = {}   # the true plant's scorers (``true_scores="incumbent"``)
+        self._best = np.inf              # the lowest successful cost this evaluator has returned
         self._member_params = None
 
-    # --- compiled scorer per static structure
-    def _scorer(self, pipe):
-        if pipe.key in self._programs:
-            return self._programs[pipe.key]
+    # --- compiled scorers per static structure
+    def _scorer(self, pipe, true_only: bool = False):
+        """The jitted scorer of ``pipe``'s structure: surrogate members x configurations x tasks x
+        x0 in one call, with the true plant's closed loops in the same program when every trial gets
+        a true score (``ProblemSpec.true_scores == "all"``). ``true_only``: the true plant's alone
+        (``"incumbent"``: run for new incumbents only, so no other trial pays for it)."""
+        programs = self._true_programs if true_only else self._programs
+        if pipe.key in programs:
+            return programs[pipe.key]
         ctrl, metric, shaped, steps, plant = pipe.controller, self.metric.fn, self.shaped, self.steps, self.spec.plant
         if jax.device_count() > 1:   # surrogate members split over every visible device (same results)
             from jmpc.parallel import sharded_vmap as member_map
@@ -157,23 +166,27 @@ class Evaluator:
             sh = over(lambda xs, us, g: shaped(xs, g))(ro.xs, ro.us, goals) if shaped is not None else jnp.zeros_like(J)
             return J, sh, fin
 
+        def on_plant(cparams, x0s, goals, key, plant_params):
+            one = jax.tree_util.tree_map(lambda a: jnp.asarray(a)[None], plant_params)
+            Jt, _, fint = scores(batched_closed_loop(plant.step, one, ctrl, cparams, x0s, steps, key), goals)
+            return {"J_true": Jt[0], "finite_true": fint[0]}
+
         def evaluate(member_params, cparams, x0s, goals, key, plant_params):
             ro = batched_closed_loop(self.surrogate, member_params, ctrl, cparams, x0s, steps, key, member_map)
             J, sh, fin = scores(ro, goals)                                  # (M, C*N, S)
             out = {"J": J, "shaped": sh, "finite": fin}
-            if plant is not None:
-                one = jax.tree_util.tree_map(lambda a: jnp.asarray(a)[None], plant_params)
-                Jt, _, fint = scores(batched_closed_loop(plant.step, one, ctrl, cparams, x0s, steps, key), goals)
-                out.update(J_true=Jt[0], finite_true=fint[0])
+            if plant is not None and self.spec.true_scores == "all":
+                out.update(on_plant(cparams, x0s, goals, key, plant_params))
             return out
 
-        fn = self._programs[pipe.key] = jax.jit(evaluate)
+        fn = programs[pipe.key] = jax.jit(on_plant if true_only else evaluate)
         return fn
 
-    def programs_compiled(self) -> int:
+    def programs_compiled(self, true_only: bool = False) -> int:
         """Distinct XLA programs this evaluator's scorers hold (compiled here or loaded from the
-        persistent compilation cache: :meth:`evaluate` tells them apart)."""
-        return sum(f._cache_size() for f in self._programs.values())
+        persistent compilation cache: :meth:`evaluate` tells them apart); ``true_only``: those of
+        the true plant's separate scorers."""
+        return sum(f._cache_size() for f in (self._true_programs if true_only else self._programs).values())
 
     # --- public
     def evaluate(self, configs: Sequence[dict]) -> list[TrialResult]:
@@ -182,6 +195,7 @@ class Evaluator:
             return [self._evaluate_sysid(c) for c in configs]
         results: list = [None] * len(configs)
         groups: dict = {}
+        scored: dict = {}      # index -> (pipeline, its controller params): what a true score needs
         fitted = self._fit_all(configs, results)
         for i, (pipe, mp, tb) in fitted.items():
             ts = time.perf_counter()
@@ -209,12 +223,35 @@ class Evaluator:
                     continue
                 dt, made = (time.perf_counter() - ts) / len(batch), self.programs_compiled() - before
                 loaded = min(made, _count_cache_hits() - hits)   # a restarted worker loads, not compiles
-                for c, (i, _, _, mp, tb) in enumerate(batch):
+                for c, (i, pipe, cps_i, mp, tb) in enumerate(batch):
                     r = self._score({k: v[..., c, :, :] for k, v in out.items()}, tb + dt)
                     keep = _numpy(mp) if r.status == STATUS_OK and self.fixed is None else None
                     results[i] = r._replace(model_params=keep, compiles=made - loaded if c == 0 else 0,
                                             loaded=loaded if c == 0 else 0)
+                    scored[i] = (pipe, cps_i)
+        for i in sorted(scored):   # in trial order: a new incumbent is one that beats every earlier trial
+            r = results[i]
+            if r.status != STATUS_OK:
+                continue
+            if r.cost < self._best and r.true_score is None and self.spec.plant is not None \
+                    and self.spec.true_scores != "all":
+                results[i] = self._true_score(r, *scored[i])
+            self._best = min(self._best, r.cost)
         return results
+
+    def _true_score(self, r: TrialResult, pipe, cps) -> TrialResult:
+        """``r`` with its true score, from the true plant's own scorer (``true_scores="incumbent"``);
+        the seconds it took are the trial's, its compiles are counted apart (``true_compiles``)."""
+        ts, before = time.perf_counter(), self.programs_compiled(true_only=True)
+        try:
+            out = self._scorer(pipe, true_only=True)(cps, jnp.asarray(self.x0s), jnp.asarray(self.goals),
+                                                     self.keys.rollout, self.spec.plant.params)
+            J, fin = np.asarray(out["J_true"]), np.asarray(out["finite_true"])
+            true = aggregate(J, self.spec.aggregate) if bool(np.all(fin)) else None
+        except Exception:  # noqa: BLE001 - a diagnostic: its failure costs the trial nothing
+            true = None
+        return r._replace(true_score=true, seconds=r.seconds + time.perf_counter() - ts,
+                          true_compiles=self.programs_compiled(true_only=True) - before)
 
     def _fit_all(self, configs, results) -> dict:
         """{index: (pipeline, fitted model params, seconds)}; failures go to ``results``.

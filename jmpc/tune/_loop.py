@@ -74,7 +74,7 @@ def _record(index: int, phase: str, config: dict, tr: TrialResult) -> dict:
             "score": tr.score, "shaped": tr.shaped, "true_score": tr.true_score,
             "band": list(tr.band) if tr.band is not None else None, "seconds": float(tr.seconds),
             "message": tr.message, "compiles": int(tr.compiles),
-            "loaded": int(tr.loaded)}
+            "loaded": int(tr.loaded), **({"true_compiles": int(tr.true_compiles)} if tr.true_compiles else {})}
 
 
 def run_config(record: dict) -> dict:

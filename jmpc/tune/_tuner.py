@@ -35,6 +35,8 @@ from jmpc.tune._store import plot_trajectory, save_controller, write_history
 from jmpc.types import Plant, System, Task
 
 MODES = ("end-to-end", "sysid", "decoupled")
+#: which trials a known plant also scores (``Scoring.true_scores``)
+TRUE_SCORES = ("incumbent", "all")
 #: default fraction of a free-class run's trials in its focus phase (``SearchSpace.focus``)
 FOCUS = 0.8
 
@@ -105,6 +107,12 @@ class Scoring(NamedTuple):
       tie_break: add eps * shaped distance-to-goal to counting metrics (flat-landscape remedy).
       kstep: validation horizon for SysID scoring (1 = one-step RMSE).
       crash_cost: finite cost of a failed trial (None: steps + 2 for counting metrics, else 1e6).
+      true_scores: with a known plant (a benchmark), which trials are also scored on it, a
+        diagnostic the tuning never sees: ``"incumbent"`` (each trial that beats every earlier one,
+        which is all the incumbent curve and the result need; the plant's closed loops run in a
+        program of their own, compiled when a structure first leads) or ``"all"`` (every trial, in
+        the scoring program: a quarter more compile and about a fifth more run time per trial on
+        cart-pole MLP + iLQR, ``benchmarks/trial_cost.py``).
     """
 
     surrogate: str = "mlp"
@@ -116,6 +124,7 @@ class Scoring(NamedTuple):
     tie_break: bool = True
     kstep: int = 1
     crash_cost: float | None = None
+    true_scores: str = "incumbent"
 
 
 class TuneResult(NamedTuple):
@@ -208,6 +217,8 @@ class AutoMPC:
         if scoring.plausible is not None and not scoring.plausible[0] < scoring.plausible[1]:
             raise JmpcError("plausible range must have low < high")
         check_aggregate(scoring.aggregate)
+        if scoring.true_scores not in TRUE_SCORES:
+            raise JmpcError(f"true_scores must be one of {', '.join(TRUE_SCORES)}, got {scoring.true_scores!r}")
         if scoring.crash_cost is None:
             counting = tasks and integer_valued(tasks[0].metric.spec)
             scoring = scoring._replace(crash_cost=float(max(t.steps for t in tasks) + 2) if counting else 1e6)
@@ -270,7 +281,7 @@ class AutoMPC:
                            sur_params, self.plant, mode, sc.aggregate, sc.crash_cost, sc.plausible, sc.tie_break,
                            self.seed, sc.kstep, fixed_model, tuple(ex.imports),
                            tuple(ex.sys_path) + tuple(p for p in sys.path if p), bool(jax.config.jax_enable_x64),
-                           new_token())
+                           new_token(), sc.true_scores)
 
     def _initial(self, phase: Phase, train: Dataset) -> list:
         """The configurations evaluated first: ``initial``, else the portfolio when it is on."""

@@ -107,8 +107,9 @@ def test_refinement_trials_are_scored_told_and_replayed(setup, tmp_path):
     assert origins[2] == "refine", [r["message"] for r in res.history]   # after the first two SMAC trials
     assert res.history[2]["refined_from"] in (0, 1) and res.history[2]["refine_seconds"] > 0
     ref = res.history[2]
-    assert ref["status"] == "success" and ref["true_score"] is not None
     before = min((r for r in res.history[:2] if r["status"] == "success"), key=lambda r: r["cost"])
+    # scored like any trial: on the plant too when it leads (Scoring.true_scores="incumbent")
+    assert ref["status"] == "success" and (ref["true_score"] is not None) == (ref["cost"] < before["cost"])
     assert {k for k in ref["config"] if ref["config"][k] != before["config"][k]} <= set(refinable(ref["config"]))
     # resuming to 7 trials replays the 5 recorded ones (the refined one included) without re-evaluating
     res2 = _tuner(bm, data, out).tune(7, resume=True)

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import tune_toys as T
+from jmpc.plots import incumbent_curve
 from jmpc.tune import AutoMPC, Evaluator, Execution, Scoring, SearchSpace, aggregate, load_controller
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -53,7 +54,10 @@ def test_dask_local_cluster_matches_inprocess(run_a, data):
     got, ref = _summary(d), _summary(run_a)
     assert [g[0] for g in got] == [r[0] for r in ref]
     np.testing.assert_allclose([g[2] for g in got], [r[2] for r in ref], rtol=1e-12)
-    assert [g[3] for g in got] == [r[3] for r in ref]
+    # each worker scores its own new leaders on the plant (Scoring.true_scores="incumbent"): every
+    # trial that leads the whole run has the same true score, and a worker may score a few more
+    assert all(g[3] == r[3] for g, r in zip(got, ref) if r[3] is not None)
+    assert incumbent_curve(d.history)["true_score"].tolist() == incumbent_curve(run_a.history)["true_score"].tolist()
 
 
 def test_saved_controller_reproduces_true_score(run_a):

@@ -1,0 +1,78 @@
+"""``Scoring.true_scores``: with a known plant, scoring only each new incumbent on it (the default)
+gives the run, the incumbent curve and the result that scoring every trial gives, and compiles the
+plant's closed loops apart from the tuning's programs."""
+import jax
+import numpy as np
+import pytest
+
+import tune_toys as T
+from jmpc.errors import JmpcError
+from jmpc.plots import incumbent_curve
+from jmpc.tune import AutoMPC, Execution, Scoring, SearchSpace
+from jmpc.tune._pipeline import structure_key
+
+ITERS = 8
+SPACE = SearchSpace(["toylin"], ["toyquad"], ["toygreedy"])
+
+
+def _run(true_scores, data, batch=1):
+    return AutoMPC(T.SYSTEM, T.TASK, data, space=SPACE,
+                   scoring=Scoring("toylin", ensemble=2, aggregate="mean", true_scores=true_scores),
+                   execution=Execution("inprocess", batch=batch, imports=["tune_toys"], progress=False),
+                   plant=T.PLANT, seed=3).tune(ITERS)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    data = T.dataset(jax.random.key(0))
+    return {how: _run(how, data) for how in ("all", "incumbent")} | {"batch": _run("incumbent", data, batch=3)}
+
+
+def test_only_new_incumbents_get_a_true_score_and_it_is_the_one_every_trial_gets(runs):
+    every, inc = runs["all"].history, runs["incumbent"].history
+    assert [r["config"] for r in inc] == [r["config"] for r in every]
+    assert [r["cost"] for r in inc] == [r["cost"] for r in every]      # the tuning never sees it
+    best = np.inf
+    leaders = 0
+    for a, b in zip(every, inc):
+        assert a["true_score"] is not None
+        new_best = b["status"] == "success" and b["cost"] < best
+        if new_best:
+            leaders += 1
+            assert b["true_score"] == pytest.approx(a["true_score"], rel=1e-6)
+        else:
+            assert b["true_score"] is None
+        if b["status"] == "success":
+            best = min(best, b["cost"])
+    assert leaders >= 2     # the run improved at least once after its first trial: the test has teeth
+    np.testing.assert_allclose(incumbent_curve(inc)["true_score"], incumbent_curve(every)["true_score"], rtol=1e-6)
+    assert runs["incumbent"].true_score == pytest.approx(runs["all"].true_score, rel=1e-6)
+
+
+def test_the_plants_program_is_compiled_apart_and_once_per_leading_structure(runs):
+    every, inc = runs["all"].history, runs["incumbent"].history
+    assert sum(r.get("true_compiles", 0) for r in every) == 0
+    assert sum(r["compiles"] for r in inc) == sum(r["compiles"] for r in every)
+    leaders = [r for r in inc if r["true_score"] is not None]
+    made = [r.get("true_compiles", 0) for r in leaders]
+    assert sum(made) == len({structure_key(r["config"]) for r in leaders}) >= 1   # one per leading structure
+    assert sum(r.get("true_compiles", 0) for r in inc) == sum(made)
+
+
+def test_a_batch_scores_its_leaders_in_trial_order(runs):
+    """Three configurations per call: each that beats every earlier trial (those of its own batch
+    before it too) gets its true score, the others none."""
+    hist = runs["batch"].history
+    best = np.inf
+    for r in hist:
+        lead = r["status"] == "success" and r["cost"] < best
+        assert (r["true_score"] is not None) == lead, r["index"]
+        if r["status"] == "success":
+            best = min(best, r["cost"])
+    assert runs["batch"].true_score is not None
+
+
+def test_an_unknown_true_scores_setting_is_refused():
+    with pytest.raises(JmpcError, match="true_scores must be one of incumbent, all, got 'some'"):
+        AutoMPC(T.SYSTEM, T.TASK, T.dataset(jax.random.key(0)), space=SPACE,
+                scoring=Scoring("toylin", true_scores="some"), plant=T.PLANT)
