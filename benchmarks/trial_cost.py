@@ -5,7 +5,9 @@ Draws two configurations of each class pair from the auto space (``jmpc tune --m
 tuning run, in that order, and prints per pair the seconds of the first trial (which compiles the
 pair's program) and of the second (same program, warm), with the programs compiled. The settings
 are the issue-11 protocol's (control-affine MLP surrogate with ``--ensemble`` members, the task's
-200-step closed loops on the surrogate and on the true plant). ``--maxima name=value`` overrides an
+200-step closed loops on the surrogate and, by default, on the true plant in the same program:
+``--true-scores all``; ``--no-plant`` leaves the plant out, which is what a trial that is not a new
+incumbent costs under the tuner's default ``--true-scores incumbent``). ``--maxima name=value`` overrides an
 auto maximum (e.g. ``mlp:hiddensize_max=64``), so the cost of a maximum can be measured before it
 is chosen; ``XLA_FLAGS`` in the environment applies as usual.
 
@@ -38,6 +40,8 @@ def main():
     ap.add_argument("--true-scores", default="all", choices=["all", "incumbent"],
                     help="all: every trial also runs the true plant, in the same program (the protocol "
                          "before session 17); incumbent: only new incumbents, in a program of their own")
+    ap.add_argument("--no-plant", action="store_true",
+                    help="no true plant: the surrogate's closed loops alone (what a user without one runs)")
     ap.add_argument("--json", default=None, help="write the rows here")
     args = ap.parse_args()
     for kv in args.maxima:
@@ -63,7 +67,7 @@ def main():
     t0 = time.perf_counter()
     res = AutoMPC(bm.system, bm.task, data, space=SearchSpace(fixed=fixed, initial=initial),
                   scoring=Scoring("mlp", sur, ensemble=args.ensemble, aggregate="median", true_scores=args.true_scores),
-                  execution=Execution("inprocess"), plant=bm.plant, seed=args.seed).tune(len(initial))
+                  execution=Execution("inprocess"), plant=None if args.no_plant else bm.plant, seed=args.seed).tune(len(initial))
     wall = time.perf_counter() - t0
     rows = []
     hist = res.history
@@ -74,6 +78,7 @@ def main():
                      "status": [a["status"], b["status"]], "scores": [a["score"], b["score"]]})
         print(json.dumps(rows[-1]), flush=True)
     out = {"benchmark": args.benchmark, "maxima": args.maxima, "ensemble": args.ensemble,
+           "plant": not args.no_plant, "true_scores": args.true_scores,
            "trajectories": args.trajectories, "wall_s": round(wall, 1), "rows": rows,
            "median_warm_s": float(np.median([r["warm_s"] for r in rows]))}
     print(json.dumps({k: out[k] for k in ("wall_s", "median_warm_s")}))
