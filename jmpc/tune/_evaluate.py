@@ -233,8 +233,7 @@ class Evaluator:
             r = results[i]
             if r.status != STATUS_OK:
                 continue
-            if r.cost < self._best and r.true_score is None and self.spec.plant is not None \
-                    and self.spec.true_scores != "all":
+            if self.spec.plant is not None and self.spec.true_scores == "incumbent" and r.cost < self._best:
                 results[i] = self._true_score(r, *scored[i])
             self._best = min(self._best, r.cost)
         return results
