@@ -10,7 +10,9 @@ of those that only loaded, and the median trial of a fitted MLP + iLQR that did 
 compiled nor loaded (warm trials), summed by optimizer class, with their counts, and the warm
 trials' total against the run's trial seconds. ``--by-phase`` adds a third: the first phase's
 incumbent against the run's after the focus phase (auto mode's last trials on the incumbent's
-structure), the focus trials that swung up (J below ``--solved``), and each phase's trial seconds.
+structure), the focus trials that swung up (J below ``--solved``) of those with a true score (every
+trial with ``--true-scores all``, new incumbents by default), and each phase's trial seconds. A
+trial that compiled the true plant's own program (``true_compiles``) counts as compiling.
 
     .venv/bin/python benchmarks/auto_breakdown.py docs/results/tuning_s10/auto_*_seed*.jsonl
 """
@@ -29,10 +31,11 @@ def row(path: str, portfolio: int) -> str:
     c = inc["config"]
     timeouts = [r for r in rows if r["status"] == "timeout"]
     pairs = {(r["config"]["model"], r["config"]["optimizer"]) for r in rows}
-    compiling = sum(r["seconds"] for r in rows if r.get("compiles"))
+    compiling = sum(r["seconds"] for r in rows if r.get("compiles") or r.get("true_compiles"))
     loading = sum(r["seconds"] for r in rows if r.get("loaded") and not r.get("compiles"))
     mlp = [r["seconds"] for r in rows if r["status"] == "success" and r["config"]["model"] == "mlp"
-           and r["config"]["optimizer"] == "ilqr" and not r.get("compiles") and not r.get("loaded")]
+           and r["config"]["optimizer"] == "ilqr" and not r.get("compiles") and not r.get("true_compiles")
+           and not r.get("loaded")]
     origin = "refinement" if inc.get("origin") == "refine" else "portfolio" if inc["index"] < portfolio else "SMAC"
     mlp_cell = f"{statistics.median(mlp):.1f} s ({len(mlp)})" if mlp else "-"
     return (f"| {path} | {inc['index']}, {c['model']} + {c['objective']} + {c['optimizer']} ({origin}) | {inc['score']} "
@@ -48,7 +51,7 @@ def warm_by_optimizer(path: str) -> str:
     """Seconds of the warm trials (no compile, no load) summed per optimizer class (count)."""
     with open(path) as fh:
         rows = [json.loads(line) for line in fh]
-    warm = [r for r in rows if not r.get("compiles") and not r.get("loaded")]
+    warm = [r for r in rows if not r.get("compiles") and not r.get("true_compiles") and not r.get("loaded")]
     cells = []
     for o in OPTIMIZERS:
         mine = [r["seconds"] for r in warm if r["config"]["optimizer"] == o]
@@ -68,7 +71,8 @@ def by_phase(path: str, solved: float) -> str:
     b1, b = best(first), best(rows)
     c = b1["config"]
     return (f"| {path} | {c['model']} + {c['optimizer']}, trial {b1['index']} | {b1['true_score']:g} | {len(focus)} "
-            f"| {sum(r['status'] == 'success' and r['true_score'] < solved for r in focus)} "
+            f"| {sum(r['status'] == 'success' and r.get('true_score') is not None and r['true_score'] < solved for r in focus)}"
+            f" of {sum(r.get('true_score') is not None for r in focus)} "
             f"| {b['index']} ({b.get('phase', '-')}) | **{b['true_score']:g}** "
             f"| {sum(r['seconds'] for r in first):.0f} s | {sum(r['seconds'] for r in focus):.0f} s |")
 
@@ -92,7 +96,7 @@ def main():
         for p in args.histories:
             print(warm_by_optimizer(p))
     if args.by_phase:
-        print("\n| history | first-phase incumbent | its true | focus trials | of them J < solved | final incumbent "
+        print("\n| history | first-phase incumbent | its true | focus trials | of them J < solved, of those scored on the plant | final incumbent "
               "(phase) | final true | first-phase trial seconds | focus trial seconds |")
         print("|---|---|---|---|---|---|---|---|---|")
         for p in args.histories:
