@@ -22,6 +22,7 @@ import argparse
 import json
 import os
 import platform
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -44,8 +45,11 @@ MODES = {"full": dict(iters=100, tunes=3, trajectories=500),
          "smoke": dict(iters=3, tunes=1, trajectories=40)}
 
 
-def run_one(bench: str, row: str, seed: int, iters: int, trajectories: int, trial_timeout: float | None) -> dict:
-    """One tune of one row: its incumbent, true score and wall time."""
+def run_one(bench: str, row: str, seed: int, iters: int, trajectories: int, trial_timeout: float | None,
+            start: str = "portfolio") -> dict:
+    """One tune of one row: its incumbent, true score and wall time. ``start``: "portfolio" (the
+    row's first trial is its components' defaults with the task's weights, as ``jmpc tune`` starts
+    a class-free run) or "sobol" (SMAC's own Sobol initial design)."""
     import jax
 
     from jmpc import benchmarks
@@ -57,13 +61,14 @@ def run_one(bench: str, row: str, seed: int, iters: int, trajectories: int, tria
     data = bm.generate(jax.random.key(1000 + seed), trajectories, 200)
     t0 = time.perf_counter()
     res = AutoMPC(bm.system, bm.task, data, mode="decoupled", sysid_iters=1,
-                  space=SearchSpace(["sindy"], [objective], [optimizer], fixed=fixed),
+                  space=SearchSpace(["sindy"], [objective], [optimizer], fixed=fixed, portfolio=start == "portfolio"),
                   scoring=Scoring("mlp"), plant=bm.plant, seed=seed,
                   execution=Execution("process", trial_timeout=trial_timeout)).tune(iters)
     control = [r for r in res.history if r["phase"] == "control"]
     return {"benchmark": bench, "row": row, "seed": seed, "iters": iters, "true_score": res.true_score,
             "surrogate_score": res.surrogate_score, "wall_s": time.perf_counter() - t0,
-            "failed": sum(r["status"] != "success" for r in control), "trials": len(control),
+            "failed": sum(r["status"] != "success" for r in control), "trials": len(control), "start": start,
+            "first_true": next((r.get("true_score") for r in control), None),
             "sysid_rmse": res.history[0]["score"] if res.history else None, "best_config": res.best_config}
 
 
@@ -83,6 +88,8 @@ def main(argv=None):
     ap.add_argument("--tunes", type=int, default=None)
     ap.add_argument("--jobs", type=int, default=2, help="rows tuned at once (processes)")
     ap.add_argument("--trial-timeout", type=float, default=300.0)
+    ap.add_argument("--start", choices=("portfolio", "sobol"), default="portfolio",
+                    help="the first trials: the row's defaults with the task's weights, or SMAC's Sobol design")
     ap.add_argument("--out", default="docs/results")
     ap.add_argument("--render", default=None, metavar="JSON",
                     help="only re-render OUT/optimizer_table.md from a saved optimizer_table.json (no tuning)")
@@ -90,12 +97,14 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.one:
         b, row, seed, iters, traj = args.one.split("|")
-        print("RESULT " + json.dumps(run_one(b, row, int(seed), int(iters), int(traj), args.trial_timeout)), flush=True)
+        print("RESULT " + json.dumps(run_one(b, row, int(seed), int(iters), int(traj), args.trial_timeout,
+                                             args.start)), flush=True)
         return
     if args.render:
         with open(args.render) as fh:
             saved = json.load(fh)
-        cmd = "python benchmarks/optimizer_table.py" + {"full": "", "quick": " --quick", "smoke": " --smoke"}[saved["mode"]]
+        cmd = saved.get("command") or ("python benchmarks/optimizer_table.py"
+                                       + {"full": "", "quick": " --quick", "smoke": " --smoke"}[saved["mode"]])
         write(args.out, saved["results"], saved["config"], saved["mode"], cmd, saved["wall_s"], args,
               machine=saved.get("machine"))
         return
@@ -116,7 +125,7 @@ def main(argv=None):
             log = open(os.path.join(logs, f"{b}_{r.replace(' ', '_').replace('+', 'p')}_{s}.log"), "w+")
             p = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--one",
                                   f"{b}|{r}|{s}|{cfg['iters']}|{cfg['trajectories']}",
-                                  "--trial-timeout", str(args.trial_timeout)], stdout=log, stderr=subprocess.STDOUT, env=env)
+                                  "--trial-timeout", str(args.trial_timeout), "--start", args.start], stdout=log, stderr=subprocess.STDOUT, env=env)
             running.append((p, log, (b, r, s)))
         time.sleep(1.0)
         for item in list(running):
@@ -135,7 +144,7 @@ def main(argv=None):
                                 "error": text.strip().splitlines()[-1] if text.strip() else f"exit {p.returncode}"})
                 print(f"{job}: FAILED {results[-1]['error']}", flush=True)
     wall = time.perf_counter() - t0
-    cmd = "python benchmarks/optimizer_table.py" + {"full": "", "quick": " --quick", "smoke": " --smoke"}[mode]
+    cmd = "python benchmarks/optimizer_table.py " + shlex.join(sys.argv[1:] if argv is None else argv)
     write(args.out, results, cfg, mode, cmd, wall, args)
 
 
@@ -154,7 +163,10 @@ def write(out, results, cfg, mode, cmd, wall, args, machine=None):
          "- model: SINDy " + ", ".join(f"{k}={v}" for k, v in SINDY_HAND.items())
          + " (both benchmarks), fitted once on D_I; objective + optimizer tuned by SMAC on an MLP surrogate "
            "(the component's default configuration, trained on D_H); jmpc's `decoupled` mode with a one-point SysID space",
-         "- cell: best true score of the tunes (thesis: best of 3), met when <= the thesis", ""]
+         "- cell: best true score of the tunes (thesis: best of 3), met when <= the thesis",
+         "- start: " + ", ".join(sorted({r.get("start", "sobol") for r in results})) + " (portfolio: each tune's "
+         "first trial is its components' defaults with the task's weights, `jmpc.tune._portfolio.task_weights`; "
+         "sobol: SMAC's Sobol initial design)", ""]
     if mode != "full":
         L += [f"**{mode.capitalize()} mode**: {cfg['iters']} trials and {cfg['tunes']} tune(s) per cell, against the "
               "thesis's 100 trials and best of 3. A cell that is not met here is not the full protocol's verdict.", ""]
@@ -171,17 +183,20 @@ def write(out, results, cfg, mode, cmd, wall, args, machine=None):
             cells += ["-" if v is None else f"{v:g}", f"{th:g}", "-" if v is None else ("met" if v <= th else "not met")]
         L.append(f"| {row} | " + " | ".join(cells) + " |")
     L += ["", "Every tune (true score, wall time, failed trials):", "",
-          "| benchmark | optimizer | seed | true | surrogate | wall (s) | failed / trials |", "|---|---|---|---|---|---|---|"]
+          "| benchmark | optimizer | seed | true | surrogate | first trial, true | wall (s) | failed / trials |",
+          "|---|---|---|---|---|---|---|---|"]
     for r in sorted(results, key=lambda r: (r["benchmark"], list(ROWS).index(r["row"]), r["seed"])):
         if r.get("true_score") is None:
-            L.append(f"| {r['benchmark']} | {r['row']} | {r['seed']} | error: {r.get('error')} | | | |")
+            L.append(f"| {r['benchmark']} | {r['row']} | {r['seed']} | error: {r.get('error')} | | | | |")
             continue
+        first = r.get("first_true")
         L.append(f"| {r['benchmark']} | {r['row']} | {r['seed']} | {r['true_score']:g} | {r['surrogate_score']:.4g} | "
-                 f"{r['wall_s']:.0f} | {r['failed']} / {r['trials']} |")
+                 f"{'-' if first is None else format(first, 'g')} | {r['wall_s']:.0f} | {r['failed']} / {r['trials']} |")
     with open(os.path.join(out, "optimizer_table.md"), "w") as fh:
         fh.write("\n".join(L) + "\n")
     with open(os.path.join(out, "optimizer_table.json"), "w") as fh:
-        json.dump({"mode": mode, "config": cfg, "wall_s": wall, "machine": machine, "results": results}, fh, indent=1)
+        json.dump({"mode": mode, "config": cfg, "wall_s": wall, "machine": machine, "command": cmd, "results": results},
+                  fh, indent=1)
     print("\n".join(L))
 
 

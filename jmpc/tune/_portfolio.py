@@ -156,13 +156,15 @@ def task_weights(task: Task, data: Dataset, goal_weight: float = 100.0, rate_wei
     return quad_config(Q, np.clip(terminal * Q, lo, hi), np.full(task.system.m, np.clip(control_weight, lo, hi)), name)
 
 
-def portfolio(cs, hints: Mapping, pairs: Sequence[tuple] = PAIRS) -> list[dict]:
+def portfolio(cs, hints: Mapping, pairs: Sequence[tuple] = PAIRS, fallback: bool = False) -> list[dict]:
     """The portfolio's configurations that ``cs`` (the joint space) holds.
 
     Each is the space's default for a (model, optimizer) pair of ``pairs`` with the first
     objective the space allows, ``hints`` and then the pair's own values (flat) applied where they
     belong to the chosen classes and lie inside the space's ranges; pairs the space lacks or
-    forbids are skipped, and so are repeats.
+    forbids are skipped, and so are repeats. With ``fallback``, a space that no pair fits (an
+    optimizer class the pairs do not name, e.g. direct transcription alone) gets one
+    configuration: its first model and optimizer at their defaults, with ``hints`` applied.
 
     Returns:
       flat configurations (dicts), at most one per pair.
@@ -181,6 +183,8 @@ def portfolio(cs, hints: Mapping, pairs: Sequence[tuple] = PAIRS) -> list[dict]:
     objective = "quad" if "quad" in objectives else objectives[0]
     models = choices("model")   # none: the model is fixed outside the space (a decoupled control phase)
     out, seen = [], set()
+    if fallback and not any((not models or m in models) and o in choices("optimizer") for m, o, _ in pairs):
+        pairs = [(models[0] if models else None, choices("optimizer")[0], {})]
     for model, optimizer, own in pairs:
         if (models and model not in models) or optimizer not in choices("optimizer"):
             continue

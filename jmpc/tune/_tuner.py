@@ -53,7 +53,9 @@ class SearchSpace(NamedTuple):
         replace SMAC's Sobol initial design.
       portfolio: start from :func:`jmpc.tune._portfolio.portfolio` (one configuration per robust
         (model, optimizer) pair) instead of a Sobol design; None = when the model or optimizer
-        class is free and no ``initial`` is given (end-to-end and control phases).
+        class is free and no ``initial`` is given (end-to-end and control phases). True on a space
+        that no pair fits (e.g. direct transcription alone) starts from its defaults with the
+        task's weights.
       hints: flat values the portfolio's configurations take where they apply (a benchmark's
         hand-set ``CONTROL_DEFAULTS``); without quadratic weights among them the portfolio's
         weights come from the task and the data (:func:`jmpc.tune._portfolio.task_weights`).
@@ -300,7 +302,7 @@ class AutoMPC:
             # weights named for "quad" (given or derived) serve every quadratic objective
             hints.update({name + k[4:]: v for k, v in weights.items()
                           if k.startswith("quad:") and name + k[4:] not in s.hints})
-        return portfolio(cs, hints)
+        return portfolio(cs, hints, fallback=bool(s.portfolio))   # asked for: never an empty start
 
     def _phase(self, phase: Phase, train: Dataset | None = None, shared: dict | None = None,
                initial: list | None = None, **kw) -> PhaseResult:

@@ -190,3 +190,19 @@ def test_auto_mode_gives_one_program_per_model_optimizer_pair(cartpole):
     keys = {structure_key(c) for c in map(plain, off.sample_configuration(600))
             if c["model"] == "sindy" and c["optimizer"] == "lqr"}
     assert len(keys) > 1
+
+
+def test_an_asked_for_portfolio_on_a_space_no_pair_fits_starts_from_the_task_weights(cartpole):
+    """Direct transcription alone (no pair names it): the plain portfolio is empty, so SMAC would
+    start from Sobol; with ``fallback`` (``SearchSpace(portfolio=True)``) it is one configuration,
+    the space's defaults with the task's weights. A space some pair fits is unchanged by it."""
+    bm, data = cartpole
+    dt = config_space(bm.system, objectives=["quad"], optimizers=["dt"], kinds=("objective", "optimizer"))
+    assert portfolio(dt, _hints(bm, data)) == []
+    (only,) = portfolio(dt, _hints(bm, data), fallback=True)
+    Configuration(dt, values=only).check_valid_configuration()
+    weights = task_weights(bm.task, data)
+    assert only["optimizer"] == "dt" and all(only[k] == v for k, v in weights.items())
+    assert only["dt:horizon"] == dt["dt:horizon"].default_value
+    ilqr = config_space(bm.system, objectives=["quad"], optimizers=["ilqr"], kinds=("objective", "optimizer"))
+    assert portfolio(ilqr, _hints(bm, data), fallback=True) == portfolio(ilqr, _hints(bm, data))
