@@ -114,8 +114,10 @@ def main(argv=None):
     unknown = [r for r in args.rows if r not in ROWS]
     if unknown:
         raise SystemExit(f"unknown row(s) {unknown}; choose from {list(ROWS)}")
-    jobs = [(b, r, s) for b in args.benchmarks for r in args.rows for s in range(cfg["tunes"])]
+    # every cell's first tune before any cell's second: a run stopped early still has whole tables
+    jobs = [(b, r, s) for s in range(cfg["tunes"]) for b in args.benchmarks for r in args.rows]
     env = {**os.environ, "PYTHONHASHSEED": os.environ.get("PYTHONHASHSEED", "0")}
+    cmd = "python benchmarks/optimizer_table.py " + shlex.join(sys.argv[1:] if argv is None else argv)
     t0 = time.perf_counter()
     results, running, logs = [], [], tempfile.mkdtemp(prefix="optable_")
     pending = list(jobs)
@@ -143,12 +145,14 @@ def main(argv=None):
                 results.append({"benchmark": job[0], "row": job[1], "seed": job[2], "true_score": None,
                                 "error": text.strip().splitlines()[-1] if text.strip() else f"exit {p.returncode}"})
                 print(f"{job}: FAILED {results[-1]['error']}", flush=True)
+            # the pages so far, rewritten after every tune (a stopped run keeps what it finished)
+            write(args.out, results, cfg, mode, cmd + "  (partial: %d of %d tunes)" % (len(results), len(jobs)),
+                  time.perf_counter() - t0, args, quiet=True)
     wall = time.perf_counter() - t0
-    cmd = "python benchmarks/optimizer_table.py " + shlex.join(sys.argv[1:] if argv is None else argv)
     write(args.out, results, cfg, mode, cmd, wall, args)
 
 
-def write(out, results, cfg, mode, cmd, wall, args, machine=None):
+def write(out, results, cfg, mode, cmd, wall, args, machine=None, quiet=False):
     os.makedirs(out, exist_ok=True)
     machine = machine or _machine()
     best = {}
@@ -197,7 +201,8 @@ def write(out, results, cfg, mode, cmd, wall, args, machine=None):
     with open(os.path.join(out, "optimizer_table.json"), "w") as fh:
         json.dump({"mode": mode, "config": cfg, "wall_s": wall, "machine": machine, "command": cmd, "results": results},
                   fh, indent=1)
-    print("\n".join(L))
+    if not quiet:
+        print("\n".join(L))
 
 
 if __name__ == "__main__":
