@@ -13,6 +13,15 @@ from jmpc.sim import closed_loop
 IDS = [c.name for c in SOLVERS]
 
 
+def _cases(slow=()):
+    """SOLVERS as parameters; those named in ``slow`` run in the slow tier (``.ci/run`` runs it)."""
+    return [pytest.param(c, id=c.name, marks=[pytest.mark.slow] if c.name in slow else []) for c in SOLVERS]
+
+
+#: the contract's two costliest checks (20-40 s each on 2 cores) for these solvers run in the slow tier
+HEAVY = ("qp", "dt", "mppi")
+
+
 def _setup(case, dtype=jnp.float64):
     model, cost, task, mp, cp = problem(dtype)
     solver, sp = case.make(HORIZON)
@@ -45,7 +54,7 @@ def test_no_recompile_on_new_numbers(case):
     assert not np.allclose(ro1.us, ro2.us)
 
 
-@pytest.mark.parametrize("case", SOLVERS, ids=IDS)
+@pytest.mark.parametrize("case", _cases(slow=HEAVY))
 def test_vmap_over_x0_and_ensemble(case):
     model, cost, task, ctrl, params, x0 = _setup(case)
     run = _loop(ctrl, task, steps=6)
@@ -65,7 +74,7 @@ def test_vmap_over_x0_and_ensemble(case):
     assert not np.allclose(ens.us[0], ens.us[1])
 
 
-@pytest.mark.parametrize("case", SOLVERS, ids=IDS)
+@pytest.mark.parametrize("case", _cases(slow=HEAVY))
 def test_gradient_wrt_cost_weight_matches_finite_differences(case):
     model, cost, task, ctrl, params, x0 = _setup(case)
     x0 = jnp.asarray(task.goal) + jnp.array([0.4, 0.2])   # bounds inactive: a smooth closed loop

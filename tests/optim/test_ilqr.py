@@ -37,6 +37,7 @@ def test_linear_quadratic_reaches_the_closed_form_optimum():
     assert bool(info["converged"]) and int(info["result"]) == RESULT.SUCCESS
 
 
+@pytest.mark.slow   # 16 s: an unrolled variant, not the default solver
 def test_full_unroll_is_its_own_solver_with_the_same_optimum():
     # unroll=True == 1 as a cache key: it must not hand back the rolled solver
     rolled, full = ilqr(horizon=H, maxiter=3, mu_init=1e-12), ilqr(horizon=H, maxiter=3, mu_init=1e-12, unroll=True)

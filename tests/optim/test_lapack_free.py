@@ -209,6 +209,7 @@ def test_compiled_vmapped_bootstrap_fit_has_no_lapack_call(name):
     assert _lapack_targets(jax.vmap(member_fit(model, ds)), jax.random.split(jax.random.key(0), 4)) == []
 
 
+@pytest.mark.slow   # 30-35 s each (MJX plant compiles); the solvers' and fits' checks above stay default
 @pytest.mark.parametrize("name", ["halfcheetah", "brax:inverted_pendulum"])
 def test_mjx_plant_step_and_its_jacobian_have_no_lapack_call(name):
     """MJX's dense Cholesky (mass matrix, Newton solver) lowered to batched ``lapack_dpotrf_ffi``

@@ -36,6 +36,7 @@ def _default_dt():
     return solver
 
 
+@pytest.mark.slow   # 17 s; the CLI default on the cart-pole (test_cli_benchmarks.py) swings up in the default tier
 def test_dt_default_configuration_swings_up_cartpole():
     """The default configuration (horizon 20, maxiter 10, qp_maxiter 50) with the hand-set weights:
     J = 23 measured (horizon 10, the old default, gave 147)."""
@@ -124,6 +125,7 @@ def test_dt_bounds_hold_and_no_recompile_for_new_weights():
     assert np.max(np.abs(U_free)) > 0.3                        # bounds are active
 
 
+@pytest.mark.slow   # 23 s; vmap over x0 and model members is also the solver contract's
 def test_dt_vmap_over_x0_and_model_params():
     problem, pp = lq_setup()
     solver = transcription(H_LQ, maxiter=4, qp_maxiter=100)

@@ -22,7 +22,8 @@ def data():
     return benchmarks.get("cartpole").generate(jax.random.key(0), 16, 40)
 
 
-@pytest.mark.parametrize("sizes, affine", [((20,), False), ((12, 32), True), ((32, 8, 16), False)])
+@pytest.mark.parametrize("sizes, affine", [((20,), False), pytest.param((12, 32), True, marks=pytest.mark.slow),
+                                           ((32, 8, 16), False)])   # the affine case (18 s): slow tier
 def test_padded_fit_and_step_equal_the_unpadded_network(data, sizes, affine):
     args = (len(sizes), *sizes, *(1,) * (4 - len(sizes)))
     ref = mlp(*args, **KW, controlaffine=affine, init_width=PAD[1])
@@ -80,6 +81,7 @@ def test_population_fit_equals_one_fit_each(data):
         fit_population([models[0], mlp(1, 8, **KW)], data, jax.random.key(4))
 
 
+@pytest.mark.slow   # 25 s: one fit per activation
 def test_the_activation_is_traced_data(data):
     """Under declared maxima the activation is an index, not a structure: every activation trains with
     one compiled fit to the network the unpadded MLP of that activation trains to."""

@@ -47,6 +47,7 @@ def test_focus_spends_the_last_trials_on_the_incumbent_pair_without_recompiling(
     assert res.best_config == best["config"] and res.surrogate_score == best["score"]
 
 
+@pytest.mark.slow   # 28 s; the focus phase itself is checked in the default tier by the test above
 def test_focus_off_and_fixed_classes_run_one_phase():
     assert {r["phase"] for r in _tune(5, focus=0.0).history} == {"end-to-end"}
     one = dict(CLASSES, models=["toylin"], optimizers=["toygreedy"])
@@ -58,6 +59,7 @@ def test_focus_off_and_fixed_classes_run_one_phase():
         _tune(5, focus=1.0)
 
 
+@pytest.mark.slow   # about 60 s on 2 cores; kill/resume of a one-phase run is in test_tune_resume.py
 def test_a_run_killed_in_its_focus_phase_resumes_to_the_same_history(tmp_path):
     full = _tune(10, out=str(tmp_path / "full"), focus=0.4)
     cut = tmp_path / "cut"
@@ -111,6 +113,7 @@ def test_the_narrowed_auto_space_keeps_the_pair_structure():
             assert {k: c.get(k) for k in fixed} == fixed and structure_key(c) == structure_key(inc)
 
 
+@pytest.mark.slow   # 28 s
 def test_the_focus_phase_runs_the_incumbents_own_sizes_with_the_padded_scores():
     """``unpad_focus`` (the default): the focus trials run the optimizer with its padded maximum
     dropped (``fixed_structure_config``; one more program, compiled at the first focus trial),

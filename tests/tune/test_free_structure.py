@@ -28,7 +28,7 @@ def test_free_horizons_compile_once(optimizer, sizes):
     assert sum(r["compiles"] for r in res.history) == 1
 
 
-@pytest.mark.parametrize("batch", [1, 3])
+@pytest.mark.parametrize("batch", [1, pytest.param(3, marks=pytest.mark.slow)])   # batch 3: 20 s, slow tier
 def test_free_mlp_sizes_compile_once(batch):
     """Depth, widths and activation free under declared maxima: one compiled fit and one compiled
     closed loop for three different networks; the sizes' ranges shrink to the maxima. With ``batch=3`` the

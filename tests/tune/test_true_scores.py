@@ -28,6 +28,7 @@ def runs():
     return {how: _run(how, data) for how in ("all", "incumbent")} | {"batch": _run("incumbent", data, batch=3)}
 
 
+@pytest.mark.slow   # the module fixture runs two tunes (about 55 s on 2 cores)
 def test_only_new_incumbents_get_a_true_score_and_it_is_the_one_every_trial_gets(runs):
     every, inc = runs["all"].history, runs["incumbent"].history
     assert [r["config"] for r in inc] == [r["config"] for r in every]
@@ -49,6 +50,7 @@ def test_only_new_incumbents_get_a_true_score_and_it_is_the_one_every_trial_gets
     assert runs["incumbent"].true_score == pytest.approx(runs["all"].true_score, rel=1e-6)
 
 
+@pytest.mark.slow   # the module fixture runs two tunes (about 55 s on 2 cores)
 def test_the_plants_program_is_compiled_apart_and_once_per_leading_structure(runs):
     every, inc = runs["all"].history, runs["incumbent"].history
     assert sum(r.get("true_compiles", 0) for r in every) == 0
@@ -59,6 +61,7 @@ def test_the_plants_program_is_compiled_apart_and_once_per_leading_structure(run
     assert sum(r.get("true_compiles", 0) for r in inc) == sum(made)
 
 
+@pytest.mark.slow   # the module fixture runs two tunes (about 55 s on 2 cores)
 def test_a_batch_scores_its_leaders_in_trial_order(runs):
     """Three configurations per call: each that beats every earlier trial (those of its own batch
     before it too) gets its true score, the others none."""
