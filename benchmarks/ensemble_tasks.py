@@ -54,10 +54,13 @@ CEILING = 201.0       # J of a closed loop that never reaches the goal (201 visi
 WITHIN = 2.0          # the issue's "within 2 of the single-task score"
 
 
-def protocol(hidden: int = 64, horizon: int = 20):
+def protocol(hidden: int = 64, horizon: int = 20, start: str = "sobol"):
     """(SearchSpace, Scoring kwargs) of ``benchmarks/tuning.py --affine`` (its non-auto branch).
 
     ``benchmarks/tuning.py`` builds these inside its ``main``; the same values are spelled here.
+    ``start="portfolio"``: the first trial is the protocol's defaults with the task's weights
+    (:func:`jmpc.tune._portfolio.task_weights`, as a class-free ``jmpc tune`` starts) instead of
+    SMAC's Sobol design.
     """
     from jmpc.sysid.mlp import config_space as mlp_space
     from jmpc.tune import SearchSpace
@@ -66,7 +69,8 @@ def protocol(hidden: int = 64, horizon: int = 20):
              "mlp:activation": "tanh", "ilqr:horizon": horizon, "mlp:controlaffine": "yes"}
     surrogate = dict(mlp_space().get_default_configuration())
     surrogate["controlaffine"] = "yes"
-    return SearchSpace(["mlp"], ["quad"], ["ilqr"], fixed=fixed), {"surrogate": "mlp", "surrogate_config": surrogate}
+    return (SearchSpace(["mlp"], ["quad"], ["ilqr"], fixed=fixed, portfolio=start == "portfolio"),
+            {"surrogate": "mlp", "surrogate_config": surrogate})
 
 
 def split_data(bm, trajectories: int, seed: int, holdout: float = 0.5):
@@ -79,11 +83,12 @@ def split_data(bm, trajectories: int, seed: int, holdout: float = 0.5):
     return data.split((1.0 - holdout, holdout), key_schedule(seed).split)
 
 
-def tune(bm, tasks, data, ensemble: int, how: str, iters: int, seed: int, backend: str, out: str, progress: bool):
+def tune(bm, tasks, data, ensemble: int, how: str, iters: int, seed: int, backend: str, out: str, progress: bool,
+         start: str = "sobol"):
     """One end-to-end run of the protocol; resumes ``out`` when it holds a history."""
     from jmpc.tune import AutoMPC, Execution, Scoring
 
-    space, scoring = protocol()
+    space, scoring = protocol(start=start)
     resume = os.path.exists(os.path.join(out, "history.jsonl"))
     t0 = time.perf_counter()
     res = AutoMPC(bm.system, list(tasks), data, space=space,
@@ -163,7 +168,7 @@ def fig61(bm, data, cfg: dict, args, runs: str) -> dict:
     from jmpc.plots import incumbent_curve, plot_tuning_curve
 
     res, wall = tune(bm, [bm.task], data, cfg["ensemble61"], "p80", cfg["iters"], args.seed, args.backend,
-                     os.path.join(runs, "fig61"), args.progress)
+                     os.path.join(runs, "fig61"), args.progress, args.start)
     c = incumbent_curve(res.history)
     lo, hi, true = c["band"][:, 0], c["band"][:, 1], c["true_score"]
     defined = np.isfinite(lo) & np.isfinite(hi) & np.isfinite(true)
@@ -194,7 +199,7 @@ def fig62(bm, data, cfg: dict, args, runs: str) -> dict:
     goals = [float(t.goal[2]) for t in tasks]
     E, how = cfg["ensemble62"], "median"
     res, wall = tune(bm, tasks, data, E, how, cfg["iters"], args.seed, args.backend,
-                     os.path.join(runs, "fig62", "multitask"), args.progress)
+                     os.path.join(runs, "fig62", "multitask"), args.progress, args.start)
     rows, cache, scored, pipe = incumbents(res.history), {}, {}, None
     for r in rows:
         if r is not None and r["index"] not in scored:
@@ -216,7 +221,7 @@ def fig62(bm, data, cfg: dict, args, runs: str) -> dict:
     single = {}
     for t, gx in zip(tasks, goals):
         rs, ws = tune(bm, [t], data, E, how, cfg["iters"], args.seed, args.backend,
-                      os.path.join(runs, "fig62", f"single_x{gx:+g}"), args.progress)
+                      os.path.join(runs, "fig62", f"single_x{gx:+g}"), args.progress, args.start)
         single[f"{gx:+g}"] = {"true_score": rs.true_score, "surrogate_score": rs.surrogate_score,
                               "curve_true": [_num(v) for v in _curve_true(rs.history)],
                               "best_config": rs.best_config, "run": trial_stats(rs.history, ws), "run_dir": rs.out}
@@ -289,7 +294,9 @@ def write_markdown(path: str, rep: dict) -> None:
          f"{rep['machine']['devices']}.  ", f"Wall time: {rep['wall_s']:.0f} s.", "",
          "Protocol: `benchmarks/tuning.py --affine` (MLP 2 x 64 tanh control-affine + quadratic + iLQR horizon 20, "
          "surrogate = the MLP component's default configuration, control-affine, on bootstrap resamples of D_H; "
-         "50/50 split; SMAC Sobol initial design then model-based, no hand-set hints). The thesis shows Fig. 6.1 on "
+         "50/50 split; " + ("SMAC Sobol initial design then model-based, no hand-set hints" if rep.get("start", "sobol") == "sobol"
+                             else "first trial: the protocol's defaults with the task's weights (`--start portfolio`), then SMAC model-based")
+         + "). The thesis shows Fig. 6.1 on "
          "HalfCheetah (1000 trajectories, 2 trials); here it is the cart-pole swing-up, one seed.", ""]
     if "fig61" in rep:
         r = rep["fig61"]
@@ -367,6 +374,8 @@ def parse(argv=None):
     ap.add_argument("--runs", default=None, help="tuner output directories (default runs/ensemble_tasks/<mode>/seed<k>, "
                                                  "OUT/runs with --smoke)")
     ap.add_argument("--only", choices=("fig61", "fig62"), default=None)
+    ap.add_argument("--start", choices=("sobol", "portfolio"), default="sobol",
+                    help="each run's first trials: SMAC's Sobol design, or the defaults with the task's weights")
     ap.add_argument("--backend", default=None, help="inprocess (default with --smoke) | process (default otherwise)")
     ap.add_argument("--iters", type=int, default=None, help="override the mode's iterations per run")
     ap.add_argument("--trajectories", type=int, default=None, help="override the mode's trajectories")
@@ -396,12 +405,13 @@ def main(argv=None) -> dict:
     if args.goals is not None:
         cfg["goals"] = tuple(float(g) for g in args.goals)
     runs = args.runs or (os.path.join(args.out, "runs") if args.smoke
-                         else os.path.join(ROOT, "runs", "ensemble_tasks", args.mode, f"seed{args.seed}"))
+                         else os.path.join(ROOT, "runs", "ensemble_tasks", args.mode,
+                                      f"seed{args.seed}" + ("" if args.start == "sobol" else "-" + args.start)))
     os.makedirs(args.out, exist_ok=True)
     t0 = time.perf_counter()
     argv_s = sys.argv[1:] if argv is None else list(argv)
     rep = {"command": "PYTHONHASHSEED=0 .venv/bin/python benchmarks/ensemble_tasks.py " + shlex.join(argv_s),
-           "mode": args.mode, "seed": args.seed, "backend": args.backend, "iters": cfg["iters"],
+           "mode": args.mode, "seed": args.seed, "backend": args.backend, "iters": cfg["iters"], "start": args.start,
            "trajectories": cfg["trajectories"], "pythonhashseed": os.environ.get("PYTHONHASHSEED"),
            "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                        "cpus": os.cpu_count(), "jax": jax.__version__, "devices": [str(d) for d in jax.devices()]},
