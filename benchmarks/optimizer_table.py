@@ -91,8 +91,9 @@ def main(argv=None):
     ap.add_argument("--start", choices=("portfolio", "sobol"), default="portfolio",
                     help="the first trials: the row's defaults with the task's weights, or SMAC's Sobol design")
     ap.add_argument("--out", default="docs/results")
-    ap.add_argument("--render", default=None, metavar="JSON",
-                    help="only re-render OUT/optimizer_table.md from a saved optimizer_table.json (no tuning)")
+    ap.add_argument("--render", default=None, nargs="+", metavar="JSON",
+                    help="only render OUT/optimizer_table.md from saved optimizer_table.json files (no tuning); "
+                         "several: one page, each benchmark's cells from the runs that tuned it")
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)     # BENCH|ROW|SEED|ITERS|TRAJ -> JSON on stdout
     args = ap.parse_args(argv)
     if args.one:
@@ -100,13 +101,20 @@ def main(argv=None):
         print("RESULT " + json.dumps(run_one(b, row, int(seed), int(iters), int(traj), args.trial_timeout,
                                              args.start)), flush=True)
         return
-    if args.render:
-        with open(args.render) as fh:
-            saved = json.load(fh)
-        cmd = saved.get("command") or ("python benchmarks/optimizer_table.py"
-                                       + {"full": "", "quick": " --quick", "smoke": " --smoke"}[saved["mode"]])
-        write(args.out, saved["results"], saved["config"], saved["mode"], cmd, saved["wall_s"], args,
-              machine=saved.get("machine"))
+    if args.render:   # one page from saved runs (e.g. one benchmark's full run beside another's)
+        runs = []
+        for path in args.render:
+            with open(path) as fh:
+                saved = json.load(fh)
+            saved.setdefault("command", "python benchmarks/optimizer_table.py"
+                             + {"full": "", "quick": " --quick", "smoke": " --smoke"}[saved["mode"]])
+            saved.setdefault("jobs", args.jobs)
+            runs += saved.get("runs", [saved])
+        seen = [r["benchmark"] for run in runs for r in {x["benchmark"]: x for x in run["results"]}.values()]
+        twice = sorted({b for b in seen if seen.count(b) > 1})
+        if twice:
+            raise SystemExit(f"error: {', '.join(twice)} tuned by more than one of the saved runs; render them apart")
+        write(args.out, runs)
         return
     mode = "smoke" if args.smoke else "quick" if args.quick else "full"
     cfg = dict(MODES[mode])
@@ -118,6 +126,7 @@ def main(argv=None):
     jobs = [(b, r, s) for s in range(cfg["tunes"]) for b in args.benchmarks for r in args.rows]
     env = {**os.environ, "PYTHONHASHSEED": os.environ.get("PYTHONHASHSEED", "0")}
     cmd = "python benchmarks/optimizer_table.py " + shlex.join(sys.argv[1:] if argv is None else argv)
+    run = {"mode": mode, "config": cfg, "machine": _machine(), "command": cmd, "jobs": args.jobs}
     t0 = time.perf_counter()
     results, running, logs = [], [], tempfile.mkdtemp(prefix="optable_")
     pending = list(jobs)
@@ -146,34 +155,41 @@ def main(argv=None):
                                 "error": text.strip().splitlines()[-1] if text.strip() else f"exit {p.returncode}"})
                 print(f"{job}: FAILED {results[-1]['error']}", flush=True)
             # the pages so far, rewritten after every tune (a stopped run keeps what it finished)
-            write(args.out, results, cfg, mode, cmd + "  (partial: %d of %d tunes)" % (len(results), len(jobs)),
-                  time.perf_counter() - t0, args, quiet=True)
-    wall = time.perf_counter() - t0
-    write(args.out, results, cfg, mode, cmd, wall, args)
+            write(args.out, [dict(run, results=results, wall_s=time.perf_counter() - t0,
+                                  partial=f"{len(results)} of {len(jobs)} tunes")], quiet=True)
+    write(args.out, [dict(run, results=results, wall_s=time.perf_counter() - t0)])
 
 
-def write(out, results, cfg, mode, cmd, wall, args, machine=None, quiet=False):
+def write(out, runs, quiet=False):
+    """``OUT/optimizer_table.md`` and ``.json`` from ``runs`` (dicts: mode, config, command, machine,
+    jobs, wall_s, results); a page of several runs states each one's protocol."""
     os.makedirs(out, exist_ok=True)
-    machine = machine or _machine()
+    results = [r for run in runs for r in run["results"]]
     best = {}
     for r in results:
         if r.get("true_score") is not None:
             k = (r["benchmark"], r["row"])
             best[k] = min(best.get(k, float("inf")), r["true_score"])
-    L = ["# Table 5.2: optimizers with a fixed hand-chosen SINDy model", "",
-         f"- command: `{cmd}` ({mode} mode: {cfg['iters']} trials per tune, {cfg['tunes']} tune(s) per cell, "
-         f"{cfg['trajectories']} trajectories, seeds 0..{cfg['tunes'] - 1})",
-         f"- machine: {machine}; {args.jobs} rows at a time; wall time {wall:.0f} s",
-         "- model: SINDy " + ", ".join(f"{k}={v}" for k, v in SINDY_HAND.items())
-         + " (both benchmarks), fitted once on D_I; objective + optimizer tuned by SMAC on an MLP surrogate "
-           "(the component's default configuration, trained on D_H); jmpc's `decoupled` mode with a one-point SysID space",
-         "- cell: best true score of the tunes (thesis: best of 3), met when <= the thesis",
-         "- start: " + ", ".join(sorted({r.get("start", "sobol") for r in results})) + " (portfolio: each tune's "
-         "first trial is its components' defaults with the task's weights, `jmpc.tune._portfolio.task_weights`; "
-         "sobol: SMAC's Sobol initial design)", ""]
-    if mode != "full":
-        L += [f"**{mode.capitalize()} mode**: {cfg['iters']} trials and {cfg['tunes']} tune(s) per cell, against the "
-              "thesis's 100 trials and best of 3. A cell that is not met here is not the full protocol's verdict.", ""]
+    L = ["# Table 5.2: optimizers with a fixed hand-chosen SINDy model", ""]
+    for run in runs:
+        cfg, benches_run = run["config"], sorted({r["benchmark"] for r in run["results"]})
+        L += [f"- command: `{run['command']}` ({run['mode']} mode: {cfg['iters']} trials per tune, {cfg['tunes']} "
+              f"tune(s) per cell, {cfg['trajectories']} trajectories, seeds 0..{cfg['tunes'] - 1}; "
+              f"{', '.join(benches_run) or 'no tune finished'})" + (f" **partial: {run['partial']}**" if run.get("partial") else ""),
+              f"  - machine: {run['machine']}; {run.get('jobs', 1)} rows at a time; wall time {run['wall_s']:.0f} s"]
+    L += ["- model: SINDy " + ", ".join(f"{k}={v}" for k, v in SINDY_HAND.items())
+          + " (both benchmarks), fitted once on D_I; objective + optimizer tuned by SMAC on an MLP surrogate "
+            "(the component's default configuration, trained on D_H); jmpc's `decoupled` mode with a one-point SysID space",
+          "- cell: best true score of the tunes (thesis: best of 3), met when <= the thesis",
+          "- start: " + ", ".join(sorted({r.get("start", "sobol") for r in results})) + " (portfolio: each tune's "
+          "first trial is its components' defaults with the task's weights, `jmpc.tune._portfolio.task_weights`; "
+          "sobol: SMAC's Sobol initial design)", ""]
+    for run in runs:
+        cfg = run["config"]
+        if run["mode"] != "full" or cfg["iters"] < 100 or cfg["tunes"] < 3:
+            L += [f"**{', '.join(sorted({r['benchmark'] for r in run['results']}))}: {cfg['iters']} trials and "
+                  f"{cfg['tunes']} tune(s) per cell**, against the thesis's 100 trials and best of 3. A cell that is "
+                  "not met here is not the full protocol's verdict.", ""]
     benches = [b for b in ("pendulum", "cartpole") if any(r["benchmark"] == b for r in results)]
     L.append("| optimizer | " + " | ".join(f"{b} jmpc | {b} thesis | {b}" for b in benches) + " |")
     L.append("|---|" + "---|---|---|" * len(benches))
@@ -187,20 +203,20 @@ def write(out, results, cfg, mode, cmd, wall, args, machine=None, quiet=False):
             cells += ["-" if v is None else f"{v:g}", f"{th:g}", "-" if v is None else ("met" if v <= th else "not met")]
         L.append(f"| {row} | " + " | ".join(cells) + " |")
     L += ["", "Every tune (true score, wall time, failed trials):", "",
-          "| benchmark | optimizer | seed | true | surrogate | first trial, true | wall (s) | failed / trials |",
-          "|---|---|---|---|---|---|---|---|"]
+          "| benchmark | optimizer | seed | start | true | surrogate | first trial, true | wall (s) | failed / trials |",
+          "|---|---|---|---|---|---|---|---|---|"]
     for r in sorted(results, key=lambda r: (r["benchmark"], list(ROWS).index(r["row"]), r["seed"])):
         if r.get("true_score") is None:
-            L.append(f"| {r['benchmark']} | {r['row']} | {r['seed']} | error: {r.get('error')} | | | | |")
+            L.append(f"| {r['benchmark']} | {r['row']} | {r['seed']} | | error: {r.get('error')} | | | | |")
             continue
         first = r.get("first_true")
-        L.append(f"| {r['benchmark']} | {r['row']} | {r['seed']} | {r['true_score']:g} | {r['surrogate_score']:.4g} | "
+        L.append(f"| {r['benchmark']} | {r['row']} | {r['seed']} | {r.get('start', 'sobol')} | {r['true_score']:g} | "
+                 f"{r['surrogate_score']:.4g} | "
                  f"{'-' if first is None else format(first, 'g')} | {r['wall_s']:.0f} | {r['failed']} / {r['trials']} |")
     with open(os.path.join(out, "optimizer_table.md"), "w") as fh:
         fh.write("\n".join(L) + "\n")
     with open(os.path.join(out, "optimizer_table.json"), "w") as fh:
-        json.dump({"mode": mode, "config": cfg, "wall_s": wall, "machine": machine, "command": cmd, "results": results},
-                  fh, indent=1)
+        json.dump(runs[0] if len(runs) == 1 else {"runs": runs}, fh, indent=1)
     if not quiet:
         print("\n".join(L))
 

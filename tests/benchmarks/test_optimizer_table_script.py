@@ -24,3 +24,32 @@ def test_smoke_row(tmp_path):
     assert r["best_config"]["sindy:threshold"] == 1e-3 and 0 <= r["true_score"] <= 201
     text = (tmp_path / "optimizer_table.md").read_text()
     assert "| iLQR | " in text and "| 35 |" in text
+
+
+def _saved(bench, mode, iters, tunes, scores):
+    rows = ["LQR", "iLQR"]
+    return {"mode": mode, "config": {"iters": iters, "tunes": tunes, "trajectories": 500}, "wall_s": 1.0,
+            "machine": "test", "command": f"python benchmarks/optimizer_table.py --benchmarks {bench}",
+            "results": [{"benchmark": bench, "row": row, "seed": s, "true_score": scores[i][s], "surrogate_score": 1.0,
+                         "wall_s": 1.0, "failed": 0, "trials": iters - 1, "start": "portfolio", "first_true": 201.0}
+                        for i, row in enumerate(rows) for s in range(tunes)]}
+
+
+def test_render_puts_two_runs_on_one_page_and_refuses_a_benchmark_tuned_twice(tmp_path):
+    """``--render A.json B.json``: each benchmark's cells are the best of its own run's tunes, each
+    run's protocol is stated; two runs of one benchmark are refused with a one-line error."""
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps(_saved("cartpole", "full", 100, 3, [[201, 37, 90], [25, 21, 22]])))
+    b.write_text(json.dumps(_saved("pendulum", "full", 100, 1, [[31], [30]])))
+    script = os.path.join(ROOT, "benchmarks", "optimizer_table.py")
+    p = subprocess.run([sys.executable, script, "--render", str(a), str(b), "--out", str(tmp_path / "page")],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-2000:]
+    text = (tmp_path / "page" / "optimizer_table.md").read_text()
+    assert "| LQR | 31 | 31 | met | 37 | 201 | met |" in text
+    assert "| iLQR | 30 | 35 | met | 21 | 21 | met |" in text
+    assert "--benchmarks cartpole" in text and "--benchmarks pendulum" in text
+    assert "pendulum: 100 trials and 1 tune(s) per cell" in text and "cartpole: 100 trials" not in text
+    p = subprocess.run([sys.executable, script, "--render", str(a), str(a), "--out", str(tmp_path / "twice")],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert p.returncode != 0 and "cartpole tuned by more than one" in p.stderr and "Traceback" not in p.stderr
