@@ -27,6 +27,8 @@ and ``OUT/ensemble_fig62.png``; the tuner runs go to ``--runs`` (default
 
     PYTHONHASHSEED=0 .venv/bin/python benchmarks/ensemble_tasks.py            # full: 500 traj., 100 iterations
     PYTHONHASHSEED=0 .venv/bin/python benchmarks/ensemble_tasks.py --quick    # 200 traj., 20 iterations
+    PYTHONHASHSEED=0 .venv/bin/python benchmarks/ensemble_tasks.py --only fig62 --start portfolio \
+        --out docs/results/ensemble_tasks_portfolio   # Fig. 6.2, each run's first trial at the task's weights
     .venv/bin/python benchmarks/ensemble_tasks.py --smoke --out /tmp/et       # the test's: 40 traj., 3 iterations
 """
 from __future__ import annotations
