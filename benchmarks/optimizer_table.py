@@ -86,6 +86,8 @@ def main(argv=None):
     ap.add_argument("--rows", nargs="+", default=list(ROWS), help="row names of ROWS")
     ap.add_argument("--iters", type=int, default=None)
     ap.add_argument("--tunes", type=int, default=None)
+    ap.add_argument("--seeds", type=int, nargs="+", default=None,
+                    help="the tunes' seeds (default 0..tunes-1); a later run can add seeds to an earlier one's cells")
     ap.add_argument("--jobs", type=int, default=2, help="rows tuned at once (processes)")
     ap.add_argument("--trial-timeout", type=float, default=300.0)
     ap.add_argument("--start", choices=("portfolio", "sobol"), default="portfolio",
@@ -110,10 +112,17 @@ def main(argv=None):
                              + {"full": "", "quick": " --quick", "smoke": " --smoke"}[saved["mode"]])
             saved.setdefault("jobs", args.jobs)
             runs += saved.get("runs", [saved])
-        seen = [r["benchmark"] for run in runs for r in {x["benchmark"]: x for x in run["results"]}.values()]
-        twice = sorted({b for b in seen if seen.count(b) > 1})
+        # runs may share a benchmark when they add tunes (seeds) to the same protocol
+        cells = [(r["benchmark"], r["row"], r["seed"]) for run in runs for r in run["results"]]
+        twice = sorted({c for c in cells if cells.count(c) > 1})
         if twice:
-            raise SystemExit(f"error: {', '.join(twice)} tuned by more than one of the saved runs; render them apart")
+            raise SystemExit(f"error: {twice[0][0]} {twice[0][1]} seed {twice[0][2]} is in more than one saved run")
+        for b in {c[0] for c in cells}:
+            protocols = {(run["config"]["iters"], run["config"]["trajectories"],
+                          tuple(sorted({r.get("start", "sobol") for r in run["results"] if r["benchmark"] == b})))
+                         for run in runs if any(r["benchmark"] == b for r in run["results"])}
+            if len(protocols) > 1:
+                raise SystemExit(f"error: {b} was tuned under different protocols in the saved runs; render them apart")
         write(args.out, runs)
         return
     mode = "smoke" if args.smoke else "quick" if args.quick else "full"
@@ -123,7 +132,9 @@ def main(argv=None):
     if unknown:
         raise SystemExit(f"unknown row(s) {unknown}; choose from {list(ROWS)}")
     # every cell's first tune before any cell's second: a run stopped early still has whole tables
-    jobs = [(b, r, s) for s in range(cfg["tunes"]) for b in args.benchmarks for r in args.rows]
+    seeds = args.seeds if args.seeds is not None else list(range(cfg["tunes"]))
+    cfg["tunes"] = len(seeds)
+    jobs = [(b, r, s) for s in seeds for b in args.benchmarks for r in args.rows]
     env = {**os.environ, "PYTHONHASHSEED": os.environ.get("PYTHONHASHSEED", "0")}
     cmd = "python benchmarks/optimizer_table.py " + shlex.join(sys.argv[1:] if argv is None else argv)
     run = {"mode": mode, "config": cfg, "machine": _machine(), "command": cmd, "jobs": args.jobs}
@@ -174,7 +185,8 @@ def write(out, runs, quiet=False):
     for run in runs:
         cfg, benches_run = run["config"], sorted({r["benchmark"] for r in run["results"]})
         L += [f"- command: `{run['command']}` ({run['mode']} mode: {cfg['iters']} trials per tune, {cfg['tunes']} "
-              f"tune(s) per cell, {cfg['trajectories']} trajectories, seeds 0..{cfg['tunes'] - 1}; "
+              f"tune(s) per cell, {cfg['trajectories']} trajectories, seeds "
+              f"{', '.join(str(x) for x in sorted({r['seed'] for r in run['results']}))}; "
               f"{', '.join(benches_run) or 'no tune finished'})" + (f" **partial: {run['partial']}**" if run.get("partial") else ""),
               f"  - machine: {run['machine']}; {run.get('jobs', 1)} rows at a time; wall time {run['wall_s']:.0f} s"]
     L += ["- model: SINDy " + ", ".join(f"{k}={v}" for k, v in SINDY_HAND.items())
@@ -184,12 +196,13 @@ def write(out, runs, quiet=False):
           "- start: " + ", ".join(sorted({r.get("start", "sobol") for r in results})) + " (portfolio: each tune's "
           "first trial is its components' defaults with the task's weights, `jmpc.tune._portfolio.task_weights`; "
           "sobol: SMAC's Sobol initial design)", ""]
-    for run in runs:
-        cfg = run["config"]
-        if run["mode"] != "full" or cfg["iters"] < 100 or cfg["tunes"] < 3:
-            L += [f"**{', '.join(sorted({r['benchmark'] for r in run['results']}))}: {cfg['iters']} trials and "
-                  f"{cfg['tunes']} tune(s) per cell**, against the thesis's 100 trials and best of 3. A cell that is "
-                  "not met here is not the full protocol's verdict.", ""]
+    for b in sorted({r["benchmark"] for r in results}):
+        rb = [r for r in results if r["benchmark"] == b]
+        tunes = min(sum(1 for r in rb if r["row"] == row) for row in {r["row"] for r in rb})
+        iters = next(run["config"]["iters"] for run in runs if any(r["benchmark"] == b for r in run["results"]))
+        if iters < 100 or tunes < 3:
+            L += [f"**{b}: {iters} trials and {tunes} tune(s) per cell**, against the thesis's 100 trials and best "
+                  "of 3. A cell that is not met here is not the full protocol's verdict.", ""]
     benches = [b for b in ("pendulum", "cartpole") if any(r["benchmark"] == b for r in results)]
     L.append("| optimizer | " + " | ".join(f"{b} jmpc | {b} thesis | {b}" for b in benches) + " |")
     L.append("|---|" + "---|---|---|" * len(benches))

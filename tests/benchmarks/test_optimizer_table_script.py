@@ -35,9 +35,10 @@ def _saved(bench, mode, iters, tunes, scores):
                         for i, row in enumerate(rows) for s in range(tunes)]}
 
 
-def test_render_puts_two_runs_on_one_page_and_refuses_a_benchmark_tuned_twice(tmp_path):
-    """``--render A.json B.json``: each benchmark's cells are the best of its own run's tunes, each
-    run's protocol is stated; two runs of one benchmark are refused with a one-line error."""
+def test_render_puts_saved_runs_on_one_page_and_refuses_a_tune_twice_or_mixed_protocols(tmp_path):
+    """``--render A.json B.json ...``: each cell is the best of its tunes over the runs, each run's
+    protocol is stated; a tune in two runs, or one benchmark under two protocols, is refused with a
+    one-line error."""
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     a.write_text(json.dumps(_saved("cartpole", "full", 100, 3, [[201, 37, 90], [25, 21, 22]])))
     b.write_text(json.dumps(_saved("pendulum", "full", 100, 1, [[31], [30]])))
@@ -52,4 +53,20 @@ def test_render_puts_two_runs_on_one_page_and_refuses_a_benchmark_tuned_twice(tm
     assert "pendulum: 100 trials and 1 tune(s) per cell" in text and "cartpole: 100 trials" not in text
     p = subprocess.run([sys.executable, script, "--render", str(a), str(a), "--out", str(tmp_path / "twice")],
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
-    assert p.returncode != 0 and "cartpole tuned by more than one" in p.stderr and "Traceback" not in p.stderr
+    assert p.returncode != 0 and "cartpole LQR seed 0 is in more than one" in p.stderr and "Traceback" not in p.stderr
+    # a later run adding seeds 1 and 2 to the pendulum's cells: one page, best of the three tunes
+    more = _saved("pendulum", "full", 100, 3, [[0, 29, 33], [0, 35, 28]])
+    more["results"] = [r for r in more["results"] if r["seed"] > 0]
+    c = tmp_path / "c.json"
+    c.write_text(json.dumps(more))
+    p = subprocess.run([sys.executable, script, "--render", str(a), str(b), str(c), "--out", str(tmp_path / "three")],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-2000:]
+    text = (tmp_path / "three" / "optimizer_table.md").read_text()
+    assert "| LQR | 29 | 31 | met |" in text and "| iLQR | 28 | 35 | met |" in text and "**pendulum:" not in text
+    assert "seeds 1, 2" in text
+    more["config"]["iters"] = 20
+    c.write_text(json.dumps(more))
+    p = subprocess.run([sys.executable, script, "--render", str(b), str(c), "--out", str(tmp_path / "mixed")],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert p.returncode != 0 and "different protocols" in p.stderr
