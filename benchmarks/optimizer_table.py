@@ -110,7 +110,8 @@ def main(argv=None):
                 saved = json.load(fh)
             saved.setdefault("command", "python benchmarks/optimizer_table.py"
                              + {"full": "", "quick": " --quick", "smoke": " --smoke"}[saved["mode"]])
-            saved.setdefault("jobs", args.jobs)
+            words = saved["command"].split()
+            saved.setdefault("jobs", int(words[words.index("--jobs") + 1]) if "--jobs" in words else 2)
             runs += saved.get("runs", [saved])
         # runs may share a benchmark when they add tunes (seeds) to the same protocol
         cells = [(r["benchmark"], r["row"], r["seed"]) for run in runs for r in run["results"]]
@@ -123,7 +124,8 @@ def main(argv=None):
                          for run in runs if any(r["benchmark"] == b for r in run["results"])}
             if len(protocols) > 1:
                 raise SystemExit(f"error: {b} was tuned under different protocols in the saved runs; render them apart")
-        write(args.out, runs)
+        write(args.out, runs, rendered="python benchmarks/optimizer_table.py "
+              + shlex.join(sys.argv[1:] if argv is None else argv))
         return
     mode = "smoke" if args.smoke else "quick" if args.quick else "full"
     cfg = dict(MODES[mode])
@@ -171,7 +173,7 @@ def main(argv=None):
     write(args.out, [dict(run, results=results, wall_s=time.perf_counter() - t0)])
 
 
-def write(out, runs, quiet=False):
+def write(out, runs, quiet=False, rendered=None):
     """``OUT/optimizer_table.md`` and ``.json`` from ``runs`` (dicts: mode, config, command, machine,
     jobs, wall_s, results); a page of several runs states each one's protocol."""
     os.makedirs(out, exist_ok=True)
@@ -182,6 +184,8 @@ def write(out, runs, quiet=False):
             k = (r["benchmark"], r["row"])
             best[k] = min(best.get(k, float("inf")), r["true_score"])
     L = ["# Table 5.2: optimizers with a fixed hand-chosen SINDy model", ""]
+    if rendered:
+        L += [f"This page: `{rendered}`, from the saved runs below (each run's JSON as its `--out` held it).", ""]
     for run in runs:
         cfg, benches_run = run["config"], sorted({r["benchmark"] for r in run["results"]})
         L += [f"- command: `{run['command']}` ({run['mode']} mode: {cfg['iters']} trials per tune, {cfg['tunes']} "
@@ -226,6 +230,12 @@ def write(out, runs, quiet=False):
         L.append(f"| {r['benchmark']} | {r['row']} | {r['seed']} | {r.get('start', 'sobol')} | {r['true_score']:g} | "
                  f"{r['surrogate_score']:.4g} | "
                  f"{'-' if first is None else format(first, 'g')} | {r['wall_s']:.0f} | {r['failed']} / {r['trials']} |")
+    worse = [r for r in results if r.get("true_score") is not None and r.get("first_true") is not None
+             and r["true_score"] > r["first_true"]]
+    if worse:   # the tuner sees the surrogate only: its pick can be truly worse than where it started
+        L += ["", f"{len(worse)} of {len(results)} tunes ended truly worse than their first trial (the surrogate "
+              "ranked their incumbent above it): " + ", ".join(f"{r['benchmark']} {r['row']} seed {r['seed']} "
+              f"({r['first_true']:g} -> {r['true_score']:g})" for r in worse) + "."]
     with open(os.path.join(out, "optimizer_table.md"), "w") as fh:
         fh.write("\n".join(L) + "\n")
     with open(os.path.join(out, "optimizer_table.json"), "w") as fh:
