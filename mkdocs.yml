@@ -111,10 +111,12 @@ nav:
       - SysID (Table 5.1): results/sysid.md
       - Optimizers (Table 5.2): results/optimizer_table.md
       - Half-cheetah end to end: results/halfcheetah.md
+      - Half-cheetah seed 1 on an H200: results/halfcheetah_h200_s18/halfcheetah.md
       - Surrogate vs true (Fig. 5.1): results/surrogate_fidelity.md
       - Tuning procedures (Fig. 5.2): results/tuning_modes.md
       - Offline RL, BCQ (Fig. 5.3): results/offline_rl.md
       - Ensembles and multi-task (Figs. 6.1, 6.2): results/ensemble_tasks.md
+      - Multi-task, portfolio start (Fig. 6.2): results/ensemble_tasks_portfolio/ensemble_tasks.md
       - Tuning-time scaling (Table 6.1): results/scaling.md
       - End-to-end tuning: results/tuning.md
       - Torque-limited pendulum: results/torque_pendulum.md
