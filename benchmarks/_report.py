@@ -16,11 +16,15 @@ def mode_config(args, modes: dict, mode: str, keys) -> dict:
 
 
 def machine() -> str:
-    """One line on the machine: architecture, cores, OS, jax and its backend."""
+    """One line on the machine: architecture, cores, OS, jax and its backend (and the card's name
+    when the backend is a GPU: an H100's and an H200's figures are not comparable)."""
     import jax
 
+    backend = jax.default_backend()
+    if backend == "gpu":
+        backend = f"gpu: {jax.devices()[0].device_kind}"
     return (f"{platform.machine()}, {os.cpu_count()} CPU cores, {platform.system()}, "
-            f"jax {jax.__version__} ({jax.default_backend()})")
+            f"jax {jax.__version__} ({backend})")
 
 
 def save_figure(fig, path: str) -> str:

@@ -167,15 +167,12 @@ def true_per_task(pipe, cps, bm, tasks, seed: int, cache: dict) -> list:
 
 def fig61(bm, data, cfg: dict, args, runs: str) -> dict:
     """Ensemble tuning, p80 of ``ensemble61`` members; per-iteration curves and the band fraction."""
-    from jmpc.plots import incumbent_curve, plot_tuning_curve
+    from jmpc.plots import band_coverage, plot_tuning_curve
 
     res, wall = tune(bm, [bm.task], data, cfg["ensemble61"], "p80", cfg["iters"], args.seed, args.backend,
                      os.path.join(runs, "fig61"), args.progress, args.start)
-    c = incumbent_curve(res.history)
-    lo, hi, true = c["band"][:, 0], c["band"][:, 1], c["true_score"]
-    defined = np.isfinite(lo) & np.isfinite(hi) & np.isfinite(true)
-    inside = defined & (true >= lo) & (true <= hi)
-    n = int(defined.sum())
+    c = band_coverage(res.history)
+    lo, hi, true, defined, inside = c["band"][:, 0], c["band"][:, 1], c["true_score"], c["defined"], c["inside"]
     plot_tuning_curve(res.history, "surrogate p80", os.path.join(args.out, "ensemble_fig61.png"))
     finite_true = true[np.isfinite(true)]
     return {
@@ -184,8 +181,8 @@ def fig61(bm, data, cfg: dict, args, runs: str) -> dict:
                   "band_p20": [_num(v) for v in lo], "band_p80": [_num(v) for v in hi],
                   "true_score": [_num(v) for v in true],
                   "in_band": [bool(v) if d else None for v, d in zip(inside, defined)]},
-        "band_iterations": n, "inside_iterations": int(inside.sum()),
-        "band_fraction": float(inside.sum() / n) if n else None,
+        "band_iterations": c["iterations"], "inside_iterations": c["inside_iterations"],
+        "band_fraction": c["fraction"],
         "first_true": float(finite_true[0]) if finite_true.size else None,
         "final_true": res.true_score, "final_surrogate": res.surrogate_score, "best_config": res.best_config,
         "run": trial_stats(res.history, wall), "run_dir": res.out,

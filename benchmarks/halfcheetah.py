@@ -13,9 +13,12 @@ Usage::
     python benchmarks/halfcheetah.py --smoke            # a test's budget: 20 trajectories, 2 trials
     python benchmarks/halfcheetah.py --quick --doc      # CPU minutes: 200 trajectories, 10 trials, 1 seed
     python benchmarks/halfcheetah.py --doc              # thesis-sized: 1000 trajectories, 100 trials, 3 seeds
+    python benchmarks/halfcheetah.py --ensemble 10 --aggregate p80 --seeds 0 --out OUT   # thesis Fig. 6.1
 
 Writes ``OUT/summary.json`` and, with ``--doc``, ``docs/results/halfcheetah.md`` and
-``docs/results/halfcheetah_tuning.png`` (surrogate and true score of every trial, per seed).
+``docs/results/halfcheetah_tuning.png`` (surrogate and true score of every trial, per seed); with
+``--ensemble`` > 1 also a Fig. 6.1 section and ``halfcheetah_fig61.png`` (the incumbent's surrogate
+20-80 % band and true score per iteration).
 """
 from __future__ import annotations
 
@@ -26,9 +29,13 @@ import subprocess
 import sys
 import time
 
+import numpy as np
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _report import machine, mode_config, save_figure  # noqa: E402
+
+from jmpc.plots import band_coverage  # noqa: E402
 THESIS_BEST = -29.5     # Table 5.2, iLQR on a hand-tuned MLP (the thesis's best half-cheetah controller)
 THESIS_MLP_RMSE = 5.05  # Table 5.1
 #: the MLP structure fixed in --smoke/--quick (the thesis: AutoMPC picked >= 2 layers, one > 150 wide,
@@ -41,11 +48,11 @@ MODES = {"smoke": dict(trajectories=20, iters=2, seeds=[0]),
 
 
 def tune_one(out: str, seed: int, iters: int, trajectories: int, fixed: dict, timeout: float | None,
-             ensemble: int) -> dict:
+             ensemble: int, aggregate: str = "median") -> dict:
     """One ``jmpc tune --benchmark halfcheetah`` run in a subprocess (resumes a run in ``out``)."""
     cmd = [sys.executable, "-m", "jmpc", "tune", "--benchmark", "halfcheetah", "--model", "mlp",
            "--optimizer", "ilqr", "--iters", str(iters), "--trajectories", str(trajectories), "--seed", str(seed),
-           "--ensemble", str(ensemble), "--out", out, "--json",
+           "--ensemble", str(ensemble), "--aggregate", aggregate, "--out", out, "--json",
            "--true-scores", "all"]   # every trial's true J: the plot and the oracle column
     cmd += [a for k, v in fixed.items() for a in ("--fix", f"{k}={v}")]
     cmd += ["--trial-timeout", str(timeout)] if timeout else []
@@ -62,7 +69,12 @@ def tune_one(out: str, seed: int, iters: int, trajectories: int, fixed: dict, ti
     res["programs_loaded"] = int(sum(h.get("loaded", 0) for h in hist))       # from the persistent compile cache
     ok = [h for h in hist if h["status"] == "success" and h.get("true_score") is not None]
     best_true = min(ok, key=lambda h: h["true_score"]) if ok else None
-    return {"seed": seed, "true_score": res["true_score"], "surrogate_score": res["surrogate_score"],
+    cov = band_coverage(hist)
+    return {"band": {"iteration": [int(i) for i in cov["iteration"]],
+                     "p20": [_num(v) for v in cov["band"][:, 0]], "p80": [_num(v) for v in cov["band"][:, 1]],
+                     "score": [_num(v) for v in cov["score"]], "true": [_num(v) for v in cov["true_score"]],
+                     "iterations": cov["iterations"], "inside": cov["inside_iterations"], "fraction": cov["fraction"]},
+            "seed": seed, "true_score": res["true_score"], "surrogate_score": res["surrogate_score"],
             "iterations": res["iterations"], "wall_s": wall,
             "trial_seconds": sum(h.get("seconds") or 0.0 for h in hist), "programs_compiled": res["programs_compiled"],
             "programs_loaded": res["programs_loaded"],
@@ -71,6 +83,10 @@ def tune_one(out: str, seed: int, iters: int, trajectories: int, fixed: dict, ti
             "oracle_index": best_true["index"] if best_true else None,
             "trials": [{"index": h["index"], "status": h["status"], "surrogate": h.get("score"),
                         "true": h.get("true_score"), "seconds": h.get("seconds")} for h in hist]}
+
+
+def _num(v):
+    return None if v is None or not np.isfinite(v) else float(v)
 
 
 def c_mujoco_score(run_dir: str, starts: int = 10, noise: float = 0.01, seed: int = 0) -> dict:
@@ -144,6 +160,49 @@ def plot(runs: list, path: str) -> str:
     return save_figure(fig, path)
 
 
+def plot_bands(runs: list, aggregate: str, path: str) -> str:
+    """Thesis Fig. 6.1 per seed: the incumbent's surrogate aggregate, its ensemble's 20-80 % band and
+    its true score per iteration."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(runs), figsize=(5 * len(runs), 3.6), squeeze=False)
+    for ax, run in zip(axes[0], runs):
+        b = run["band"]
+        f = lambda key: np.array([np.nan if v is None else v for v in b[key]], float)   # noqa: E731
+        it = np.array(b["iteration"])
+        ax.step(it, f("score"), where="post", label=f"incumbent surrogate {aggregate}")
+        ax.fill_between(it, f("p20"), f("p80"), step="post", alpha=0.25, label="surrogate 20-80 percentile")
+        ax.step(it, f("true"), where="post", label="incumbent true score (MJX)")
+        ax.axhline(THESIS_BEST, color="k", ls="--", lw=0.8, label=f"thesis best ({THESIS_BEST})")
+        ax.set_xlabel("tuning iteration")
+        ax.set_ylabel("J = 200 - reward")
+        frac = "-" if b["fraction"] is None else f"{b['fraction']:.0%}"
+        ax.set_title(f"seed {run['seed']}: true score inside the band {b['inside']}/{b['iterations']} ({frac})")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    return save_figure(fig, path)
+
+
+def fig61_lines(summary: dict) -> list:
+    """The Fig. 6.1 section: per seed, the iterations whose incumbent's true score lies inside its
+    surrogate band, against the thesis's "consistently within the range of estimates" (read as
+    >= 80 % of the iterations, as ``benchmarks/ensemble_tasks.py`` reads it on the cart-pole)."""
+    L = [f"## Fig. 6.1: surrogate ensemble of {summary['ensemble']}, aggregate {summary.get('aggregate', 'median')}", "",
+         "| seed | true score inside the surrogate 20-80 % band | thesis | verdict | incumbent true J: first -> last iteration |",
+         "|---|---|---|---|---|"]
+    for r in summary["runs"]:
+        b = r["band"]
+        true = [v for v in b["true"] if v is not None]
+        frac = "-" if b["fraction"] is None else f"{b['fraction']:.0%}"
+        met = "met" if b["fraction"] is not None and b["fraction"] >= 0.8 else "not met"
+        L.append(f"| {r['seed']} | {b['inside']} of {b['iterations']} iterations ({frac}) | \"consistently falls "
+                 f"within the range of estimates\" | {met} (>= 80 %) | "
+                 + (f"{true[0]:.1f} -> {true[-1]:.1f}" if true else "-") + " |")
+    return L + ["", "![Fig. 6.1](halfcheetah_fig61.png)", ""]
+
+
 def write_doc(summary: dict, path: str, png: str, command: str) -> None:
     runs = summary["runs"]
     trues = sorted(r["true_score"] for r in runs)
@@ -160,7 +219,7 @@ def write_doc(summary: dict, path: str, png: str, command: str) -> None:
              f"Command: `{command}`  ",
              f"Machine: {summary['machine']}  ",
              f"Settings: {summary['trajectories']} trajectories x 200 steps, {summary['iters']} trials a seed, "
-             f"surrogate ensemble {summary['ensemble']}, MLP structure "
+             f"surrogate ensemble {summary['ensemble']} (aggregate {summary.get('aggregate', 'median')}), MLP structure "
              + ("free" if summary["free_structure"] else ", ".join(f"`{k}={v}`" for k, v in MLP_FIXED.items()))
              + f". Data: {summary['trajectories']} trajectories (the thesis: 1000). This call's wall time "
              f"{summary['wall_s'] / 60:.1f} min (a resumed run's earlier calls are not in it; the trial seconds are "
@@ -187,6 +246,8 @@ def write_doc(summary: dict, path: str, png: str, command: str) -> None:
               "artefact of MJX. The half-cheetah's closed loop is chaotic (contacts), so a single rollout's J "
               "moves with rounding; the perturbed starts (10 initial states, U(-0.01, 0.01) on every dim but "
               "root x) show how far.", ""]
+    if summary["ensemble"] > 1:
+        lines += fig61_lines(summary)
     lines += summary.get("notes", [])
     with open(path, "w") as fh:
         fh.write("\n".join(lines) + "\n")
@@ -201,6 +262,7 @@ def main(argv=None):
     ap.add_argument("--iters", type=int, default=None)
     ap.add_argument("--trajectories", type=int, default=None)
     ap.add_argument("--ensemble", type=int, default=1, help="surrogate ensemble size")
+    ap.add_argument("--aggregate", default="median", help="the ensemble's aggregate (thesis Fig. 6.1: p80)")
     ap.add_argument("--free-structure", action="store_true", help="tune the MLP's sizes and activation too")
     ap.add_argument("--trial-timeout", type=float, default=600.0)
     ap.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "halfcheetah"))
@@ -215,11 +277,12 @@ def main(argv=None):
     runs = []
     for seed in cfg["seeds"]:
         row = tune_one(os.path.join(args.out, f"seed{seed}"), seed, cfg["iters"], cfg["trajectories"], fixed,
-                       args.trial_timeout, args.ensemble)
+                       args.trial_timeout, args.ensemble, args.aggregate)
         row.update(c_mujoco_score(os.path.join(args.out, f"seed{seed}")))
         runs.append(row)
         print(json.dumps({k: v for k, v in row.items() if k != "trials"}), flush=True)
-    summary = {"mode": mode, **cfg, "ensemble": args.ensemble, "free_structure": args.free_structure,
+    summary = {"mode": mode, **cfg, "ensemble": args.ensemble, "aggregate": args.aggregate,
+               "free_structure": args.free_structure,
                "wall_s": time.perf_counter() - t0, "runs": runs, "notes": args.note,
                "machine": machine()}
     os.makedirs(args.out, exist_ok=True)
@@ -231,6 +294,8 @@ def main(argv=None):
         png = os.path.join(ROOT, "docs", "results", "halfcheetah_tuning.png")
         doc = os.path.join(ROOT, "docs", "results", "halfcheetah.md")
     plot(runs, png)
+    if args.ensemble > 1:   # thesis Fig. 6.1: the incumbent's surrogate band and true score per iteration
+        plot_bands(runs, summary["aggregate"], os.path.join(os.path.dirname(png), "halfcheetah_fig61.png"))
     command = "python benchmarks/halfcheetah.py " + " ".join(a for a in (argv if argv is not None else sys.argv[1:])
                                                              if a not in args.note)
     write_doc(summary, doc, png, command.strip())

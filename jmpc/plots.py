@@ -57,6 +57,19 @@ def incumbent_curve(history: list) -> dict:
             "band": band.reshape(-1, 2)}
 
 
+def band_coverage(history: list) -> dict:
+    """Per iteration, whether the incumbent's true score lies inside its surrogate ensemble's
+    20-80 % band (edges included; thesis Fig. 6.1). ``defined``: iterations with a band and a true
+    score; ``fraction``: inside / defined (None when none is defined)."""
+    c = incumbent_curve(history)
+    lo, hi, true = c["band"][:, 0], c["band"][:, 1], c["true_score"]
+    defined = np.isfinite(lo) & np.isfinite(hi) & np.isfinite(true)
+    inside = defined & (true >= lo) & (true <= hi)
+    n = int(defined.sum())
+    return {**c, "defined": defined, "inside": inside, "iterations": n, "inside_iterations": int(inside.sum()),
+            "fraction": float(inside.sum() / n) if n else None}
+
+
 def plot_tuning_curve(history: list, label: str, path: str, trials: bool = False) -> str:
     """Best-so-far surrogate (and true) score of tuning trial records per iteration, with the
     ensemble 20-80 % band (thesis Fig. 6.1); written to ``path``. ``trials``: also every

@@ -313,7 +313,8 @@ class Evaluator:
             r = failed(spec.crash_cost, "nonfinite", seconds, f"{bad} surrogate rollouts are not finite")
             return r._replace(true_score=true)
         score = aggregate(J, spec.aggregate)
-        band = (float(np.percentile(J, 20)), float(np.percentile(J, 80)))
+        # the same nearest-rank percentiles as a pXX aggregate: a p80 incumbent is its band's upper edge
+        band = (aggregate(J, "p20"), aggregate(J, "p80"))
         shaped = float(np.mean(sh)) if self.shaped is not None else 0.0
         if spec.plausible is not None and not (spec.plausible[0] <= score <= spec.plausible[1]):
             return TrialResult("implausible", float(spec.crash_cost), score, shaped, true, band, seconds,

@@ -1,6 +1,7 @@
 """``benchmarks/halfcheetah.py --smoke``: the half-cheetah runs end to end from the CLI (``jmpc tune
 --benchmark halfcheetah``: C MuJoCo data, MLP SysID, iLQR on the thesis's ``cheetah`` objective, an
-MLP surrogate, true scores on the MJX plant) and the script writes its report and plot."""
+MLP surrogate, true scores on the MJX plant) and the script writes its report and plot; with a
+surrogate ensemble (here 2 members, p80) also thesis Fig. 6.1's band section and plot."""
 import json
 import os
 import subprocess
@@ -15,7 +16,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 @pytest.mark.slow   # two trials and the MJX closed loop's compile (about 2-4 min on 2 cores)
 def test_halfcheetah_smoke_tunes_from_the_cli_and_reports(tmp_path):
     p = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "halfcheetah.py"), "--smoke",
-                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=1200,
+                        "--ensemble", "2", "--aggregate", "p80", "--out", str(tmp_path)], capture_output=True, text=True, timeout=1200,
                        env=dict(os.environ, PYTHONHASHSEED="0"), cwd=ROOT)
     assert p.returncode == 0, p.stderr[-3000:]
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -34,3 +35,9 @@ def test_halfcheetah_smoke_tunes_from_the_cli_and_reports(tmp_path):
     text = (tmp_path / "halfcheetah.md").read_text()
     assert "| best tuned controller, true J |" in text and "-29.5" in text
     assert (tmp_path / "halfcheetah_tuning.png").stat().st_size > 10_000
+    # Fig. 6.1: per iteration the incumbent's band and true score; the p80 incumbent is its band's top
+    b = run["band"]
+    assert b["iterations"] == 2 and 0 <= b["inside"] <= 2 and summary["aggregate"] == "p80"
+    assert all(lo <= s == hi for lo, s, hi in zip(b["p20"], b["score"], b["p80"]))
+    assert "## Fig. 6.1: surrogate ensemble of 2, aggregate p80" in text
+    assert (tmp_path / "halfcheetah_fig61.png").stat().st_size > 10_000

@@ -77,3 +77,27 @@ def test_plausibility_and_multitask(data):
     spec = tu._spec("end-to-end", data, data, (sur, params))._replace(plausible=(lo, lo + 10))
     (bad,) = Evaluator(spec).evaluate([cfg])
     assert bad.status == "implausible" and bad.cost == tu.scoring.crash_cost
+
+
+def test_an_ensembles_band_uses_the_aggregates_percentiles(data):
+    """A pXX aggregate and the recorded 20-80 % band read the same percentiles of the members'
+    scores (nearest rank): a p80 incumbent sits on its band's upper edge, never above it (thesis
+    Fig. 6.1 plots one inside the other). The members' scores are checked one member at a time
+    (one initial state, so a member's score is its one closed loop's J)."""
+    task = make_task(T.SYSTEM, T.TASK.metric, [-1.0], [1.0], T.TASK.init_states[:1], T.TASK.steps, T.TASK.goal)
+    base = dict(space=SearchSpace(["toylin"], ["toyquad"], ["toygreedy"]), plant=T.PLANT,
+                execution=Execution("inprocess"), seed=0, scoring=Scoring(aggregate="p80"))
+    tu = AutoMPC(T.SYSTEM, task, data, **base)
+    sur = ("toylin", {"ridge": 1e-3})
+    fits = [T._fit_linear(r)(data, None) for r in (1e-3, 3.0, 10.0, 30.0, 100.0)]
+    members = jax.tree_util.tree_map(lambda *a: np.stack([np.asarray(x) for x in a]), *fits)
+    cfg = {"model": "toylin", "objective": "toyquad", "optimizer": "toygreedy", "toylin:ridge": 1e-3,
+           "toyquad:q1": 10.0, "toyquad:q2": 1.0, "toyquad:r": 0.1, "toygreedy:candidates": 7,
+           "toygreedy:scale": 1.0}
+    (r,) = Evaluator(tu._spec("end-to-end", data, data, (sur, members))).evaluate([cfg])
+    one = [Evaluator(tu._spec("end-to-end", data, data, (sur, jax.tree_util.tree_map(lambda a: np.asarray(a)[None], f))))
+           .evaluate([cfg])[0].score for f in fits]
+    assert len(set(np.round(one, 9))) > 2     # the members differ, or the check says nothing
+    want = np.percentile(np.asarray(one), [20, 80], method="nearest")
+    np.testing.assert_allclose(r.band, want, rtol=1e-9)
+    assert r.score == pytest.approx(r.band[1], rel=1e-12)
