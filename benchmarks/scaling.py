@@ -111,7 +111,7 @@ def merge(paths: list) -> dict:
             raise SystemExit(f"scaling.py --merge: the runs differ in {key} ({sorted(vals)}); one table needs one workload")
     rows = [dict(row, machine=row.get("machine", r["machine"]), run_command=r.get("command", "python benchmarks/scaling.py --doc"))
             for r in runs for row in r["rows"]]
-    names = ", ".join(os.path.basename(p) for p in paths)
+    names = " ".join(os.path.relpath(p, os.path.join(ROOT, "docs", "results")) for p in paths)
     cmds = sorted({row["run_command"] for row in rows})
     return {**{k: runs[0][k] for k in ("members", "trajectories", "seed")}, "rows": rows,
             "command": "; ".join(cmds) + f" (rendered by {'--merge' if len(paths) > 1 else '--render'} {names})",
@@ -132,13 +132,14 @@ def write(summary: dict, doc: bool, out: str) -> None:
              "included). jmpc evaluates all members of a configuration in one vmapped call; Dask workers take "
              "whole configurations.", "",
              f"Command: `{summary['command'].strip()}`  ", f"Machine: {summary['machine']}", "",
-             "| setting | machine | wall (s) | against the machine's first row | its 2 trials (s) | outside the trials (s) | programs compiled | loaded from a cache |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| setting | machine | wall (s) | against the machine's first row | its 2 trials (s) | outside the trials (s) | programs compiled | loaded from a cache | surrogate scores |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         where = r.get("machine", summary["machine"])
         lines.append(f"| {r['label']} | {where} | {r['wall_s']:.1f} | {r['wall_s'] / base[where]:.2f} x "
                      f"| {', '.join(f'{s:.1f}' for s in r['trial_seconds'])} | {r['wall_s'] - sum(r['trial_seconds']):.1f} "
-                     f"| {r['programs_compiled']} | {r['programs_loaded']} |")
+                     f"| {r['programs_compiled']} | {r['programs_loaded']} "
+                     f"| {', '.join(f'{v:.0f}' for v in r['surrogate_scores'])} |")
     lines += ["", "Thesis Table 6.1 (original AutoMPC, Dask on an HPC cluster, the same workload): "
               + "; ".join(f"{k} {v}" for k, v in THESIS.items()) + ".", "",
               "'Outside the trials' is the process's start, the data, the surrogate ensemble's fit (one vmapped "
@@ -149,6 +150,8 @@ def write(summary: dict, doc: bool, out: str) -> None:
                "(`benchmarks/perf.py --only w1`)." if not any("gpu" in m for m in machines) else
                "A GPU row runs the same cold process on the lent card (its compiles included); W1 in "
                "docs/results/speed.md (`benchmarks/perf.py --only w1`) times the same workload in one process."),
+              "", "The surrogate scores say what the trials found: in 2 iterations from SMAC's first design a "
+              "score of 201 (no swing-up) is expected; the table times the workload, it tunes nothing.",
               "", "Each row's command:", ""]
     lines += [f"- {r['label']}: `{r['command']}`" for r in rows]
     path = os.path.join(ROOT, "docs", "results", "scaling.md") if doc else os.path.join(out, "scaling.md")
