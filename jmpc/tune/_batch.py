@@ -64,13 +64,22 @@ def _initial(info) -> bool:
 def ask_batch(smac, B: int, pool: int = 3, radius: float = 0.1) -> list:
     """B trial infos from ``smac``: initial-design ones as asked, model-based ones chosen from a
     pool of ``pool`` times as many (:func:`diverse_select`); ``B == 1`` or ``pool <= 1``: SMAC's
-    own asks."""
-    if B <= 1 or pool <= 1:
-        return [ask(smac) for _ in range(B)]
+    own asks. Fewer than B, possibly none, once SMAC finds no configuration it has not asked
+    before (a small discrete space, e.g. ARX's ten histories, asked for 100 trials)."""
+    from smac.main.exceptions import ConfigurationSpaceExhaustedException
+
     taken, cands = [], []
-    while len(taken) < B and len(cands) < pool * (B - len(taken)):
-        info = ask(smac)
-        (taken if _initial(info) else cands).append(info)
+    try:
+        if B <= 1 or pool <= 1:
+            while len(taken) < B:
+                taken.append(ask(smac))
+            return taken
+        while len(taken) < B and len(cands) < pool * (B - len(taken)):
+            info = ask(smac)
+            (taken if _initial(info) else cands).append(info)
+    except ConfigurationSpaceExhaustedException:
+        if B <= 1 or pool <= 1 or len(taken) + len(cands) <= B:
+            return taken + cands
     if len(taken) < B:
         cs = smac.scenario.configspace
         taken += [cands[i] for i in diverse_select(cs, [c.config for c in cands], B - len(taken), radius)]

@@ -235,6 +235,10 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
         while i < n_trials:
             B = min(ex.batch, n_trials - i)
             infos = ask_batch(smac, B, 1 if size else ex.batch_pool)   # a finite space: no pool to spend
+            if not infos:   # SMAC has asked every configuration it can find: the phase is done
+                _log.info("%s phase: the search space is exhausted after %d trials", phase.name, i)
+                break
+            B = len(infos)
             configs = [plain(info.config) for info in infos]
             results: dict = {}
             for b in range(B):
