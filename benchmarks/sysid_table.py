@@ -11,6 +11,8 @@ Usage::
 
     python benchmarks/sysid_table.py --quick          # minutes: 200 trajectories, 6 trials
     python benchmarks/sysid_table.py --iters 100      # thesis protocol (hours on 2 CPU cores)
+    python benchmarks/sysid_table.py --iters 100 --benchmarks cartpole --models gp --runs runs/sysid \
+        --rows cartpole_gp.json                       # one cell, resumable; --merge the rows files after
 """
 from __future__ import annotations
 
@@ -36,6 +38,8 @@ def main(argv=None):
     ap.add_argument("--models", default="arx,koopman,sindy,gp,mlp")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "docs", "results", "sysid.md"))
+    ap.add_argument("--runs", default=None, metavar="DIR",
+                    help="keep each tuning run in DIR/<benchmark>/<model> (trial by trial); a run found there resumes")
     ap.add_argument("--rows", default=None, help="also write this invocation's rows (and settings) to this JSON file")
     ap.add_argument("--merge", nargs="+", default=None, metavar="ROWS.json",
                     help="write --out from the --rows files of several invocations (run apart, e.g. in parallel), "
@@ -66,7 +70,9 @@ def main(argv=None):
         ds = bm.generate(jax.random.key(args.seed + 100), ntraj, 200)
         for mname in args.models.split(","):
             t0 = time.perf_counter()
-            res = tune_model(mname, ds, bm.system, iters=iters, seed=args.seed)
+            run_dir = os.path.join(args.runs, bname, mname) if args.runs else None
+            resume = bool(run_dir) and os.path.exists(os.path.join(run_dir, "history.jsonl"))
+            res = tune_model(mname, ds, bm.system, iters=iters, seed=args.seed, out=run_dir, resume=resume)
             dt = time.perf_counter() - t0
             row = dict(benchmark=bname, model=mname, rmse_1s=res.test["rmse"], rmse_1step=res.test["rmse_1step"],
                        val_rmse=res.surrogate_score, trials=len(res.history), seconds=dt, config=res.best_config,

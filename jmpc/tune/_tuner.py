@@ -436,12 +436,15 @@ class AutoMPC:
 
 
 def tune_model(name: str, dataset: Dataset, system: System, iters: int, seed: int, crash_cost: float = 1e3,
-               kstep: int | None = None, execution: Execution = Execution(backend="inprocess")) -> TuneResult:
+               kstep: int | None = None, execution: Execution = Execution(backend="inprocess"),
+               out: str | None = None, resume: bool = False) -> TuneResult:
     """SMAC-tune one SysID model on 1 s open-loop RMSE (thesis 5.2): the ``sysid`` mode on a 70/15/15 split.
 
     The trajectories are split 70/15/15 (train/validation/test, key ``seed``); each trial fits on
     train and scores validation; the incumbent (the default configuration if ``iters`` is 0) is
-    refitted on train + validation and scored on test.
+    refitted on train + validation and scored on test. ``out``: the tuning run's directory (its
+    ``history.jsonl``, written trial by trial, and a tuning curve); ``resume``: continue the run
+    saved there (a killed run loses at most the trial it was in).
     Returns:
       :class:`TuneResult` with ``test = {"rmse", "rmse_1step", "fit_seconds"}`` and the refitted
       ``model_params``.
@@ -461,9 +464,9 @@ def tune_model(name: str, dataset: Dataset, system: System, iters: int, seed: in
     drawn = cs.sample_configuration(n_random) if n_random > 1 else ([cs.sample_configuration()] if n_random else [])
     first += [c for c in map(plain, drawn) if c not in first]
     tuner = AutoMPC(system, [], (train, val), mode="sysid", space=SearchSpace(models=[name], initial=tuple(first)),
-                    scoring=Scoring(kstep=k, crash_cost=crash_cost), execution=execution, seed=seed)
+                    scoring=Scoring(kstep=k, crash_cost=crash_cost), execution=execution, seed=seed, out=out)
     if iters > 0:
-        res = tuner.tune(int(iters))
+        res = tuner.tune(int(iters), resume=resume)
     else:   # nothing to tune: the default configuration
         res = TuneResult({}, None, None, 0, 0.0, [], None)
     cfg = res.best_config or plain(tuner.space(("model",)).get_default_configuration())

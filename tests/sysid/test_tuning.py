@@ -48,6 +48,22 @@ def test_more_trials_than_the_space_has_configurations_ends_the_run_not_crashes_
     assert res.surrogate_score == min(r["cost"] for r in res.history) and np.isfinite(res.test["rmse"])
 
 
+@pytest.mark.slow  # ~20-40 s on 2 cores: five ARX fits, one compile per history
+def test_a_sysid_run_kept_in_out_resumes_where_it_stopped(pendulum_data, tmp_path):
+    """``tune_model(out=...)`` writes its trials as they finish; ``resume=True`` continues the run
+    there: the first trials are the saved ones, and the run reaches the asked total."""
+    bm, ds = pendulum_data
+    small = ds.take(np.arange(12))
+    first = tune_model("arx", small, bm.system, iters=3, seed=2, out=str(tmp_path))
+    assert (tmp_path / "history.jsonl").exists() and len(first.history) == 3
+    with pytest.raises(JmpcError, match="resume"):
+        tune_model("arx", small, bm.system, iters=5, seed=2, out=str(tmp_path))
+    more = tune_model("arx", small, bm.system, iters=5, seed=2, out=str(tmp_path), resume=True)
+    assert len(more.history) == 5
+    assert [(r["config"], r["cost"]) for r in more.history[:3]] == [(r["config"], r["cost"]) for r in first.history]
+    assert len({r["config"]["arx:history"] for r in more.history}) == 5
+
+
 def test_catalog_has_all_models():
     for name in ("arx", "koopman", "sindy", "gp", "mlp"):
         comp = get("model", name)
