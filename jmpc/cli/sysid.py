@@ -3,7 +3,8 @@
 Data: ``--benchmark NAME`` (random-control data generated with ``--seed``, ``--trajectories``)
 or ``--data FILE.npz`` (keys x, u, lengths; the sample time comes from ``--dt``, default 0.05 s,
 and fixes the 1 s horizon k = round(1 / dt)). The trajectories are split 70/15/15 by trajectory;
-with ``--tune-iters 0`` the default configuration is fitted on train + validation.
+with ``--tune-iters 0`` the default configuration is fitted on train + validation. ``--out DIR``
+keeps the tuning run's trials there as they finish; ``--resume`` continues a stopped one.
 """
 from __future__ import annotations
 
@@ -23,6 +24,8 @@ def add_parser(sub):
     p.add_argument("--trajectories", type=int, default=100, help="trajectories to generate (--benchmark)")
     p.add_argument("--length", type=int, default=200, help="steps per generated trajectory")
     p.add_argument("--dt", type=float, default=0.05, help="sample time of --data (s)")
+    p.add_argument("--out", default=None, help="keep the tuning run (history.jsonl, tuning curve) in this directory")
+    p.add_argument("--resume", action="store_true", help="continue the tuning run saved in --out")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
 
@@ -40,6 +43,8 @@ def run(args):
 
     if args.tune_iters < 0:
         raise JmpcError("--tune-iters must be >= 0")
+    if args.resume and not args.out:
+        raise JmpcError("--resume needs --out (the directory of the run to continue)")
     if args.benchmark is not None:
         if args.trajectories < 3 or args.length < 1:
             raise JmpcError("--trajectories must be >= 3 and --length >= 1")
@@ -53,7 +58,7 @@ def run(args):
         if ds.num_trajectories < 3:
             raise JmpcError(f"{args.data}: need at least 3 trajectories for a 70/15/15 split, got {ds.num_trajectories}")
         system = System(tuple(f"x{i}" for i in range(ds.n)), tuple(f"u{i}" for i in range(ds.m)), args.dt)
-    res = tune_model(args.model, ds, system, iters=args.tune_iters, seed=args.seed)
+    res = tune_model(args.model, ds, system, iters=args.tune_iters, seed=args.seed, out=args.out, resume=args.resume)
     t = res.test
     out = {"model": args.model, "rmse_1s": t["rmse"], "rmse_1step": t["rmse_1step"], "fit_seconds": t["fit_seconds"]}
     if args.json:

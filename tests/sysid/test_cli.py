@@ -29,6 +29,15 @@ def test_data_file_and_dt(tmp_path, capsys):
     assert out["rmse_1s"] < 1e-3  # linear data: ARX is exact up to float32
     assert main(["sysid", "--data", str(f), "--model", "arx", "--dt", "-1"]) == 2
     assert main(["sysid", "--data", str(tmp_path / "missing.npz"), "--model", "arx"]) == 2
+    # a tuning run kept in --out: a second run there needs --resume, which continues it
+    run = tmp_path / "run"
+    base = ["sysid", "--data", str(f), "--model", "arx", "--dt", "0.1", "--out", str(run)]
+    assert main(base + ["--tune-iters", "2"]) == 0
+    assert main(base + ["--tune-iters", "3"]) == 2                      # would overwrite it
+    assert main(["sysid", "--data", str(f), "--model", "arx", "--resume", "--tune-iters", "3"]) == 2   # no --out
+    assert main(base + ["--tune-iters", "3", "--resume"]) == 0
+    hist = [json.loads(line) for line in (run / "history.jsonl").read_text().splitlines()]
+    assert len(hist) == 3 and len({h["config"]["arx:history"] for h in hist}) == 3
 
 
 def test_bad_input_exit_code_subprocess():
