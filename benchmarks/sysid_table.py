@@ -44,6 +44,7 @@ def main(argv=None):
     ap.add_argument("--merge", nargs="+", default=None, metavar="ROWS.json",
                     help="write --out from the --rows files of several invocations (run apart, e.g. in parallel), "
                          "each listed with its command; runs nothing")
+    ap.add_argument("--note", action="append", default=[], help="a line for the page (run conditions, what is missing)")
     args = ap.parse_args(argv)
     if args.merge:
         return merge(args)
@@ -85,7 +86,7 @@ def main(argv=None):
             json.dump({"command": "python benchmarks/sysid_table.py " + " ".join(sys.argv[1:]), "iters": iters,
                        "trajectories": ntraj, "epochs": epochs, "gp_steps": gp_steps, "seconds": total,
                        "rows": rows}, fh, indent=1, default=str)
-    write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total)
+    write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total, notes=args.note)
 
 
 def merge(args):
@@ -105,7 +106,7 @@ def merge(args):
                      + "; ".join(f"{p['command']}: {p['iters']}, {p['trajectories']}, {p['epochs']}, {p['gp_steps']}"
                                  for p in parts) + ".")
     write_markdown(args, rows, iters, ntraj, epochs, gp_steps, sum(p["seconds"] for p in parts),
-                   cmd="python benchmarks/sysid_table.py --merge ...", notes=notes)
+                   cmd="python benchmarks/sysid_table.py --merge ...", notes=notes + ["", *args.note])
 
 
 def write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total, cmd=None, notes=()):
