@@ -119,6 +119,22 @@ def _refined_trial(phase: Phase, opts: Refinement, recorded: dict | None, kept: 
             "refine_seconds": time.perf_counter() - t0, "refine_losses": res.losses}
 
 
+def unseen(cs, seen: Sequence[dict], k: int, draws: int = 2000) -> list:
+    """Up to ``k`` configurations of ``cs`` not among ``seen`` (plain dicts), drawn with the space's
+    own random state: SMAC's ask raises once its acquisition search finds nothing new, which in a
+    small discrete space (Koopman's 72 bases, ARX's ten histories) happens long before every
+    configuration was tried. Empty when ``draws`` draws found none (a space fully tried)."""
+    key = lambda c: json.dumps(c, sort_keys=True, default=str)   # noqa: E731
+    known, out = {key(c) for c in seen}, []
+    for c in cs.sample_configuration(max(2, draws)):
+        if key(plain(c)) not in known:
+            known.add(key(plain(c)))
+            out.append(c)
+            if len(out) == k:
+                break
+    return out
+
+
 def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial: Sequence[dict] = (),
               out: str | None = None, refine: Refinement = Refinement(), prior: Sequence[dict] = (),
               incumbent: tuple | None = None, shared: dict | None = None) -> PhaseResult:
@@ -235,9 +251,13 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
         while i < n_trials:
             B = min(ex.batch, n_trials - i)
             infos = ask_batch(smac, B, 1 if size else ex.batch_pool)   # a finite space: no pool to spend
-            if not infos:   # SMAC has asked every configuration it can find: the phase is done
-                _log.info("%s phase: the search space is exhausted after %d trials", phase.name, i)
-                break
+            if not infos:   # SMAC finds no configuration it has not asked: draw unseen ones at random
+                infos = [TrialInfo(c, seed=0) for c in unseen(cs, [r["config"] for r in history], B)]
+                if not infos:   # every configuration of the space has been tried: the phase is done
+                    _log.info("%s phase: every configuration of the space was tried (%d trials)", phase.name, i)
+                    break
+                _log.info("%s phase: SMAC proposed nothing new at trial %d; %d unseen configuration(s) drawn at random",
+                          phase.name, phase.offset + i, len(infos))
             B = len(infos)
             configs = [plain(info.config) for info in infos]
             results: dict = {}

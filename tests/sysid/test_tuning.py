@@ -36,14 +36,14 @@ def test_smac_tunes_arx_and_crashing_configs_cost_not_the_run(pendulum_data):
 
 @pytest.mark.slow  # ~20-45 s on 2 cores: up to ten ARX fits, one compile per history
 def test_more_trials_than_the_space_has_configurations_ends_the_run_not_crashes_it(pendulum_data):
-    """ARX's space has ten configurations (history 1-10); asked for 12 trials, SMAC runs out of new
-    ones and the run ends there, each configuration tried at most once. Before, SMAC's
-    ConfigurationSpaceExhaustedException ended it with a traceback (`benchmarks/sysid_table.py
-    --iters 100` for ARX and Koopman)."""
+    """ARX's space has ten configurations (history 1-10); asked for 12 trials, SMAC stops proposing
+    new ones after a few, the rest are drawn from the unseen ones, and the run ends once all ten
+    were tried, each once. Before, SMAC's ConfigurationSpaceExhaustedException ended it with a
+    traceback (`benchmarks/sysid_table.py --iters 100` for ARX and Koopman)."""
     bm, ds = pendulum_data
     res = tune_model("arx", ds.take(np.arange(12)), bm.system, iters=12, seed=0)
     hist = [r["config"]["arx:history"] for r in res.history]
-    assert 5 <= len(hist) <= 10 and len(set(hist)) == len(hist) and set(hist) <= set(range(1, 11))
+    assert sorted(hist) == list(range(1, 11))
     assert all(r["status"] == "success" for r in res.history)
     assert res.surrogate_score == min(r["cost"] for r in res.history) and np.isfinite(res.test["rmse"])
 

@@ -87,3 +87,23 @@ def test_initial_design_is_kept_in_order():
     again = _smac(1)
     got = ask_batch(again, 3, pool=3)
     assert [dict(g.config) for g in got] == [dict(e.config) for e in expected]
+
+
+def test_unseen_draws_only_untried_configurations_of_a_conditional_space_until_none_is_left():
+    """The fallback for SMAC's "space exhausted": configurations not yet tried, each once, checked
+    against the space enumerated by hand (a categorical with a conditional integer: 1 + 3 = 4)."""
+    from ConfigSpace import Integer
+
+    from jmpc.tune._loop import unseen
+    from jmpc.tune._space import plain
+
+    cs = ConfigurationSpace(seed=0)
+    use = Categorical("use", ["no", "yes"])
+    deg = Integer("deg", (1, 3))
+    cs.add([use, deg, EqualsCondition(deg, use, "yes")])
+    every = [{"use": "no"}] + [{"use": "yes", "deg": d} for d in (1, 2, 3)]
+    seen = [every[0], every[2]]
+    got = [plain(c) for c in unseen(cs, seen, 5)]
+    assert sorted(got, key=str) == sorted([every[1], every[3]], key=str)   # the two untried, once each
+    assert [plain(c) for c in unseen(cs, seen, 1)][0] in (every[1], every[3])
+    assert unseen(cs, every, 3) == []
