@@ -77,7 +77,7 @@ def ask_batch(smac, B: int, pool: int = 3, radius: float = 0.1) -> list:
         while len(taken) < B and len(cands) < pool * (B - len(taken)):
             info = ask(smac)
             (taken if _initial(info) else cands).append(info)
-    except ConfigurationSpaceExhaustedException:
+    except (ConfigurationSpaceExhaustedException, StopIteration):   # its trial generator, once exhausted, stops
         if B <= 1 or pool <= 1 or len(taken) + len(cands) <= B:
             return taken + cands
     if len(taken) < B:
