@@ -109,6 +109,7 @@ nav:
       - Design notes: design.md
       - Speed: results/speed.md
       - SysID (Table 5.1): results/sysid.md
+      - SysID at the thesis budget (Table 5.1): results/sysid_thesis_budget.md
       - Optimizers (Table 5.2): results/optimizer_table.md
       - Half-cheetah end to end: results/halfcheetah.md
       - Half-cheetah seed 1 on an H200: results/halfcheetah_h200_s18/halfcheetah.md
