@@ -27,6 +27,13 @@ def machine() -> str:
             f"jax {jax.__version__} ({backend})")
 
 
+def finite_or_none(v):
+    """A number for JSON: ``float(v)``, or None for a missing or non-finite value."""
+    import numpy as np
+
+    return None if v is None or not np.isfinite(v) else float(v)
+
+
 def save_figure(fig, path: str) -> str:
     """Lay out, write at 110 dpi and close a matplotlib figure; returns ``path``."""
     import matplotlib.pyplot as plt

@@ -44,6 +44,8 @@ import time
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _report import finite_or_none as _num  # noqa: E402
 
 #: per mode: trajectories, iterations, Fig. 6.1 and Fig. 6.2 ensemble sizes, goals (cart x) of Fig. 6.2
 MODES = {
@@ -98,10 +100,6 @@ def tune(bm, tasks, data, ensemble: int, how: str, iters: int, seed: int, backen
                   execution=Execution(backend, progress=progress), plant=bm.plant, seed=seed, out=out
                   ).tune(iters, resume=resume)
     return res, time.perf_counter() - t0
-
-
-def _num(v):
-    return None if v is None or not np.isfinite(v) else float(v)
 
 
 def incumbents(history: list) -> list:

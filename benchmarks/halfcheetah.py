@@ -33,7 +33,7 @@ import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _report import machine, mode_config, save_figure  # noqa: E402
+from _report import finite_or_none as _num, machine, mode_config, save_figure  # noqa: E402
 
 from jmpc.plots import band_coverage  # noqa: E402
 THESIS_BEST = -29.5     # Table 5.2, iLQR on a hand-tuned MLP (the thesis's best half-cheetah controller)
@@ -83,10 +83,6 @@ def tune_one(out: str, seed: int, iters: int, trajectories: int, fixed: dict, ti
             "oracle_index": best_true["index"] if best_true else None,
             "trials": [{"index": h["index"], "status": h["status"], "surrogate": h.get("score"),
                         "true": h.get("true_score"), "seconds": h.get("seconds")} for h in hist]}
-
-
-def _num(v):
-    return None if v is None or not np.isfinite(v) else float(v)
 
 
 def c_mujoco_score(run_dir: str, starts: int = 10, noise: float = 0.01, seed: int = 0) -> dict:

@@ -127,8 +127,9 @@ def unseen(cs, seen: Sequence[dict], k: int, draws: int = 2000) -> list:
     key = lambda c: json.dumps(c, sort_keys=True, default=str)   # noqa: E731
     known, out = {key(c) for c in seen}, []
     for c in cs.sample_configuration(max(2, draws)):
-        if key(plain(c)) not in known:
-            known.add(key(plain(c)))
+        k_c = key(plain(c))
+        if k_c not in known:
+            known.add(k_c)
             out.append(c)
             if len(out) == k:
                 break
