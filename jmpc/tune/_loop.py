@@ -216,7 +216,9 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
         run = [fixed_structure_config(c) for c in configs] if phase.unpad else configs
         for b, c in enumerate(run):
             groups.setdefault(structure_key(c), []).append(b)
-        jobs = list(groups.values()) if backend.name != "inprocess" else [sum(groups.values(), [])]
+        # in-process: one job in trial order (the evaluator groups structures itself, and a new
+        # incumbent, the only trial a known plant scores, is one that beats every earlier trial)
+        jobs = list(groups.values()) if backend.name != "inprocess" else [list(range(len(run)))]
 
         def on_result(j, p, tr: TrialResult):
             b = jobs[j][p]

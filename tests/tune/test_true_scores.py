@@ -79,3 +79,21 @@ def test_an_unknown_true_scores_setting_is_refused():
     with pytest.raises(JmpcError, match="true_scores must be one of incumbent, all, got 'some'"):
         AutoMPC(T.SYSTEM, T.TASK, T.dataset(jax.random.key(0)), space=SPACE,
                 scoring=Scoring("toylin", true_scores="some"), plant=T.PLANT)
+
+
+def test_a_batch_mixing_structures_scores_only_trials_that_beat_every_earlier_one():
+    """In-process, a batch of two structures ([5 candidates, 7, 5]) runs as one job in trial
+    order: the third trial, worse than the second but better than the first, gets no true score
+    (the job grouped by structure, [0, 2, 1], had scored it)."""
+    base = {"model": "toylin", "objective": "toyquad", "optimizer": "toygreedy", "toylin:ridge": 1e-3,
+            "toyquad:q1": 10.0, "toyquad:q2": 1.0, "toyquad:r": 0.1, "toygreedy:candidates": 7,
+            "toygreedy:scale": 1.0}
+    initial = [dict(base, **{"toygreedy:candidates": 5, "toyquad:r": 10.0}), base,
+               dict(base, **{"toygreedy:candidates": 5, "toyquad:r": 1.0})]
+    hist = AutoMPC(T.SYSTEM, T.TASK, T.dataset(jax.random.key(0)),
+                   space=SearchSpace(["toylin"], ["toyquad"], ["toygreedy"], initial=initial),
+                   scoring=Scoring("toylin", true_scores="incumbent"), plant=T.PLANT,
+                   execution=Execution("inprocess", batch=3, progress=False), seed=0).tune(3).history
+    c = [r["cost"] for r in hist]
+    assert [r["status"] for r in hist] == ["success"] * 3 and c[1] < c[2] < c[0]   # the case this test is for
+    assert [r["true_score"] is not None for r in hist] == [True, True, False]
