@@ -13,10 +13,15 @@ differentiate and run on every backend. Cost: about ``M`` sequential steps for a
 factor (a few sweeps of ``M`` steps for the eigendecomposition), fine for the sizes of MPC and
 SysID (tens to a few hundred); the Cholesky scans of at most :data:`UNROLL_MAX` steps are
 unrolled (straight-line code for the control-sized systems of iLQR and LQR: 30 % faster iLQR
-with m = 2), the pivoted LU is not (unrolled, it doubled LQR's compile time).
+with m = 2), the pivoted LU is not (unrolled, it doubled LQR's compile time). Above :data:`LARGE`
+rows (a GP's inducing points) the Cholesky factor and the substitutions run by blocks of
+:data:`BLOCK` rows, so most of their work is matrix products.
 
-Gradients: :func:`cholesky`, the triangular solves and :func:`spd_solve` differentiate through
-their scans; :func:`solve` by implicit differentiation (``lax.custom_linear_solve``);
+Gradients: up to :data:`LARGE` rows :func:`cholesky`, the triangular solves and :func:`spd_solve`
+differentiate through their scans (control-sized programs are unchanged); above it by closed-form
+JVPs whose substitutions are linear in the tangent, so reverse mode transposes them instead of
+keeping every step's factor (an M = 256 GP ELBO gradient: 0.92 s through the scans, 0.03 s by the
+JVPs, LAPACK 0.02-0.03 s; ``benchmarks/linalg_grad.py``); :func:`solve` by implicit differentiation (``lax.custom_linear_solve``);
 :func:`spd_inverse`, :func:`eigh`, :func:`psd_project` and :func:`lstsq` have closed-form JVPs.
 """
 from __future__ import annotations
@@ -29,6 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 
 UNROLL_MAX = 8   # scans up to this length are fully unrolled
+LARGE = 32       # factors and substitutions of more rows: blocked, differentiated by their JVPs
+BLOCK = 16       # rows per block of those
 
 
 def _unroll(n: int) -> int:
@@ -40,9 +47,14 @@ def cholesky(A: jax.Array) -> jax.Array:
 
     Column by column (left-looking): column j is ``(A[:, j] - L L[j]^T) / L[j, j]`` below the
     diagonal, using only the columns before j. Reads the lower triangle of ``A``. Use
-    ``jax.vmap`` for batches.
+    ``jax.vmap`` for batches. Above :data:`LARGE` rows it runs by blocks (:func:`_cholesky_blocked`)
+    and differentiates by its JVP (:func:`_cholesky_jvp`), not through the loop.
     """
     A = jnp.asarray(A)
+    return _cholesky_scan(A) if A.shape[-1] <= LARGE else _cholesky_large(A)
+
+
+def _cholesky_scan(A: jax.Array, unroll=None) -> jax.Array:
     M = A.shape[-1]
     idx = jnp.arange(M)
 
@@ -52,8 +64,55 @@ def cholesky(A: jax.Array) -> jax.Array:
         c = jnp.where(idx > j, s / d, jnp.where(idx == j, d, 0.0))
         return L.at[:, j].set(c), None
 
-    L, _ = jax.lax.scan(col, jnp.zeros_like(A), idx, unroll=_unroll(M))
+    L, _ = jax.lax.scan(col, jnp.zeros_like(A), idx, unroll=_unroll(M) if unroll is None else unroll)
     return L
+
+
+def _pad_identity(A: jax.Array, Mp: int) -> jax.Array:
+    """``A`` (M, M) in the top-left block of an (Mp, Mp) identity."""
+    M = A.shape[-1]
+    return jnp.eye(Mp, dtype=A.dtype).at[:M, :M].set(A)
+
+
+def _cholesky_blocked(A: jax.Array) -> jax.Array:
+    """:func:`_cholesky_scan` by blocks of :data:`BLOCK` columns (left-looking): block k's columns
+    are ``(A[:, k] - L L[k]^T)`` with its diagonal block factored by the column scan and the rows
+    below divided by that factor, so the bulk of the work is M / BLOCK matrix products rather than
+    M matrix-vector products; ``A`` is padded with an identity block to a multiple of BLOCK."""
+    M, b = A.shape[-1], BLOCK
+    nb = -(-M // b)
+    Ap = _pad_identity(jnp.tril(A), nb * b)
+    rows = jnp.arange(nb * b)
+
+    def block(L, k):
+        S = jax.lax.dynamic_slice_in_dim(Ap, k * b, b, axis=1) - L @ jax.lax.dynamic_slice_in_dim(L, k * b, b).T
+        Lkk = _cholesky_scan(jax.lax.dynamic_slice_in_dim(S, k * b, b), 1)
+        below = _substitute(Lkk, S.T, jnp.arange(b), unroll=1).T           # S Lkk^{-T}
+        col = jnp.where((rows >= (k + 1) * b)[:, None], below, 0.0)
+        col = jax.lax.dynamic_update_slice_in_dim(col, Lkk, k * b, axis=0)
+        return jax.lax.dynamic_update_slice_in_dim(L, col, k * b, axis=1), None
+
+    L, _ = jax.lax.scan(block, jnp.zeros_like(Ap), jnp.arange(nb))
+    return L[:M, :M]
+
+
+@jax.custom_jvp
+def _cholesky_large(A: jax.Array) -> jax.Array:
+    return _cholesky_blocked(A)
+
+
+@_cholesky_large.defjvp
+def _cholesky_jvp(primals, tangents):
+    """dL = L Phi(L^{-1} dA L^{-T}), Phi: the lower triangle with its diagonal halved (dA read
+    through its lower triangle, as the factor reads A). Differentiating the scan instead keeps
+    every step's factor for the reverse pass: at M = 256 a GP ELBO gradient took 40x LAPACK's
+    time; the substitutions here are linear in the tangent, so reverse mode transposes them."""
+    (A,), (dA,) = primals, tangents
+    L = _cholesky_large(A)
+    dA = jnp.tril(dA) + jnp.swapaxes(jnp.tril(dA, -1), -1, -2)
+    S = _solve_tri(L, jnp.swapaxes(_solve_tri(L, dA, True), -1, -2), True)    # L^{-1} dA L^{-T}
+    phi = jnp.tril(S, -1) + 0.5 * jnp.diag(jnp.diagonal(S))
+    return L, L @ phi
 
 
 def _substitute(T: jax.Array, B: jax.Array, rows: jax.Array, unit: bool = False, unroll: int | None = None) -> jax.Array:
@@ -73,14 +132,59 @@ def _substitute(T: jax.Array, B: jax.Array, rows: jax.Array, unit: bool = False,
     return X[:, 0] if vec else X
 
 
+def _solve_tri(T: jax.Array, B: jax.Array, lower: bool) -> jax.Array:
+    """Forward (``lower``) or back substitution: plain scans, linear in ``B``; above :data:`LARGE`
+    rows by blocks of :data:`BLOCK` (each ``T_kk^{-1} (B_k - T[k] X)`` by the row scan), ``T``
+    padded with an identity block to a multiple of BLOCK."""
+    M = T.shape[-1]
+    if M <= LARGE:
+        return _substitute(T, B, jnp.arange(M) if lower else jnp.arange(M - 1, -1, -1))
+    b = BLOCK
+    nb = -(-M // b)
+    vec = B.ndim == 1
+    B2 = B[:, None] if vec else B
+    Tp = _pad_identity(jnp.tril(T) if lower else jnp.triu(T), nb * b)
+    Bp = jnp.zeros((nb * b, B2.shape[1]), B2.dtype).at[:M].set(B2)
+    sub = jnp.arange(b) if lower else jnp.arange(b - 1, -1, -1)
+
+    def block(X, k):
+        Tk = jax.lax.dynamic_slice_in_dim(Tp, k * b, b)
+        R = jax.lax.dynamic_slice_in_dim(Bp, k * b, b) - Tk @ X              # unsolved rows of X are 0
+        Xk = _substitute(jax.lax.dynamic_slice_in_dim(Tk, k * b, b, axis=1), R, sub, unroll=1)
+        return jax.lax.dynamic_update_slice_in_dim(X, Xk, k * b, axis=0), None
+
+    X, _ = jax.lax.scan(block, jnp.zeros_like(Bp), jnp.arange(nb) if lower else jnp.arange(nb - 1, -1, -1))
+    return X[:M, 0] if vec else X[:M]
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
+def _solve_tri_large(T: jax.Array, B: jax.Array, lower: bool) -> jax.Array:
+    return _solve_tri(T, B, lower)
+
+
+@_solve_tri_large.defjvp
+def _solve_tri_jvp(lower, primals, tangents):
+    """dX = T^{-1} (dB - dT X), dT read through the triangle the substitution reads."""
+    (T, B), (dT, dB) = primals, tangents
+    X = _solve_tri_large(T, B, lower)
+    dT = jnp.tril(dT) if lower else jnp.triu(dT)
+    return X, _solve_tri(T, dB - dT @ X, lower)
+
+
+def _triangular(T: jax.Array, B: jax.Array, lower: bool) -> jax.Array:
+    T, B = jnp.asarray(T), jnp.asarray(B)
+    return _solve_tri(T, B, lower) if T.shape[-1] <= LARGE else _solve_tri_large(T, B, lower)
+
+
 def solve_lower(L: jax.Array, B: jax.Array) -> jax.Array:
-    """X with L X = B for lower-triangular L (M, M) and B (M,) or (M, K): forward substitution."""
-    return _substitute(L, B, jnp.arange(L.shape[-1]))
+    """X with L X = B for lower-triangular L (M, M) and B (M,) or (M, K): forward substitution
+    (above :data:`LARGE` rows blocked and differentiated by its JVP, dX = L^{-1} (dB - dL X))."""
+    return _triangular(L, B, True)
 
 
 def solve_upper(U: jax.Array, B: jax.Array) -> jax.Array:
     """X with U X = B for upper-triangular U (M, M): back substitution."""
-    return _substitute(U, B, jnp.arange(U.shape[-1] - 1, -1, -1))
+    return _triangular(U, B, False)
 
 
 def cho_solve(L: jax.Array, B: jax.Array) -> jax.Array:

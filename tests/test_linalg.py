@@ -51,6 +51,67 @@ def test_vmap_and_gradient_match_lapack_versions():
                                rtol=1e-8, atol=1e-12)
 
 
+@pytest.mark.parametrize("mode", ["rev", "fwd"])
+def test_large_factors_differentiate_by_their_jvp_like_lapack(mode):
+    """Above LARGE rows the factor and the substitutions run by blocks (a size that is no
+    multiple of the block) and differentiate by closed-form JVPs (not through their loops): reverse and forward mode against LAPACK's through A(T) = T T^T + M I, and
+    the triangular solves' derivatives in both the factor and the right-hand side."""
+    M = la.LARGE + 24
+    rng = np.random.default_rng(1)
+    Ts = jnp.asarray(rng.standard_normal((3, M, M)))
+    Bs = jnp.asarray(rng.standard_normal((3, M, 4)))
+    A = lambda T: T @ T.T + M * jnp.eye(M)
+    tri = jax.scipy.linalg.solve_triangular
+
+    def ours(T, B):
+        L = la.cholesky(A(T))
+        return (jnp.sum(la.solve_lower(L, B) ** 2) + jnp.sum(jnp.sin(la.solve_upper(L.T, B[:, 0])))
+                + jnp.sum(jnp.log(jnp.diagonal(L))) + jnp.sum(la.spd_solve(A(T), B) ** 2))
+
+    def ref(T, B):
+        L = jnp.linalg.cholesky(A(T))
+        return (jnp.sum(tri(L, B, lower=True) ** 2) + jnp.sum(jnp.sin(tri(L.T, B[:, 0], lower=False)))
+                + jnp.sum(jnp.log(jnp.diagonal(L))) + jnp.sum(jnp.linalg.solve(A(T), B) ** 2))
+
+    d = jax.grad if mode == "rev" else jax.jacfwd
+    g_ours, g_ref = vjit(d(ours, argnums=(0, 1)))(Ts, Bs), vjit(d(ref, argnums=(0, 1)))(Ts, Bs)
+    for a, b in zip(g_ours, g_ref):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-8, atol=1e-10)
+
+
+def test_large_factors_gradients_read_the_triangle_their_values_read():
+    """The factor reads A's lower triangle and each substitution one triangle of its matrix, so
+    their gradients are zero in the other triangle and equal central differences in theirs."""
+    M = la.LARGE + 5
+    rng = np.random.default_rng(2)
+    A0 = _spd(rng, M)
+    f = lambda A: jnp.sum(jnp.tanh(la.cholesky(A)))
+    g = np.asarray(jax.grad(f)(jnp.asarray(A0)))
+    assert np.all(g[np.triu_indices(M, 1)] == 0.0)
+    h = 1e-6
+    lower = np.tril_indices(M)
+    top = np.argsort(-np.abs(g[lower]))[[0, 1, 2, M]]          # entries whose differences resolve
+    for i, j in zip(lower[0][top], lower[1][top]):
+        E = np.zeros((M, M))
+        E[i, j] = h
+        fd = (float(f(jnp.asarray(A0 + E))) - float(f(jnp.asarray(A0 - E)))) / (2 * h)
+        assert g[i, j] == pytest.approx(fd, rel=1e-6, abs=1e-9)
+    # the substitutions read one triangle of a full matrix
+    T = rng.standard_normal((M, M)) + 2 * M * np.eye(M)
+    B = rng.standard_normal((M, 2))
+    for solve, unread in [(la.solve_lower, np.triu_indices(M, 1)), (la.solve_upper, np.tril_indices(M, -1))]:
+        f = lambda T: jnp.sum(jnp.tanh(solve(T, jnp.asarray(B))))
+        g = np.asarray(jax.grad(f)(jnp.asarray(T)))
+        assert np.all(g[unread] == 0.0)
+        read = np.tril_indices(M) if solve is la.solve_lower else np.triu_indices(M)
+        k = np.argmax(np.abs(g[read] * (read[0] != read[1])))     # the largest off the diagonal
+        i, j = read[0][k], read[1][k]
+        E = np.zeros((M, M))
+        E[i, j] = h
+        fd = (float(f(jnp.asarray(T + E))) - float(f(jnp.asarray(T - E)))) / (2 * h)
+        assert g[i, j] == pytest.approx(fd, rel=1e-6, abs=1e-9)
+
+
 GP_FIT = """
 import jax
 from jmpc import benchmarks
