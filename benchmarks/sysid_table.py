@@ -86,7 +86,12 @@ def main(argv=None):
             json.dump({"command": "python benchmarks/sysid_table.py " + " ".join(sys.argv[1:]), "iters": iters,
                        "trajectories": ntraj, "epochs": epochs, "gp_steps": gp_steps, "seconds": total,
                        "rows": rows}, fh, indent=1, default=str)
-    write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total, notes=args.note)
+    write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total, notes=_paragraphs(args.note))
+
+
+def _paragraphs(notes) -> list:
+    """Each ``--note`` its own Markdown paragraph."""
+    return [line for n in notes for line in ("", n)]
 
 
 def merge(args):
@@ -106,7 +111,7 @@ def merge(args):
                      + "; ".join(f"{p['command']}: {p['iters']}, {p['trajectories']}, {p['epochs']}, {p['gp_steps']}"
                                  for p in parts) + ".")
     write_markdown(args, rows, iters, ntraj, epochs, gp_steps, sum(p["seconds"] for p in parts),
-                   cmd="python benchmarks/sysid_table.py --merge ...", notes=notes + ["", *args.note])
+                   cmd="python benchmarks/sysid_table.py --merge ...", notes=notes + _paragraphs(args.note))
 
 
 def write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total, cmd=None, notes=()):
@@ -142,7 +147,7 @@ def write_markdown(args, rows, iters, ntraj, epochs, gp_steps, total, cmd=None, 
               "does not say whether its figures are normalised), so the half-cheetah's 18 dims mix positions",
               "(m, rad) and velocities (m/s, rad/s).", "", *notes]
     with open(args.out, "w") as fh:
-        fh.write("\n".join(lines))
+        fh.write("\n".join(lines) + "\n")
     print("wrote", args.out)
 
 
