@@ -10,8 +10,8 @@ kernel and solves against it, per output, in reverse mode. Three implementations
   avoids it because batched LAPACK kernels deadlocked jaxlib 0.10's 2-core thread pool, see
   ``jmpc/_linalg.py``; run here on one host device, one fit at a time).
 
-Each fit is compiled ahead of time (compile seconds apart), then run ``--repeats`` times (median,
-``block_until_ready``). Cart-pole data: ``--trajectories`` x 200 random-control steps.
+Each fit is compiled ahead of time (compile seconds apart, after a throwaway 8-point fit per
+implementation), then run ``--repeats`` times (median, ``block_until_ready``). Cart-pole data: ``--trajectories`` x 200 random-control steps.
 
 Usage::
 
@@ -96,6 +96,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default="", help="write the rows here")
     args = ap.parse_args(argv)
     data = benchmarks.get("cartpole").generate(jax.random.key(0), args.trajectories, 200)
+    for name in args.impls.split(","):      # one-time tracing/compiler start-up, kept out of the first row
+        time_fit(name, 8, 1, data, 1)
     rows = []
     for M in [int(s) for s in args.sizes.split(",")]:
         for name in args.impls.split(","):
