@@ -15,7 +15,8 @@ SysID (tens to a few hundred); the Cholesky scans of at most :data:`UNROLL_MAX` 
 unrolled (straight-line code for the control-sized systems of iLQR and LQR: 30 % faster iLQR
 with m = 2), the pivoted LU is not (unrolled, it doubled LQR's compile time). Above :data:`LARGE`
 rows (a GP's inducing points) the Cholesky factor and the substitutions run by blocks of
-:data:`BLOCK` rows, so most of their work is matrix products.
+:data:`BLOCK` rows, so most of their work is matrix products (:func:`spd_inverse` keeps the
+scans up to :data:`INVERSE_PLAIN` rows).
 
 Gradients: up to :data:`LARGE` rows :func:`cholesky`, the triangular solves and :func:`spd_solve`
 differentiate through their scans (control-sized programs are unchanged); above it by closed-form
@@ -36,6 +37,7 @@ import numpy as np
 UNROLL_MAX = 8   # scans up to this length are fully unrolled
 LARGE = 32       # factors and substitutions of more rows: blocked, differentiated by their JVPs
 BLOCK = 16       # rows per block of those
+INVERSE_PLAIN = 128   # spd_inverse up to this size: the row/column scans (see spd_inverse)
 
 
 def _unroll(n: int) -> int:
@@ -208,7 +210,12 @@ def spd_inverse(A: jax.Array) -> jax.Array:
     -A^{-1} dA A^{-1}.
     """
     A = jnp.asarray(A)
-    Li = solve_lower(cholesky(A), jnp.eye(A.shape[-1], dtype=A.dtype))
+    M = A.shape[-1]
+    eye = jnp.eye(M, dtype=A.dtype)
+    if M <= INVERSE_PLAIN:   # forward only (its JVP is below); blocks were no faster at direct transcription's ~100 rows
+        Li = _substitute(_cholesky_scan(A), eye, jnp.arange(M))
+    else:
+        Li = solve_lower(cholesky(A), eye)
     return Li.T @ Li
 
 

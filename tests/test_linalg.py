@@ -79,6 +79,12 @@ def test_large_factors_differentiate_by_their_jvp_like_lapack(mode):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-8, atol=1e-10)
 
 
+@pytest.mark.parametrize("M", [la.INVERSE_PLAIN, la.INVERSE_PLAIN + 7])
+def test_spd_inverse_on_either_side_of_its_blocked_size_against_numpy(M):
+    A = _spd(np.random.default_rng(M), M)
+    np.testing.assert_allclose(np.asarray(la.spd_inverse(jnp.asarray(A))), np.linalg.inv(A), rtol=1e-9, atol=1e-12)
+
+
 def test_large_factors_gradients_read_the_triangle_their_values_read():
     """The factor reads A's lower triangle and each substitution one triangle of its matrix, so
     their gradients are zero in the other triangle and equal central differences in theirs."""
