@@ -53,9 +53,10 @@ def test_vmap_and_gradient_match_lapack_versions():
 
 @pytest.mark.parametrize("mode", ["rev", "fwd"])
 def test_large_factors_differentiate_by_their_jvp_like_lapack(mode):
-    """Above LARGE rows the factor and the substitutions run by blocks (a size that is no
-    multiple of the block) and differentiate by closed-form JVPs (not through their loops): reverse and forward mode against LAPACK's through A(T) = T T^T + M I, and
-    the triangular solves' derivatives in both the factor and the right-hand side."""
+    """Above LARGE rows the factor and the substitutions run by blocks (here a size that is no
+    multiple of the block) and differentiate by closed-form JVPs, not through their loops: reverse
+    and forward mode, vmapped, against LAPACK's through A(T) = T T^T + M I, and the triangular
+    solves' derivatives in both the factor and the right-hand side."""
     M = la.LARGE + 24
     rng = np.random.default_rng(1)
     Ts = jnp.asarray(rng.standard_normal((3, M, M)))
@@ -73,9 +74,19 @@ def test_large_factors_differentiate_by_their_jvp_like_lapack(mode):
         return (jnp.sum(tri(L, B, lower=True) ** 2) + jnp.sum(jnp.sin(tri(L.T, B[:, 0], lower=False)))
                 + jnp.sum(jnp.log(jnp.diagonal(L))) + jnp.sum(jnp.linalg.solve(A(T), B) ** 2))
 
-    d = jax.grad if mode == "rev" else jax.jacfwd
-    g_ours, g_ref = vjit(d(ours, argnums=(0, 1)))(Ts, Bs), vjit(d(ref, argnums=(0, 1)))(Ts, Bs)
-    for a, b in zip(g_ours, g_ref):
+    if mode == "rev":
+        d_ours = jax.grad(ours, argnums=(0, 1))
+        d_ref = jax.jit(jax.grad(ref, argnums=(0, 1)))
+    else:   # forward mode along random directions (a full jacfwd is M^2 + 4M tangents)
+        Vs, Ws = jnp.asarray(rng.standard_normal(Ts.shape)), jnp.asarray(rng.standard_normal(Bs.shape))
+        d_ours = lambda T, B, V, W: jax.jvp(ours, (T, B), (V, W))[1]                 # noqa: E731
+        d_ref = jax.jit(lambda T, B, V, W: jax.jvp(ref, (T, B), (V, W))[1])          # noqa: E731
+    args = (Ts, Bs) if mode == "rev" else (Ts, Bs, Vs, Ws)
+    got = vjit(d_ours)(*args)
+    # LAPACK one problem at a time: its batched kernels (a vmap) are what jmpc avoids (module docstring)
+    want = [d_ref(*(a[i] for a in args)) for i in range(Ts.shape[0])]
+    want = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *want)
+    for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-8, atol=1e-10)
 
 
