@@ -21,8 +21,9 @@ scans up to :data:`INVERSE_PLAIN` rows).
 Gradients: up to :data:`LARGE` rows :func:`cholesky`, the triangular solves and :func:`spd_solve`
 differentiate through their scans (control-sized programs are unchanged); above it by closed-form
 JVPs whose substitutions are linear in the tangent, so reverse mode transposes them instead of
-keeping every step's factor (an M = 256 GP ELBO gradient: 0.92 s through the scans, 0.03 s by the
-JVPs, LAPACK 0.02-0.03 s; ``benchmarks/linalg_grad.py``); :func:`solve` by implicit differentiation (``lax.custom_linear_solve``);
+keeping every step's factor (a 100-step GP fit at M = 256: 5.5x faster than through the scans,
+``benchmarks/linalg_grad.py``, docs/results/speed.md); :func:`solve` by implicit differentiation
+(``lax.custom_linear_solve``);
 :func:`spd_inverse`, :func:`eigh`, :func:`psd_project` and :func:`lstsq` have closed-form JVPs.
 """
 from __future__ import annotations
@@ -107,8 +108,8 @@ def _cholesky_large(A: jax.Array) -> jax.Array:
 def _cholesky_jvp(primals, tangents):
     """dL = L Phi(L^{-1} dA L^{-T}), Phi: the lower triangle with its diagonal halved (dA read
     through its lower triangle, as the factor reads A). Differentiating the scan instead keeps
-    every step's factor for the reverse pass: at M = 256 a GP ELBO gradient took 40x LAPACK's
-    time; the substitutions here are linear in the tangent, so reverse mode transposes them."""
+    every step's factor for the reverse pass (module docstring); the substitutions here are linear
+    in the tangent, so reverse mode transposes them."""
     (A,), (dA,) = primals, tangents
     L = _cholesky_large(A)
     dA = jnp.tril(dA) + jnp.swapaxes(jnp.tril(dA, -1), -1, -2)

@@ -113,8 +113,8 @@ class Scoring(NamedTuple):
         diagnostic the tuning never sees: ``"incumbent"`` (each trial that beats every earlier one,
         which is all the incumbent curve and the result need; the plant's closed loops run in a
         program of their own, compiled when a structure first leads; a process or Dask worker
-        judges by the trials it ran, so it may also score a trial that another worker's beat) or ``"all"`` (every trial, in
-        the scoring program: each class pair's cold, mostly compiling, trial took 18-38 % longer on
+        judges by the trials it ran, so it may also score a trial that another worker's beat) or
+        ``"all"`` (every trial, in the scoring program: each class pair's cold, mostly compiling, trial took 18-38 % longer on
         cart-pole, ``benchmarks/trial_cost.py``; a whole auto run took 0.68x (cart-pole) and 0.92x
         (pendulum) the time without it, docs/results/tuning.md, session 17).
     """
