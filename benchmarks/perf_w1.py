@@ -4,7 +4,10 @@ Cart-pole, MLP-iLQR-quadratic, a 200-trajectory dataset split 50/50 into D_I (Sy
 (surrogate), a 40-member bootstrapped MLP surrogate ensemble (3x128 tanh, 50 epochs), and 2
 end-to-end SMAC iterations through the tuner's own evaluator (one vmapped, jitted closed-loop call
 per configuration over all 40 members). Phases: surrogate training, SMAC (ask/tell), SysID model
-training, XLA compilation, closed-loop evaluation.
+training, XLA compilation, closed-loop evaluation. With the evaluator's compile-ahead on (the
+default; ``JMPC_COMPILE_AHEAD=0`` turns it off) a trial's scorer compiles while its model fits, so
+the compile seconds overlap the fit: ``trials_wall`` is the trials' own wall time, and the
+closed-loop phase (the trial's wall less fit and compile seconds) is then understated.
 
 FLOPs of the MLP trainings are counted analytically: a dense layer of a x b costs 2ab per sample
 forward and 4ab backward (weight and input gradients), so 6 * sum(a*b) per sample per epoch.
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import statistics
 import tempfile
+import threading
 import time
 
 import jax
@@ -97,6 +101,8 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
         fit = pipe.model.fit
 
         def timed_fit(dataset, key):
+            if threading.current_thread() is not threading.main_thread():   # compile-ahead: shapes only
+                return fit(dataset, key)
             ts, cs0 = time.perf_counter(), csec()
             params = jax.block_until_ready(fit(dataset, key))
             fit_compile.append(csec() - cs0)
@@ -114,7 +120,7 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
         return pipe._replace(model=pipe.model._replace(fit=timed_fit))
 
     ev_mod.build_pipeline = timed_build
-    smac_s, eval_s, compile_s, scores, trues = 0.0, [], [], [], []
+    smac_s, eval_s, compile_s, scores, trues, walls = 0.0, [], [], [], [], []
     try:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
@@ -133,6 +139,7 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
                 t0 = time.perf_counter()
                 (res,) = evaluator.evaluate([dict(info.config)])
                 total = time.perf_counter() - t0
+                walls.append(total)
                 c = csec() - c_before          # fit + closed-loop compilations of this trial
                 compile_s.append(c)
                 eval_s.append(total - fit_times[-1] - c)
@@ -147,7 +154,8 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
     phases["model_training"] = float(sum(fit_times))
     phases["compile"] = float(sum(compile_s))        # includes the SysID fit's own compile
     phases["compile_of_fit"] = float(sum(fit_compile))
-    phases["closed_loop_evaluation"] = float(sum(eval_s))
+    phases["closed_loop_evaluation"] = float(sum(eval_s))   # by difference: understated when compiles overlap
+    phases["trials_wall"] = float(sum(walls))
     w1 = time.perf_counter() - t_all
     out = {
         "w1_seconds": w1,
@@ -158,7 +166,7 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
         "w1_surrogate_training_flops": sur_flops,
         "w1_model_training_flops": float(sum(fit_flops)),
         "w1_scores": scores, "w1_true_scores": trues, "w1_sampler": "smac" if HPO is not None else "configspace",
-        "w1_padded": pad,
+        "w1_padded": pad, "w1_compile_ahead": bool(evaluator.compile_ahead),
     }
     if matmul_flops:
         floor = sur_flops / matmul_flops

@@ -9,8 +9,11 @@ are scored together with their traced parameters stacked on the configuration ax
 """
 from __future__ import annotations
 
+import os
+import threading
 import time
 import uuid
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any, NamedTuple, Sequence
 
 import jax
@@ -142,6 +145,11 @@ class Evaluator:
         self._true_programs: dict = {}   # the true plant's scorers (``true_scores="incumbent"``)
         self._best = np.inf              # the lowest successful cost this evaluator has returned
         self._member_params = None
+        # compile-ahead (:meth:`_compile_ahead`): scorer programs compiled in a thread while models fit
+        self.compile_ahead = os.environ.get("JMPC_COMPILE_AHEAD", "").strip().lower() not in ("0", "off", "no", "false")
+        self._ahead: dict = {}           # (structure key, configurations) -> Future of its compile
+        self._pool = None
+        self._lock = threading.Lock()
 
     # --- compiled scorers per static structure
     def _scorer(self, pipe, true_only: bool = False):
@@ -196,12 +204,14 @@ class Evaluator:
         results: list = [None] * len(configs)
         groups: dict = {}
         scored: dict = {}      # index -> (pipeline, its controller params): what a true score needs
+        # programs are counted per structure from here: a compile-ahead may finish before its trial runs
+        seen = {k: f._cache_size() for k, f in self._programs.items()}
+        hits_told = _count_cache_hits()
         fitted = self._fit_all(configs, results)
         for i, (pipe, mp, tb) in fitted.items():
             ts = time.perf_counter()
             try:
-                cps = [pipe.params(mp, t, self.stats) for t in self.tasks]
-                cps = jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *cps)
+                cps = self._stack_tasks(pipe, mp)
                 groups.setdefault(pipe.key, []).append((i, pipe, cps, mp, tb + time.perf_counter() - ts))
             except Exception as e:  # Python-level failure of this configuration
                 results[i] = failed(self.spec.crash_cost, "crashed", tb + time.perf_counter() - ts,
@@ -213,16 +223,20 @@ class Evaluator:
             except Exception:   # shapes differ within the structure: one call each
                 batches = [([it], it[2]) for it in items]
             for batch, cps in batches:
-                ts, before, hits = time.perf_counter(), self.programs_compiled(), _count_cache_hits()
+                ts, key = time.perf_counter(), batch[0][1].key
                 try:
+                    self._await_ahead(key, len(batch))
                     out = self._run(batch[0][1], cps, len(batch))
                 except Exception as e:
                     for it in batch:
                         results[it[0]] = failed(self.spec.crash_cost, "crashed", time.perf_counter() - ts,
                                                 f"{type(e).__name__}: {e}")
                     continue
-                dt, made = (time.perf_counter() - ts) / len(batch), self.programs_compiled() - before
-                loaded = min(made, _count_cache_hits() - hits)   # a restarted worker loads, not compiles
+                now = self._programs[key]._cache_size()
+                dt, made = (time.perf_counter() - ts) / len(batch), now - seen.get(key, 0)
+                seen[key] = now
+                loaded = min(made, _count_cache_hits() - hits_told)   # a restarted worker loads, not compiles
+                hits_told += loaded
                 for c, (i, pipe, cps_i, mp, tb) in enumerate(batch):
                     r = self._score({k: v[..., c, :, :] for k, v in out.items()}, tb + dt)
                     keep = _numpy(mp) if r.status == STATUS_OK and self.fixed is None else None
@@ -258,8 +272,6 @@ class Evaluator:
         Models that share a ``fit_with`` (one structure, e.g. padded MLPs of different sizes and
         learning rates) are fitted in one vmapped call (:func:`jmpc.sysid.base.fit_population`).
         """
-        from jmpc.sysid.base import fit_population
-
         pipes, out = {}, {}
         for i, cfg in enumerate(configs):
             ts = time.perf_counter()
@@ -274,13 +286,11 @@ class Evaluator:
         for i, (p, _) in pipes.items():
             fw = p.model.fit_with
             together.setdefault(id(fw) if fw is not None else ("alone", i), []).append(i)
+        self._compile_ahead({i: p for i, (p, _) in pipes.items()}, together)
         for idx in together.values():
             ts = time.perf_counter()
             try:
-                if len(idx) > 1:
-                    params = fit_population([pipes[i][0].model for i in idx], self.spec.train, self.keys.fit)
-                else:
-                    params = [pipes[idx[0]][0].model.fit(self.spec.train, self.keys.fit)]
+                params = self._fit_call([pipes[i][0].model for i in idx])
                 jax.block_until_ready(params)
             except Exception as e:  # the fit failed: every configuration of this call fails
                 for i in idx:
@@ -292,13 +302,77 @@ class Evaluator:
                 out[i] = (pipes[i][0], mp, pipes[i][1] + share)
         return dict(sorted(out.items()))
 
+    def _fit_call(self, models) -> list:
+        """Fitted params of ``models`` (one structure) on D_I: one vmapped call when they share ``fit_with``."""
+        from jmpc.sysid.base import fit_population
+
+        if len(models) > 1:
+            return fit_population(models, self.spec.train, self.keys.fit)
+        return [models[0].fit(self.spec.train, self.keys.fit)]
+
+    def _stack_tasks(self, pipe, mp):
+        """``pipe``'s controller params for every task, stacked on a task axis."""
+        cps = [pipe.params(mp, t, self.stats) for t in self.tasks]
+        return jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *cps)
+
+    def _run_args(self, cps, C):
+        """The scorer's arguments for ``C`` configurations' stacked controller params ``cps``."""
+        with self._lock:
+            if self._member_params is None:   # moved to the device once, not per trial
+                self._member_params = jax.tree_util.tree_map(jnp.asarray, self.spec.surrogate_params)
+        plant_params = self.spec.plant.params if self.spec.plant is not None else None
+        return (self._member_params, cps, jnp.asarray(np.tile(self.x0s, (C, 1, 1))),
+                jnp.asarray(np.tile(self.goals, (C, 1))), self.keys.rollout, plant_params)
+
+    def _compile_ahead(self, pipes: dict, together: dict) -> None:
+        """Compile each new structure's scorer in a background thread while its models fit.
+
+        The scorer's inputs depend on the fit only through their shapes, which ``jax.eval_shape``
+        gives without fitting; XLA's compile releases the GIL, so on a machine with a core to spare
+        (a GPU host, the in-process backend on a multi-core CPU) the fit and the closed loop's
+        compile overlap instead of queueing. The program lands in the scorer's own jit cache, so the
+        trial's call finds it; predicted shapes that turn out wrong (a fit failed and shrank the
+        batch) only waste the background compile. Only models whose fit traces (``jittable_fit``)
+        take part; ``JMPC_COMPILE_AHEAD=0`` turns it off.
+        """
+        if not self.compile_ahead or self.surrogate is None:
+            return
+        structures: dict = {}
+        for idx in together.values():
+            for i in idx:
+                structures.setdefault(pipes[i].key, []).append((i, idx))
+        for key, members in structures.items():
+            C, pipe = len(members), pipes[members[0][0]]
+            if (key, C) in self._ahead or not pipe.model.traits.jittable_fit:
+                continue
+            group = [pipes[i].model for i in members[0][1]]
+            pos = members[0][1].index(members[0][0])
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="jmpc-compile")
+            self._ahead[(key, C)] = self._pool.submit(self._compile_one, pipe, group, pos, C)
+
+    def _compile_one(self, pipe, group, pos, C) -> None:
+        # D_I and the key stay concrete: the fit's jit then traces the call the fit itself makes
+        mp = jax.eval_shape(lambda: self._fit_call(group)[pos])
+        cps = jax.eval_shape(lambda m: jax.tree_util.tree_map(lambda a: jnp.concatenate([a] * C),
+                                                              self._stack_tasks(pipe, m)), mp)
+        with self._lock:
+            fn = self._scorer(pipe)
+        fn.lower(*self._run_args(cps, C)).compile()
+
+    def _await_ahead(self, key, C) -> None:
+        """Wait for a compile-ahead of this structure and batch size; its failure is ignored (the
+        trial's own call then compiles, and reports any real error)."""
+        fut = self._ahead.get((key, C))
+        if fut is not None:
+            try:
+                fut.result()
+            except Exception:  # noqa: BLE001
+                pass
+
     def _run(self, pipe, cps, C):
         N, S = len(self.tasks), self.x0s.shape[1]
-        if self._member_params is None:   # moved to the device once, not per trial
-            self._member_params = jax.tree_util.tree_map(jnp.asarray, self.spec.surrogate_params)
-        plant_params = self.spec.plant.params if self.spec.plant is not None else None
-        out = self._scorer(pipe)(self._member_params, cps, jnp.asarray(np.tile(self.x0s, (C, 1, 1))),
-                                 jnp.asarray(np.tile(self.goals, (C, 1))), self.keys.rollout, plant_params)
+        out = self._scorer(pipe)(*self._run_args(cps, C))
         # configuration x task axis: (..., C*N, S) -> (..., C, N, S)
         return {k: np.asarray(v).reshape(v.shape[:-2] + (C, N, S)) for k, v in out.items()}
 

@@ -29,10 +29,13 @@ def test_free_horizons_compile_once(optimizer, sizes):
 
 
 @pytest.mark.parametrize("batch", [1, pytest.param(3, marks=pytest.mark.slow)])   # batch 3: 20 s, slow tier
-def test_free_mlp_sizes_compile_once(batch):
+def test_free_mlp_sizes_compile_once(batch, monkeypatch):
     """Depth, widths and activation free under declared maxima: one compiled fit and one compiled
     closed loop for three different networks; the sizes' ranges shrink to the maxima. With ``batch=3`` the
-    three are fitted in one vmapped call and scored in one closed-loop call."""
+    three are fitted in one vmapped call and scored in one closed-loop call. (Compile-ahead is off:
+    its shape-only trace of the fit adds a dispatch entry to the fit's cache, though no program;
+    tests/tune/test_compile_ahead.py counts its compiles.)"""
+    monkeypatch.setenv("JMPC_COMPILE_AHEAD", "0")
     from jmpc.sysid.mlp import _build_padded
     from jmpc.tune import config_space
 
