@@ -22,6 +22,7 @@ import numpy as np
 
 from jmpc.data import Dataset
 from jmpc.errors import JmpcError
+from jmpc.runtime import OFF
 from jmpc.sim import batched_closed_loop
 from jmpc.sysid.metrics import rollout_rmse
 from jmpc.tasks import aggregate, integer_valued, shaped_distance, task_from_dict
@@ -146,7 +147,7 @@ class Evaluator:
         self._best = np.inf              # the lowest successful cost this evaluator has returned
         self._member_params = None
         # compile-ahead (:meth:`_compile_ahead`): scorer programs compiled in a thread while models fit
-        self.compile_ahead = os.environ.get("JMPC_COMPILE_AHEAD", "").strip().lower() not in ("0", "off", "no", "false")
+        self.compile_ahead = os.environ.get("JMPC_COMPILE_AHEAD", "").strip().lower() not in OFF
         self._ahead: dict = {}           # (structure key, configurations) -> Future of its compile
         self._pool = None
         self._lock = threading.Lock()
