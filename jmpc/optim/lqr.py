@@ -65,6 +65,7 @@ class LQRState(NamedTuple):
     gains: LQRGains = None   # of the params ``init`` was given
 
 
+@functools.partial(jax.jit, static_argnames=("iterations",))
 def dare(A, B, Q, R, N=None, iterations: int = 40):
     """P solving the DARE P = A^T P A - (A^T P B + N)(R + B^T P B)^{-1}(B^T P A + N^T) + Q.
 
@@ -75,6 +76,8 @@ def dare(A, B, Q, R, N=None, iterations: int = 40):
     Example::
 
         P = dare(A, B, Q, R)   # == scipy.linalg.solve_discrete_are(A, B, Q, R)
+
+    Jitted (``iterations`` static), so a call outside jit compiles once per shape and dtype.
     """
     n = A.shape[0]
     if N is not None:

@@ -6,12 +6,12 @@ history are available (the first steps of a trajectory), order k once the window
 """
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from jmpc import _memo
 from jmpc.sysid._common import weighted_lstsq
 from jmpc.sysid.base import Model, ModelTraits
 from jmpc.types import Component
@@ -43,7 +43,7 @@ def _features(xs, us, u, j, k):
                             jnp.ones((1,), xs.dtype)])
 
 
-@functools.lru_cache(maxsize=None)
+@_memo.programs
 def _build(history: int, padded: bool = False):
     """(fit, init, step, observe, update) for a window of ``history`` states; ``padded``: the order
     in use is ``params.history`` (traced) instead of the window length."""

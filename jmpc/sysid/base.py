@@ -17,13 +17,13 @@ autodiff: :func:`linearize`.
 """
 from __future__ import annotations
 
-import functools
 
 from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from jmpc import _memo
 from jmpc.types import Array, Params
 
 
@@ -74,7 +74,7 @@ def _markov_update(params, z, u, x_next):
     return x_next
 
 
-@functools.lru_cache(maxsize=None)
+@_memo.programs
 def population_fit(fit_with):
     """The jitted ``vmap`` of ``fit_with`` over stacked hyperparameters (one program per structure
     and population size)."""

@@ -21,7 +21,6 @@ fit and one compiled controller then serve every M <= M_max, at the run time of 
 """
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import jax
@@ -29,6 +28,7 @@ import jax.numpy as jnp
 import optax
 
 from jmpc import _linalg as _la   # no LAPACK custom calls: see jmpc/_linalg.py
+from jmpc import _memo
 from jmpc.sysid._common import transitions
 from jmpc.sysid.base import Model, ModelTraits, markov_model
 from jmpc.types import Component
@@ -175,7 +175,7 @@ def _train(dataset, key, M: int, live, steps: int, batch_size: int, learnrate: f
     return th, al, vm, vs, dm, ds
 
 
-@functools.lru_cache(maxsize=None)
+@_memo.programs
 def _build(inducingcount: int, steps: int, batch_size: int, learnrate: float, padded: bool = False):
     """(step, jitted train) for ``inducingcount`` allocated points; ``padded``: ``train(dataset,
     key, count)`` with the live count traced (one program for every count up to it)."""
@@ -195,7 +195,7 @@ def _build(inducingcount: int, steps: int, batch_size: int, learnrate: float, pa
     return gp_step, train
 
 
-@functools.lru_cache(maxsize=None)
+@_memo.programs
 def _fit_with(train):
     """``fit_with(dataset, key, hyper)`` of a padded ``train`` (one object per train, shared by
     every count, so :func:`jmpc.sysid.base.fit_population` can vmap them)."""

@@ -17,13 +17,13 @@ masked feature that overflows (x^D of a diverging state) gives 0 * inf = NaN.
 """
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jmpc import _memo
 from jmpc.sysid._common import transitions, weighted_lstsq
 from jmpc.sysid._features import PADDED_BY, basis_space, check_maxima, embedding, flag, fourier, fourier_ids
 from jmpc.sysid.base import Model, ModelTraits
@@ -72,7 +72,7 @@ def _fit_lifted(dataset, lift):
     return W[:, :s], W[:, s:-1], W[:, -1]
 
 
-@functools.lru_cache(maxsize=None)
+@_memo.programs
 def _build(polydegree: int, trigfreq: int):
     def lift(x):
         return _lift(x, polydegree, trigfreq)
@@ -104,7 +104,7 @@ def _mask(n: int, polydegree: int, trigfreq: int, degree, freq, dtype):
     return (((p >= 1) & (p <= degree)) | ((w >= 1) & (w <= freq))).astype(dtype)
 
 
-@functools.lru_cache(maxsize=None)
+@_memo.programs
 def _build_padded(polydegree: int, trigfreq: int):
     """(fit_with, init, step, observe, update) over the maximal basis (``polydegree``, ``trigfreq``);
     ``fit_with(dataset, key, (degree, freq))`` with the chosen degree and frequency traced."""

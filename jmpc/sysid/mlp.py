@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from jmpc import _memo
 from jmpc.sysid._common import transitions
 from jmpc.sysid.base import Model, ModelTraits, markov_model
 from jmpc.types import Component
@@ -209,7 +210,7 @@ def _out_size(n: int, m: int, affine: bool) -> tuple[int, int]:
     return (n, n * (1 + m)) if affine else (n + m, n)
 
 
-@functools.lru_cache(maxsize=None)
+@_memo.programs
 def _build_cached(hidden: tuple, activation: str, epochs: int, batch_size: int, schedule: str, affine: bool,
                   unroll: int = 1, init_max: tuple | None = None):
     act = ACTIVATIONS[activation]
@@ -239,7 +240,7 @@ def _step_padded(affine: bool = False):
     return step
 
 
-@functools.lru_cache(maxsize=None)
+@_memo.programs
 def _build_padded(maxima: tuple, epochs: int, batch_size: int, schedule: str, affine: bool, unroll: int = 1):
     """(step, jitted ``train(dataset, key, learnrate, widths, depth, act)``) for every network up to
     ``maxima`` and every activation (``act``: an index into ``_ACT_NAMES``)."""
@@ -330,7 +331,7 @@ def mlp(numhiddenlayers: int = 2, hiddensize1: int = 128, hiddensize2: int = 128
     return markov_model(name, fit, step, TRAITS, _fit_with(train), hyper)
 
 
-@functools.lru_cache(maxsize=None)
+@_memo.programs
 def _fit_with(train):
     """``fit_with(dataset, key, hyper)`` of a compiled ``train`` (one object per train: shared by
     every model of that structure, so :func:`jmpc.sysid.base.fit_population` can vmap them)."""
