@@ -29,6 +29,7 @@ import platform
 import resource
 import statistics
 import sys
+import threading
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
@@ -59,12 +60,15 @@ class CompileCounter:
     def __init__(self):
         self.count = 0
         self.seconds = 0.0
+        self.main_seconds = 0.0     # of it on the main thread (the rest: the tuner's compile-ahead)
         jax.monitoring.register_event_duration_secs_listener(self._on)
 
     def _on(self, event, duration, **kw):
         if event == "/jax/core/compile/backend_compile_duration":
             self.count += 1
             self.seconds += duration
+            if threading.current_thread() is threading.main_thread():
+                self.main_seconds += duration
 
 
 COMPILES = CompileCounter()

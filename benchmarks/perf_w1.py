@@ -5,9 +5,11 @@ Cart-pole, MLP-iLQR-quadratic, a 200-trajectory dataset split 50/50 into D_I (Sy
 end-to-end SMAC iterations through the tuner's own evaluator (one vmapped, jitted closed-loop call
 per configuration over all 40 members). Phases: surrogate training, SMAC (ask/tell), SysID model
 training, XLA compilation, closed-loop evaluation. With the evaluator's compile-ahead on (the
-default; ``JMPC_COMPILE_AHEAD=0`` turns it off) a trial's scorer compiles while its model fits, so
-the compile seconds overlap the fit: ``trials_wall`` is the trials' own wall time, and the
-closed-loop phase (the trial's wall less fit and compile seconds) is then understated.
+default; ``JMPC_COMPILE_AHEAD=0`` turns it off) a trial's scorer compiles in a background thread
+while its model fits: ``compile`` sums both threads' compile seconds, ``compile_background`` is the
+background thread's share, ``waiting_for_compile_ahead`` the main thread's wait for it after the
+fit, and the closed-loop phase is each trial's wall less its fit, its main-thread compiles and
+that wait. ``trials_wall`` is the trials' own wall time.
 
 FLOPs of the MLP trainings are counted analytically: a dense layer of a x b costs 2ab per sample
 forward and 4ab backward (weight and input gradients), so 6 * sum(a*b) per sample per epoch.
@@ -79,6 +81,7 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
                "activation": "tanh", "learnrate": 1e-3}
     sur = mlp(3, 128, 128, 128, activation="tanh", learnrate=1e-3, epochs=sur_epochs, batch_size=256)
     csec = (lambda: compile_counter.seconds) if compile_counter else (lambda: 0.0)
+    cmain = (lambda: compile_counter.main_seconds) if compile_counter else (lambda: 0.0)
     t0, c0 = time.perf_counter(), csec()
     sur_params = fit_ensemble(sur, d_h, jax.random.key(2), members)
     jax.block_until_ready(sur_params)
@@ -103,9 +106,9 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
         def timed_fit(dataset, key):
             if threading.current_thread() is not threading.main_thread():   # compile-ahead: shapes only
                 return fit(dataset, key)
-            ts, cs0 = time.perf_counter(), csec()
+            ts, cs0 = time.perf_counter(), cmain()
             params = jax.block_until_ready(fit(dataset, key))
-            fit_compile.append(csec() - cs0)
+            fit_compile.append(cmain() - cs0)
             fit_times.append(time.perf_counter() - ts - fit_compile[-1])
             if hasattr(params, "layers"):
                 layers = params.layers
@@ -120,7 +123,16 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
         return pipe._replace(model=pipe.model._replace(fit=timed_fit))
 
     ev_mod.build_pipeline = timed_build
-    smac_s, eval_s, compile_s, scores, trues, walls = 0.0, [], [], [], [], []
+    waits = []
+    orig_await = evaluator._await_ahead
+
+    def timed_await(key, C):   # the main thread's wait for a compile-ahead still running
+        ts = time.perf_counter()
+        orig_await(key, C)
+        waits.append(time.perf_counter() - ts)
+
+    evaluator._await_ahead = timed_await
+    smac_s, eval_s, compile_s, background_s, scores, trues, walls = 0.0, [], [], [], [], [], []
     try:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
@@ -135,14 +147,16 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
                 t0 = time.perf_counter()
                 info = smac.ask()
                 smac_s += time.perf_counter() - t0
-                c_before = csec()
+                c_before, m_before, w_before = csec(), cmain(), len(waits)
                 t0 = time.perf_counter()
                 (res,) = evaluator.evaluate([dict(info.config)])
                 total = time.perf_counter() - t0
                 walls.append(total)
-                c = csec() - c_before          # fit + closed-loop compilations of this trial
-                compile_s.append(c)
-                eval_s.append(total - fit_times[-1] - c)
+                compile_s.append(csec() - c_before)       # fit + closed-loop compilations, both threads
+                main_c = cmain() - m_before
+                background_s.append(compile_s[-1] - main_c)
+                waited = sum(waits[w_before:])
+                eval_s.append(total - fit_times[-1] - main_c - waited)
                 scores.append(res.score)
                 trues.append(res.true_score)
                 t0 = time.perf_counter()
@@ -154,7 +168,9 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
     phases["model_training"] = float(sum(fit_times))
     phases["compile"] = float(sum(compile_s))        # includes the SysID fit's own compile
     phases["compile_of_fit"] = float(sum(fit_compile))
-    phases["closed_loop_evaluation"] = float(sum(eval_s))   # by difference: understated when compiles overlap
+    phases["compile_background"] = float(sum(background_s))
+    phases["waiting_for_compile_ahead"] = float(sum(waits))
+    phases["closed_loop_evaluation"] = float(sum(eval_s))   # by difference (module docstring)
     phases["trials_wall"] = float(sum(walls))
     w1 = time.perf_counter() - t_all
     out = {

@@ -13,7 +13,10 @@ stopped from Python).
 from __future__ import annotations
 
 import functools
+import os
 from typing import Callable, NamedTuple, Sequence
+
+import jax
 
 from jmpc.errors import JmpcError
 from jmpc.tune._evaluate import Evaluator, ProblemSpec, TrialResult, failed, match_precision
@@ -92,6 +95,16 @@ def _load_problem(payload: bytes) -> Evaluator:
     return Evaluator(spec)
 
 
+def _compile_ahead_env(workers: int) -> dict:
+    """Process workers on a CPU with a worker for every core get ``JMPC_COMPILE_AHEAD=0`` (no core
+    is free to compile ahead on), unless the variable is set; see ``compile_ahead_default``."""
+    from jmpc.runtime import usable_cores
+
+    if os.environ.get("JMPC_COMPILE_AHEAD") or jax.default_backend() != "cpu" or workers < usable_cores():
+        return {}
+    return {"JMPC_COMPILE_AHEAD": "0"}
+
+
 def make_backend(spec: ProblemSpec, ex: Execution):
     """The backend ``ex.backend`` (``inprocess`` | ``process`` | ``dask``) holding ``spec``."""
     import cloudpickle
@@ -106,6 +119,7 @@ def make_backend(spec: ProblemSpec, ex: Execution):
         from jmpc.runtime import worker_cache_env
 
         env, tmp = worker_cache_env()
+        env.update(_compile_ahead_env(ex.workers))
         pool = ProcessPool(_load_problem, payload, fail, ex.workers, ex.trial_timeout, ex.stall_timeout, env=env)
         if tmp is not None:
             import shutil

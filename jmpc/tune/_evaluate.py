@@ -22,7 +22,7 @@ import numpy as np
 
 from jmpc.data import Dataset
 from jmpc.errors import JmpcError
-from jmpc.runtime import OFF
+from jmpc.runtime import OFF, usable_cores
 from jmpc.sim import batched_closed_loop
 from jmpc.sysid.metrics import rollout_rmse
 from jmpc.tasks import aggregate, integer_valued, shaped_distance, task_from_dict
@@ -31,6 +31,20 @@ from jmpc.tune._space import split_config
 from jmpc.types import Plant, System
 
 STATUS_OK = "success"
+
+
+def compile_ahead_default() -> bool:
+    """Whether an evaluator compiles scorers ahead (:meth:`Evaluator._compile_ahead`).
+
+    ``JMPC_COMPILE_AHEAD`` (``0``/``off`` or ``1``/``on``) decides when set. Otherwise on, except
+    on a CPU backend with one usable core: there the background compile takes the core from the fit,
+    and nothing overlaps (W1 ``--quick`` on one core: trials 21.2 and 23.5 s with it, 22.6 and
+    20.0 s without; docs/results/speed.md, session 21).
+    """
+    want = os.environ.get("JMPC_COMPILE_AHEAD", "").strip().lower()
+    if want:
+        return want not in OFF
+    return jax.default_backend() != "cpu" or usable_cores() > 1
 
 
 # ----------------------------------------------------------------------------------------------
@@ -147,7 +161,7 @@ class Evaluator:
         self._best = np.inf              # the lowest successful cost this evaluator has returned
         self._member_params = None
         # compile-ahead (:meth:`_compile_ahead`): scorer programs compiled in a thread while models fit
-        self.compile_ahead = os.environ.get("JMPC_COMPILE_AHEAD", "").strip().lower() not in OFF
+        self.compile_ahead = compile_ahead_default()
         self._ahead: dict = {}           # (structure key, configurations) -> Future of its compile
         self._pool = None
         self._lock = threading.Lock()

@@ -125,3 +125,31 @@ def test_a_padded_mlp_population_compiles_ahead_to_the_shapes_it_runs(monkeypatc
     # only compile fewer; the on run compiled its scorer in the background
     assert len(compiles_off) <= len(compiles)
     assert any(name.startswith("jmpc-compile") for name, _ in compiles)
+
+
+def test_it_is_on_by_default_except_on_one_cpu_core(monkeypatch):
+    import jmpc.tune._evaluate as ev
+
+    monkeypatch.delenv("JMPC_COMPILE_AHEAD", raising=False)
+    monkeypatch.setattr(ev, "usable_cores", lambda: 1)
+    assert ev.compile_ahead_default() is (jax.default_backend() != "cpu")
+    monkeypatch.setattr(ev, "usable_cores", lambda: 2)
+    assert ev.compile_ahead_default() is True
+    for off in ("0", "off"):
+        monkeypatch.setenv("JMPC_COMPILE_AHEAD", off)
+        assert ev.compile_ahead_default() is False
+    monkeypatch.setenv("JMPC_COMPILE_AHEAD", "1")
+    monkeypatch.setattr(ev, "usable_cores", lambda: 1)
+    assert ev.compile_ahead_default() is True
+
+
+def test_process_workers_on_every_cpu_core_do_not_compile_ahead(monkeypatch):
+    import jmpc.runtime
+
+    monkeypatch.delenv("JMPC_COMPILE_AHEAD", raising=False)
+    monkeypatch.setattr(jmpc.runtime, "usable_cores", lambda: 2)
+    cpu = jax.default_backend() == "cpu"
+    assert backends._compile_ahead_env(2) == ({"JMPC_COMPILE_AHEAD": "0"} if cpu else {})
+    assert backends._compile_ahead_env(1) == {}
+    monkeypatch.setenv("JMPC_COMPILE_AHEAD", "1")
+    assert backends._compile_ahead_env(2) == {}
