@@ -20,3 +20,36 @@ PROGRAMS_KEPT = 16
 def programs(fn):
     """``functools.lru_cache`` with :data:`PROGRAMS_KEPT` entries, for a factory of compiled programs."""
     return functools.lru_cache(maxsize=PROGRAMS_KEPT)(fn)
+
+
+MAPS, MAP_CAP = "/proc/self/maps", "/proc/sys/vm/max_map_count"
+
+
+def mappings() -> tuple[int, int] | None:
+    """(memory mappings this process holds, the kernel's cap on them), or None off Linux."""
+    try:
+        with open(MAPS) as f:
+            held = sum(1 for _ in f)
+        with open(MAP_CAP) as f:
+            cap = int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
+    return held, cap
+
+
+def relieve_mappings(fraction: float = 0.75) -> bool:
+    """Drop every compiled program (``jax.clear_caches()``) once this process holds more than
+    ``fraction`` of its allowed memory mappings; returns whether it did.
+
+    JAX's own caches keep some programs past our bounded memos (a model structure scored by
+    ``jmpc.sysid.rollout_rmse`` keeps about 70 mappings until ``jax.clear_caches()``), so a
+    long run over many structures would still creep towards the cap. The tuner calls this between
+    trials: the programs still in use compile again once, which beats LLVM failing mid-run.
+    """
+    got = mappings()
+    if got is None or got[0] <= fraction * got[1]:
+        return False
+    import jax
+
+    jax.clear_caches()
+    return True

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jmpc import _memo
 from jmpc.data import Dataset
 from jmpc.errors import JmpcError
 from jmpc.runtime import OFF, usable_cores
@@ -214,6 +215,7 @@ class Evaluator:
     # --- public
     def evaluate(self, configs: Sequence[dict]) -> list[TrialResult]:
         """Score configurations; those sharing static structure go through one vmapped call."""
+        self._relieve_mappings()
         if self.spec.mode == "sysid":
             return [self._evaluate_sysid(c) for c in configs]
         results: list = [None] * len(configs)
@@ -374,6 +376,12 @@ class Evaluator:
         with self._lock:
             fn = self._scorer(pipe)
         fn.lower(*self._run_args(cps, C)).compile()
+
+    def _relieve_mappings(self) -> None:
+        """Between trials, drop every compiled program if the process nears its cap on memory
+        mappings (:func:`jmpc._memo.relieve_mappings`); not while a compile-ahead still runs."""
+        if all(f.done() for f in self._ahead.values()) and _memo.relieve_mappings():
+            self._ahead.clear()
 
     def _await_ahead(self, key, C) -> None:
         """Wait for a compile-ahead of this structure and batch size; its failure is ignored (the
