@@ -3,7 +3,8 @@
 Factories are memoised so that configurations of one structure get the same function objects
 (one compilation, one population fit). Unbounded, such a cache keeps every program it ever built
 alive. On Linux each XLA CPU executable maps its code into the process in many pieces (a sparse
-GP fit: about 720 memory mappings, counted in ``/proc/self/maps``), and the kernel caps a
+GP fit: about 710 memory mappings, counted in ``/proc/self/maps``; ``benchmarks/mappings.py``,
+docs/results/mappings.json), and the kernel caps a
 process's mappings (``vm.max_map_count``, 65530 by default); past the cap LLVM fails with
 "Cannot allocate memory". A 100-trial SysID tuning of the unpadded GP (one structure per inducing
 count) died that way at trial 69, with 20 GB of memory free. Evicting a factory's result frees its
@@ -42,7 +43,8 @@ def relieve_mappings(fraction: float = 0.75) -> bool:
     ``fraction`` of its allowed memory mappings; returns whether it did.
 
     JAX's own caches keep some programs past our bounded memos (a model structure scored by
-    ``jmpc.sysid.rollout_rmse`` keeps about 70 mappings until ``jax.clear_caches()``), so a
+    ``jmpc.sysid.rollout_rmse`` keeps about 70 mappings until ``jax.clear_caches()``;
+    ``benchmarks/mappings.py``), so a
     long run over many structures would still creep towards the cap. The tuner calls this between
     trials: the programs still in use compile again once, which beats LLVM failing mid-run.
     """

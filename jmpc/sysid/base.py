@@ -17,7 +17,6 @@ autodiff: :func:`linearize`.
 """
 from __future__ import annotations
 
-
 from typing import Any, Callable, NamedTuple
 
 import jax

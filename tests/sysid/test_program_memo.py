@@ -1,25 +1,17 @@
 """Memoised fit programs are bounded: a long tuning over many structures does not run out of
 memory mappings (``jmpc._memo``; a 100-trial GP SysID tuning died at trial 69 before)."""
 import importlib
-import os
 
 import jax
 import pytest
 
 from jmpc import benchmarks
-from jmpc._memo import PROGRAMS_KEPT
+from jmpc._memo import PROGRAMS_KEPT, mappings
 from jmpc.sysid import gp
-
-MAPS = "/proc/self/maps"
-
-
-def _maps() -> int:
-    with open(MAPS) as f:
-        return sum(1 for _ in f)
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not os.path.exists(MAPS), reason="counts the process's memory mappings (Linux)")
+@pytest.mark.skipif(mappings() is None, reason="counts the process's memory mappings (Linux)")
 def test_fits_of_many_gp_structures_do_not_keep_every_program():
     gp_module = importlib.import_module("jmpc.sysid.gp")
     gp_module._build.cache_clear()      # other tests' fits would be evicted first, not counted
@@ -30,7 +22,7 @@ def test_fits_of_many_gp_structures_do_not_keep_every_program():
     for k in counts:   # one compiled fit per inducing count (unpadded)
         model = gp(inducingcount=k, steps=2, batch_size=16)
         jax.block_until_ready(model.fit(data, jax.random.key(1)))
-        after.append(_maps())
+        after.append(mappings()[0])
     grow = (after[PROGRAMS_KEPT - 1] - after[0]) / (PROGRAMS_KEPT - 1)   # mappings a kept fit adds
     assert grow > 50, f"each new GP fit should map its program, got {grow:.0f} mappings a fit"
     # past the bound, each new program replaces the oldest: six more fits add far less than six fits' worth
