@@ -333,8 +333,10 @@ def main(argv=None):
         from perf_w1 import run_w1
         res.update(run_w1(quick=args.quick, matmul_flops=res["matmul_flops"], compile_counter=COMPILES, pad=args.w1_pad))
         ph = res["w1_phases"]
-        print(f"W1: {res['w1_seconds']:.1f} s total, {res['w1_eval_seconds']:.1f} s without surrogate training; "
-              + ", ".join(f"{k} {v:.1f} s" for k, v in ph.items()), flush=True)
+        rest = res["w1_eval_seconds"]
+        print(f"W1: {res['w1_seconds']:.1f} s total"
+              + (f", {rest:.1f} s without surrogate training" if rest is not None else ", surrogates trained alongside")
+              + "; " + ", ".join(f"{k} {v:.1f} s" for k, v in ph.items() if v is not None), flush=True)
     res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     if args.out:
         with open(args.out, "w") as fh:

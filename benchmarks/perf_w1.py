@@ -9,7 +9,11 @@ default; ``JMPC_COMPILE_AHEAD=0`` turns it off) a trial's scorer compiles in a b
 while its model fits: ``compile`` sums both threads' compile seconds, ``compile_background`` is the
 background thread's share, ``waiting_for_compile_ahead`` the main thread's wait for it after the
 fit, and the closed-loop phase is each trial's wall less its fit, its main-thread compiles and
-that wait. ``trials_wall`` is the trials' own wall time.
+that wait. ``trials_wall`` is the trials' own wall time. Where the tuner trains the surrogates in
+a background thread (``jmpc.tune._evaluate.surrogate_ahead_default``: off on a CPU backend,
+``JMPC_SURROGATE_AHEAD=1`` turns it on) W1 does the same: the trials start at once, the first
+closed loop waits for the surrogates, ``surrogate_training`` is the background thread's wall and
+the phases overlap (only ``w1_seconds`` is plain wall time).
 
 FLOPs of the MLP trainings are counted analytically: a dense layer of a x b costs 2ab per sample
 forward and 4ab backward (weight and input gradients), so 6 * sum(a*b) per sample per epoch.
@@ -83,17 +87,25 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
     csec = (lambda: compile_counter.seconds) if compile_counter else (lambda: 0.0)
     cmain = (lambda: compile_counter.main_seconds) if compile_counter else (lambda: 0.0)
     t0, c0 = time.perf_counter(), csec()
-    sur_params = fit_ensemble(sur, d_h, jax.random.key(2), members)
-    jax.block_until_ready(sur_params)
-    phases["surrogate_training"] = time.perf_counter() - t0           # wall, its compile included
-    phases["surrogate_training_compile"] = csec() - c0
+    fit_sur = lambda: fit_ensemble(sur, d_h, jax.random.key(2), members)   # noqa: E731
+    ahead = ev_mod.surrogate_ahead_default()
+    if ahead:   # the tuner's in-process form: the trials start while the surrogates train
+        sur_done = {}
+
+        def done(params):
+            sur_done["seconds"] = time.perf_counter() - t0
+
+        sur_params = ev_mod.PendingSurrogate(fit_sur, jax.eval_shape(fit_sur), done)
+    else:
+        sur_params = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(fit_sur()))
+        phases["surrogate_training"] = time.perf_counter() - t0           # wall, its compile included
+        phases["surrogate_training_compile"] = csec() - c0
     sur_flops = mlp_train_flops((5, 128, 128, 128, 4), n_h, sur_epochs, members)
 
     # 2. the tuner's evaluator over the whole ensemble; SMAC outside jit
     cs = config_space(bm.system, ["mlp"], ["quad"], ["ilqr"], seed=0,
                       fixed={"mlp:numhiddenlayers_max": 3, "mlp:hiddensize_max": 128} if pad else None)
-    spec = ProblemSpec(bm.system, (task_to_dict(bm.task),), d_i, d_h, ("mlp", sur_cfg),
-                       jax.tree_util.tree_map(np.asarray, sur_params), None, "end-to-end", "median",
+    spec = ProblemSpec(bm.system, (task_to_dict(bm.task),), d_i, d_h, ("mlp", sur_cfg), sur_params, None, "end-to-end", "median",
                        202.0, None, True, 0, 1, None)
     evaluator = Evaluator(spec)
     fit_times, fit_compile, fit_flops = [], [], []
@@ -164,6 +176,10 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
                 smac_s += time.perf_counter() - t0
     finally:
         ev_mod.build_pipeline = orig_build
+    if ahead:   # its wall in the background thread, compile included; the trials overlap it
+        sur_params.result()
+        phases["surrogate_training"] = sur_done["seconds"]
+        phases["surrogate_training_compile"] = None   # not told apart from the trials' compiles
     phases["smac"] = smac_s
     phases["model_training"] = float(sum(fit_times))
     phases["compile"] = float(sum(compile_s))        # includes the SysID fit's own compile
@@ -175,19 +191,20 @@ def run_w1(quick: bool = False, matmul_flops: float | None = None, compile_count
     w1 = time.perf_counter() - t_all
     out = {
         "w1_seconds": w1,
-        "w1_eval_seconds": w1 - phases["surrogate_training"],
+        "w1_eval_seconds": None if ahead else w1 - phases["surrogate_training"],   # overlapping: no difference
         "w1_phases": phases,
         "w1_members": members, "w1_surrogate_epochs": sur_epochs, "w1_iterations": iters,
         "w1_holdout_transitions": n_h,
         "w1_surrogate_training_flops": sur_flops,
         "w1_model_training_flops": float(sum(fit_flops)),
         "w1_scores": scores, "w1_true_scores": trues, "w1_sampler": "smac" if HPO is not None else "configspace",
-        "w1_padded": pad, "w1_compile_ahead": bool(evaluator.compile_ahead),
+        "w1_padded": pad, "w1_compile_ahead": bool(evaluator.compile_ahead), "w1_surrogate_ahead": ahead,
     }
     if matmul_flops:
         floor = sur_flops / matmul_flops
         out["w1_surrogate_floor_seconds"] = floor
         out["w1_surrogate_ratio_to_floor"] = phases["surrogate_training"] / floor
-        out["w1_surrogate_run_ratio_to_floor"] = (phases["surrogate_training"]
-                                                  - phases["surrogate_training_compile"]) / floor
+        if phases["surrogate_training_compile"] is not None:
+            out["w1_surrogate_run_ratio_to_floor"] = (phases["surrogate_training"]
+                                                      - phases["surrogate_training_compile"]) / floor
     return out

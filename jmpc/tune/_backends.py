@@ -19,7 +19,7 @@ from typing import Callable, NamedTuple, Sequence
 import jax
 
 from jmpc.errors import JmpcError
-from jmpc.tune._evaluate import Evaluator, ProblemSpec, TrialResult, failed, match_precision
+from jmpc.tune._evaluate import Evaluator, ProblemSpec, TrialResult, failed, match_precision, resolved
 
 
 class Execution(NamedTuple):
@@ -114,6 +114,7 @@ def make_backend(spec: ProblemSpec, ex: Execution):
     ex = check_execution(ex)
     if ex.backend == "inprocess":
         return InProcessBackend(spec, ex)
+    spec = spec._replace(surrogate_params=resolved(spec.surrogate_params))   # workers get the params
     payload, fail = cloudpickle.dumps(spec), functools.partial(failed, spec.crash_cost)
     if ex.backend == "process":   # a worker replaced after a timeout loads its predecessor's programs
         from jmpc.runtime import worker_cache_env

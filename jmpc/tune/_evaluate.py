@@ -225,6 +225,8 @@ class Evaluator:
         seen = {k: f._cache_size() for k, f in self._programs.items()}
         hits_told = _count_cache_hits()
         fitted = self._fit_all(configs, results)
+        if fitted and self.surrogate is not None:
+            self._members()   # surrogates still training: wait (their failure is the run's, not a trial's)
         for i, (pipe, mp, tb) in fitted.items():
             ts = time.perf_counter()
             try:
@@ -332,13 +334,21 @@ class Evaluator:
         cps = [pipe.params(mp, t, self.stats) for t in self.tasks]
         return jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *cps)
 
-    def _run_args(self, cps, C):
-        """The scorer's arguments for ``C`` configurations' stacked controller params ``cps``."""
+    def _members(self, shapes_only: bool = False):
+        """The surrogate members on the device (moved once, not per trial); while they still
+        train (a :class:`PendingSurrogate`) and ``shapes_only``, their shapes."""
+        params = self.spec.surrogate_params
+        if shapes_only and isinstance(params, PendingSurrogate) and not params.done():
+            return params.shapes
         with self._lock:
-            if self._member_params is None:   # moved to the device once, not per trial
-                self._member_params = jax.tree_util.tree_map(jnp.asarray, self.spec.surrogate_params)
+            if self._member_params is None:
+                self._member_params = jax.tree_util.tree_map(jnp.asarray, resolved(params))
+        return self._member_params
+
+    def _run_args(self, cps, C, shapes_only: bool = False):
+        """The scorer's arguments for ``C`` configurations' stacked controller params ``cps``."""
         plant_params = self.spec.plant.params if self.spec.plant is not None else None
-        return (self._member_params, cps, jnp.asarray(np.tile(self.x0s, (C, 1, 1))),
+        return (self._members(shapes_only), cps, jnp.asarray(np.tile(self.x0s, (C, 1, 1))),
                 jnp.asarray(np.tile(self.goals, (C, 1))), self.keys.rollout, plant_params)
 
     def _compile_ahead(self, pipes: dict, together: dict) -> None:
@@ -375,7 +385,7 @@ class Evaluator:
                                                               self._stack_tasks(pipe, m)), mp)
         with self._lock:
             fn = self._scorer(pipe)
-        fn.lower(*self._run_args(cps, C)).compile()
+        fn.lower(*self._run_args(cps, C, shapes_only=True)).compile()
 
     def _relieve_mappings(self) -> None:
         """Between trials, drop every compiled program if the process nears its cap on memory
@@ -434,12 +444,81 @@ class Evaluator:
         return TrialResult(STATUS_OK, min(r, self.spec.crash_cost), r, 0.0, None, None, dt, "", _numpy(params))
 
 
+def _fit_members(model, holdout: Dataset, members: int, key):
+    if members == 1:
+        return jax.tree_util.tree_map(lambda a: jnp.asarray(a)[None], model.fit(holdout, key))
+    from jmpc.sysid import fit_ensemble
+    return fit_ensemble(model, holdout, key, members)
+
+
 def fit_surrogates(name: str, cfg: dict, system: System, holdout: Dataset, members: int, key) -> Any:
     """Surrogate dynamics (Alg. 6.1 lines 4-7): M = 1 fits D_H itself; M > 1 fits bootstrap
     resamples of D_H (``jmpc.sysid.fit_ensemble``: one vmap when the fit is jittable).
     Returns params stacked on axis 0 (NumPy)."""
+    return _numpy(_fit_members(build_model(name, cfg, system), holdout, members, key))
+
+
+def surrogate_ahead_default() -> bool:
+    """Whether in-process tuning trains the surrogates in a background thread
+    (:func:`start_surrogates`). ``JMPC_SURROGATE_AHEAD`` (``0``/``off`` or ``1``/``on``) decides
+    when set; otherwise on where compile-ahead is on and the backend is not the CPU: a GPU host's
+    cores compile the first trials' programs while the device trains, whereas on a CPU the
+    surrogate's training already takes every core."""
+    want = os.environ.get("JMPC_SURROGATE_AHEAD", "").strip().lower()
+    if want:
+        return want not in OFF
+    return jax.default_backend() != "cpu" and compile_ahead_default()
+
+
+class PendingSurrogate:
+    """Surrogate member params being fitted in a background thread.
+
+    ``shapes`` (their ``jax.ShapeDtypeStruct`` pytree, from ``jax.eval_shape``) is known at once,
+    so an :class:`Evaluator` holding one fits the first trials' models and compiles their scorers
+    while the surrogates train, and waits for ``result()`` (NumPy, or the fit's own exception)
+    only when a closed loop runs. Only the in-process backend takes one; the others are sent
+    :func:`resolved` params.
+    """
+
+    def __init__(self, fit, shapes, done=None):
+        # placement is the Evaluator's (plain device arrays), not the fit's member sharding
+        self.shapes = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), shapes)
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="jmpc-surrogate")
+
+        def run():
+            params = _numpy(fit())
+            if done is not None:
+                done(params)
+            return params
+
+        self._future = self._pool.submit(run)
+        self._pool.shutdown(wait=False)
+
+    def done(self) -> bool:
+        return self._future.done()
+
+    def result(self):
+        return self._future.result()
+
+
+def resolved(params):
+    """``params``, waited for when it is a :class:`PendingSurrogate`."""
+    return params.result() if isinstance(params, PendingSurrogate) else params
+
+
+def start_surrogates(name: str, cfg: dict, system: System, holdout: Dataset, members: int, key, done=None):
+    """:func:`fit_surrogates` in a background thread (a :class:`PendingSurrogate`), or its result
+    at once where the fit does not trace (``jittable_fit`` off: its shapes are not known ahead).
+    ``done(params)`` runs when the fit ends (the tuner saves them there)."""
     model = build_model(name, cfg, system)
-    if members == 1:
-        return jax.tree_util.tree_map(lambda a: np.asarray(a)[None], model.fit(holdout, key))
-    from jmpc.sysid import fit_ensemble
-    return _numpy(fit_ensemble(model, holdout, key, members))
+    if model.traits.jittable_fit:
+        try:
+            shapes = jax.eval_shape(lambda: _fit_members(model, holdout, members, key))
+        except Exception:  # noqa: BLE001 - not traceable after all: fit in the foreground
+            shapes = None
+        if shapes is not None:
+            return PendingSurrogate(lambda: _fit_members(model, holdout, members, key), shapes, done)
+    params = _numpy(_fit_members(model, holdout, members, key))
+    if done is not None:
+        done(params)
+    return params

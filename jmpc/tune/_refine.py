@@ -28,6 +28,7 @@ import numpy as np
 from jmpc.control import refine_weights
 from jmpc.sim import batched_closed_loop
 from jmpc.tasks import goal_distance, task_from_dict
+from jmpc.tune._evaluate import resolved
 from jmpc.tune._pipeline import build_model, build_pipeline, key_schedule
 from jmpc.tune._space import split_config
 
@@ -110,7 +111,7 @@ def surrogate_loss(spec, config: dict, model_params: Any, opts: Refinement):
         return "the objective's parameters have no quadratic weights"
     stacked = jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *cps)
     surrogate = build_model(*spec.surrogate, system)
-    members = jax.tree_util.tree_map(jnp.asarray, spec.surrogate_params)
+    members = jax.tree_util.tree_map(jnp.asarray, resolved(spec.surrogate_params))
     if opts.members:
         members = jax.tree_util.tree_map(lambda a: a[: opts.members], members)
     x0s = jnp.asarray(np.stack([t.init_states for t in tasks]))

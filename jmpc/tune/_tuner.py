@@ -25,7 +25,8 @@ from jmpc.tune._backends import Execution, check_execution
 from jmpc.io import atomic_open, load_pytree, save_pytree
 from jmpc.plots import plot_tuning_curve
 from jmpc.tasks import check_aggregate, integer_valued, task_to_dict
-from jmpc.tune._evaluate import ProblemSpec, fit_surrogates, new_token
+from jmpc.tune._evaluate import (ProblemSpec, fit_surrogates, new_token, start_surrogates,
+                                  surrogate_ahead_default)
 from jmpc.tune._loop import HISTORY, Phase, PhaseResult, best_record, read_history, run_config, run_phase
 from jmpc.tune._pipeline import KeySchedule, build_model, key_schedule
 from jmpc.tune._portfolio import AUTO_EXCLUDED, auto_maxima, portfolio, task_weights
@@ -273,9 +274,14 @@ class AutoMPC:
         path = os.path.join(self.out, "surrogate.npz") if self.out else None
         if path and os.path.exists(path):
             return (name, dict(cfg)), load_pytree(path)
-        params = fit_surrogates(name, dict(cfg), self.system, run.holdout, self.scoring.ensemble, run.keys.surrogate)
-        if path:
-            save_pytree(path, params)
+        args = (name, dict(cfg), self.system, run.holdout, self.scoring.ensemble, run.keys.surrogate)
+        save = (lambda params: save_pytree(path, params)) if path else None
+        if check_execution(self.execution).backend == "inprocess" and surrogate_ahead_default():
+            # the first trials fit and compile while the surrogates train (PendingSurrogate)
+            return (name, dict(cfg)), start_surrogates(*args, done=save)
+        params = fit_surrogates(*args)
+        if save:
+            save(params)
         return (name, dict(cfg)), params
 
     def _spec(self, mode: str, train: Dataset, holdout: Dataset, surrogate=None, fixed_model=None) -> ProblemSpec:
