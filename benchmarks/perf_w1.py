@@ -10,8 +10,8 @@ while its model fits: ``compile`` sums both threads' compile seconds, ``compile_
 background thread's share, ``waiting_for_compile_ahead`` the main thread's wait for it after the
 fit, and the closed-loop phase is each trial's wall less its fit, its main-thread compiles and
 that wait. ``trials_wall`` is the trials' own wall time. Where the tuner trains the surrogates in
-a background thread (``jmpc.tune._evaluate.surrogate_ahead_default``: off on a CPU backend,
-``JMPC_SURROGATE_AHEAD=1`` turns it on) W1 does the same: the trials start at once, the first
+a background thread (``JMPC_SURROGATE_AHEAD=1``; off by default,
+``jmpc.tune._evaluate.surrogate_ahead_default``) W1 does the same: the trials start at once, the first
 closed loop waits for the surrogates, ``surrogate_training`` is the background thread's wall and
 the phases overlap (only ``w1_seconds`` is plain wall time).
 

@@ -460,14 +460,15 @@ def fit_surrogates(name: str, cfg: dict, system: System, holdout: Dataset, membe
 
 def surrogate_ahead_default() -> bool:
     """Whether in-process tuning trains the surrogates in a background thread
-    (:func:`start_surrogates`). ``JMPC_SURROGATE_AHEAD`` (``0``/``off`` or ``1``/``on``) decides
-    when set; otherwise on where compile-ahead is on and the backend is not the CPU: a GPU host's
-    cores compile the first trials' programs while the device trains, whereas on a CPU the
-    surrogate's training already takes every core."""
+    (:func:`start_surrogates`): ``JMPC_SURROGATE_AHEAD`` (``1``/``on``); off unless set.
+
+    Measured on W1 (docs/results/speed.md, session 22), it is no reliable gain: on one H200 cold
+    W1 took 25.5, 18.1, 15.8 and 20.9 s with it against 22.6, 23.1, 18.4 and 19.2 s without, since
+    the compiles it runs side by side slow each other down on the host; on this 2-core CPU the
+    trials take cores from the surrogate's training (127.9 s against 121.4 s).
+    """
     want = os.environ.get("JMPC_SURROGATE_AHEAD", "").strip().lower()
-    if want:
-        return want not in OFF
-    return jax.default_backend() != "cpu" and compile_ahead_default()
+    return bool(want) and want not in OFF
 
 
 class PendingSurrogate:

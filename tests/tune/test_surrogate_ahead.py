@@ -84,3 +84,13 @@ def test_a_failing_surrogate_fails_the_run_with_its_error(monkeypatch, tmp_path)
     with pytest.raises(JmpcError, match="surrogate fit broke"):
         _tune(monkeypatch, tmp_path, True, started=started)
     assert len(started) == 1 and isinstance(started[0]._future.exception(), JmpcError)   # raised in the thread
+
+
+def test_off_unless_asked_for(monkeypatch):
+    from jmpc.tune._evaluate import surrogate_ahead_default
+
+    monkeypatch.delenv("JMPC_SURROGATE_AHEAD", raising=False)
+    assert not surrogate_ahead_default()
+    for value, want in (("1", True), ("on", True), ("0", False), ("off", False)):
+        monkeypatch.setenv("JMPC_SURROGATE_AHEAD", value)
+        assert surrogate_ahead_default() is want
