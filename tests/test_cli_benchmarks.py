@@ -29,8 +29,11 @@ def _control(capsys, *argv):
     return rc, out, err
 
 
-@pytest.mark.parametrize("benchmark", ["cartpole", "pendulum"])
-@pytest.mark.parametrize("optimizer", ["ilqr", "mppi", "dt"])
+@pytest.mark.parametrize("optimizer,benchmark", [
+    (o, b) for o in ("ilqr", "mppi") for b in ("cartpole", "pendulum")] + [
+    # direct transcription's closed loop is execution-heavy: 46 s for cart-pole in the default
+    # tier's -O0 build (Makefile), so that case runs in the slow tier
+    pytest.param("dt", "cartpole", marks=pytest.mark.slow), ("dt", "pendulum")])
 def test_control_true_model_swings_up(benchmark, optimizer, capsys):
     rc, out, err = _control(capsys, "--benchmark", benchmark, "--optimizer", optimizer)
     assert rc == 0, err

@@ -75,7 +75,9 @@ def test_correlated_noise_has_unit_variance_and_lag_one_correlation():
     ("cartpole", ([100, 1, 1, 0.01], [100, 10, 0.1, 0.01], [0.001]), 1, (0.2, 10.0)),
     # white noise chatters around the unstable top (J = 37-50 over these keys); AR(1) noise annealed
     # over 3 iterations holds it (J = 27-28)
-    ("pendulum", ([100, 1], [100, 1], [0.001]), 3, (0.2, 0.1, 0.9, 0.3)),
+    # (22 s in the default tier's -O0 build: slow tier; `jmpc control --optimizer mppi` swings the
+    # pendulum up in the default tier)
+    pytest.param("pendulum", ([100, 1], [100, 1], [0.001]), 3, (0.2, 0.1, 0.9, 0.3), marks=pytest.mark.slow),
 ])
 def test_swing_up_with_true_model(name, weights, maxiter, sp):
     bm = benchmarks.get(name)

@@ -45,6 +45,7 @@ def test_dt_default_configuration_swings_up_cartpole():
     assert float(jnp.mean(ro.info["converged"])) > 0.8
 
 
+@pytest.mark.slow   # 26 s in the default tier's -O0 build; `jmpc control --optimizer dt` on the pendulum stays there
 def test_dt_default_configuration_swings_up_pendulum():
     J, ro = _swingup_J("pendulum", *HAND_WEIGHTS["pendulum"], _default_dt())   # 27 measured
     assert J <= 40, J

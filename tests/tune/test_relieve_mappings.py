@@ -1,6 +1,7 @@
 """Near the kernel's cap on memory mappings the evaluator drops every compiled program between
 trials (``jmpc._memo.relieve_mappings``), and the run goes on with the same results."""
 import jax
+import pytest
 
 import tune_toys as T
 import jmpc._memo as memo
@@ -19,6 +20,7 @@ def _tune(monkeypatch, held_fraction):
     return res.history, len(clears)
 
 
+@pytest.mark.slow   # three in-process tunes, about 21-25 s
 def test_programs_are_dropped_only_near_the_cap_and_the_run_is_unchanged(monkeypatch):
     calm, n_calm = _tune(monkeypatch, 0.5)
     tight, n_tight = _tune(monkeypatch, 0.9)

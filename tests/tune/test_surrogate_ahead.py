@@ -18,7 +18,7 @@ from jmpc.tune._evaluate import PendingSurrogate, fit_surrogates, resolved, star
 from test_compile_ahead import INITIAL
 
 
-def _tune(monkeypatch, tmp_path, ahead: bool, backend: str = "inprocess", iters: int = 4, started=None):
+def _tune(monkeypatch, tmp_path, ahead: bool, backend: str = "inprocess", iters: int = 3, started=None):
     monkeypatch.setenv("JMPC_SURROGATE_AHEAD", "1" if ahead else "0")
     started = [] if started is None else started
     real = ev_mod.PendingSurrogate
@@ -42,7 +42,7 @@ def test_the_run_is_the_one_without_it(monkeypatch, tmp_path):
     off, none, saved_off = _tune(monkeypatch, tmp_path, False)
     assert len(started) == 1 and not none          # the switch decides, in-process
     assert started[0].done() and started[0].result() is not None
-    assert [r["status"] for r in on.history] == ["success"] * 4
+    assert [r["status"] for r in on.history] == ["success"] * 3
     for a, b in zip(off.history, on.history):
         assert a["config"] == b["config"]
         assert (b["cost"], b["score"], b["true_score"]) == (a["cost"], a["score"], a["true_score"])
@@ -50,9 +50,10 @@ def test_the_run_is_the_one_without_it(monkeypatch, tmp_path):
         np.testing.assert_array_equal(a, b)       # saved for a resumed run, the same members
 
 
+@pytest.mark.slow   # a worker process starts: about 12 s on the 2-core box
 def test_other_backends_train_first(monkeypatch, tmp_path):
     """The process backend's workers are sent params, never a thread's future."""
-    res, started, _ = _tune(monkeypatch, tmp_path, True, backend="process", iters=3)
+    res, started, _ = _tune(monkeypatch, tmp_path, True, backend="process")
     assert not started
     assert [r["status"] for r in res.history] == ["success"] * 3
 
