@@ -230,3 +230,24 @@ def test_report_bad_input_is_one_line_exit_2(make, extra, needle, tmp_path, caps
     err = capsys.readouterr().err
     assert rc == 2
     assert needle in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.slow   # a 2-trial demo (one worker process, one MLP + iLQR compile), about 40-60 s
+def test_report_on_the_demos_output_writes_every_plot(tmp_path, capsys, monkeypatch):
+    """`jmpc demo` records its data recipe (data.json), so `jmpc report` on its output rebuilds the
+    held-out split for the k-step heatmap and plots the trajectory on the true plant, with no flags
+    (issue 15: `jmpc report` on the demo's output writes its PNGs)."""
+    monkeypatch.setenv("JMPC_NO_REEXEC", "1")
+    out = str(tmp_path / "demo")
+    assert main(["demo", "--iters", "2", "--trajectories", "10", "--out", out]) == 0
+    assert "jmpc report " + out in capsys.readouterr().out
+    for p in PNGS:
+        if os.path.exists(os.path.join(out, p)):
+            os.remove(os.path.join(out, p))
+    assert main(["report", out]) == 0
+    out_lines, err = capsys.readouterr()
+    lines = out_lines.strip().splitlines()
+    assert len(lines) == 5 and all(line.startswith("wrote ") for line in lines), (lines, err)
+    assert "on the true plant" in lines[3] and "held-out split (5 trajectories)" in lines[4], lines
+    for p in PNGS:
+        assert os.path.getsize(os.path.join(out, p)) > 1000, p

@@ -1,7 +1,12 @@
 """``jmpc demo``: cart-pole swing-up, end-to-end MLP-iLQR-quadratic tuning (thesis ch. 5) in a few minutes."""
 from __future__ import annotations
 
+import json
 import os
+
+#: the demo's data recipe (benchmark, seed, trajectories, length, holdout), which `jmpc report`
+#: reads where a run has no ``run.json`` (that file holds `jmpc tune`'s arguments, for --resume)
+DATA_RECIPE = "data.json"
 
 
 def add_parser(sub):
@@ -36,9 +41,13 @@ def run(args):
     tuner = AutoMPC(bm.system, bm.task, data, space=space, plant=bm.plant, seed=args.seed, out=args.out,
                     execution=Execution(backend="process", workers=1, progress=True))
     res = tuner.tune(args.iters)
+    with open(os.path.join(args.out, DATA_RECIPE), "w") as fh:   # so `jmpc report` rebuilds D_H
+        json.dump({"benchmark": "cartpole", "seed": args.seed, "trajectories": args.trajectories, "length": 200,
+                   "holdout": tuner.scoring.holdout, "mode": "end-to-end"}, fh, indent=1)
     print(f"incumbent: surrogate score {res.surrogate_score}, true score {res.true_score} "
           f"(lower is better; 201 = never upright), {res.seconds:.0f} s")
     print(f"plots: {os.path.join(args.out, 'tuning_curve.png')}, {os.path.join(args.out, 'trajectory.png')}")
     print(f"saved controller: {os.path.join(args.out, 'controller')}  "
           f"(jmpc.load_controller({args.out!r}); jmpc evaluate {args.out} --benchmark cartpole)")
+    print(f"more plots (k-step accuracy heatmap, hyperparameter importance): jmpc report {args.out}")
     return 0

@@ -9,8 +9,9 @@
 - ``kstep_heatmap.png``: the incumbent model's k-step prediction RMSE over horizon x start step
   (:func:`jmpc.sysid.metrics.kstep_rmse_grid`) on held-out data: the run's own held-out split
   D_H, rebuilt from ``run.json`` (the benchmark's data regenerated with the run's seed, or its
-  ``--data`` file) and split as the tuner split it; or ``--data FILE`` (every trajectory); or,
-  for a run without ``run.json`` (``jmpc demo``, the library), fresh trajectories of ``--benchmark``.
+  ``--data`` file) or ``jmpc demo``'s ``data.json`` and split as the tuner split it; or ``--data
+  FILE`` (every trajectory); or, for a run without either (the library), fresh trajectories of
+  ``--benchmark``.
 """
 from __future__ import annotations
 
@@ -63,7 +64,10 @@ class _Run:
             self.history = old if isinstance(old, list) else []
         if not self.history or not all(isinstance(r, dict) and "config" in r and "cost" in r for r in self.history):
             raise JmpcError(f"{directory} is not a tuning run (no trial history: history.jsonl / history.json)")
-        self.meta = _json(os.path.join(directory, "run.json")) or {}          # `jmpc tune`'s arguments
+        from jmpc.cli.demo import DATA_RECIPE
+
+        self.meta = (_json(os.path.join(directory, "run.json"))                # `jmpc tune`'s arguments
+                     or _json(os.path.join(directory, DATA_RECIPE)) or {})     # `jmpc demo`'s data
         self.incumbent = _json(os.path.join(directory, "incumbent.json")) or {}
         self.controller = _json(os.path.join(directory, "controller", "controller.json"))
         self.mode = self.incumbent.get("mode") or self.meta.get("mode") or (self.controller or {}).get("mode")
