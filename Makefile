@@ -14,7 +14,7 @@ demo: $(STAMP)
 	$(VENV)/bin/jmpc demo
 
 # The default tier compiles with LLVM at -O0 (XLA's HLO passes are unchanged, fast math stays off;
-# the tests' programs are small, so compiling dominates): about a quarter off its wall time
+# the tests' programs are small, so compiling dominates): about a fifth off its wall time
 # (docs/results/ci.md, session 22). The slow tier, which runs long closed loops, keeps the default.
 TEST_XLA_FLAGS ?= --xla_force_host_platform_device_count=2 --xla_backend_optimization_level=0
 

@@ -276,7 +276,7 @@ class AutoMPC:
             return (name, dict(cfg)), load_pytree(path)
         args = (name, dict(cfg), self.system, run.holdout, self.scoring.ensemble, run.keys.surrogate)
         save = (lambda params: save_pytree(path, params)) if path else None
-        if check_execution(self.execution).backend == "inprocess" and surrogate_ahead_default():
+        if self.execution.backend == "inprocess" and surrogate_ahead_default():
             # the first trials fit and compile while the surrogates train (PendingSurrogate)
             return (name, dict(cfg)), start_surrogates(*args, done=save)
         params = fit_surrogates(*args)
