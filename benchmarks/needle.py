@@ -46,13 +46,18 @@ ALL_CANDS = [("ARX3-NDA", "ARX3-NDA"), ("ARX4-NDA", "ARX4-NDA"), ("ARX5-NDA", "A
 
 #: sizes per mode: accuracy models, SMAC trials of the MLP's SysID tuning (0: the MLP is skipped),
 #: cross-simulation candidates (planning, simulation model) and trials, held-out corneas x
-#: insertions each, the accuracy grid (horizons, start steps)
+#: insertions each, the accuracy grid (horizons, start steps), and the ARX4-NDA-MPC's settings
+#: (stop_dist µm, d_max) that cross-simulation chooses among (the first: the thesis's, no ceiling)
+INF = float("inf")
+ALL_SETTINGS = [(500.0, INF), (250.0, INF), (500.0, 0.95), (250.0, 0.95), (500.0, 0.93), (250.0, 0.93)]
 MODES = {
-    "full": dict(acc=ALL_ACC, mlp_iters=20, cands=ALL_CANDS, trials=100, corneas=30, per=8, max_h=20, starts=30),
+    "full": dict(acc=ALL_ACC, mlp_iters=20, cands=ALL_CANDS, trials=100, corneas=30, per=8, max_h=20, starts=30,
+                 settings=ALL_SETTINGS),
     "quick": dict(acc=["rigid", "ARX1-NDA", "ARX4-NDA", "ARX4-NA", "ARX4-NDAS", "MLP"], mlp_iters=5,
-                  cands=[ALL_CANDS[1], ALL_CANDS[5]], trials=20, corneas=6, per=8, max_h=20, starts=30),
+                  cands=[ALL_CANDS[1], ALL_CANDS[5]], trials=20, corneas=6, per=8, max_h=20, starts=30,
+                  settings=ALL_SETTINGS),
     "smoke": dict(acc=["rigid", "ARX4-NDA", "ARX4-NDAS"], mlp_iters=0, cands=[ALL_CANDS[1]], trials=4, corneas=2, per=4,
-                  max_h=20, starts=30),
+                  max_h=20, starts=30, settings=[ALL_SETTINGS[0], ALL_SETTINGS[4]]),
 }
 
 
@@ -105,8 +110,18 @@ def final_errors(xs, done, y_off=57.5, g_d=0.9):
 
 
 def crosssim_score(ro):
+    """Final depth and vertical errors, and whether the simulated depth ratio reached 1 (the
+    posterior surface: a perforation) by the graded frame."""
     d, v = final_errors(ro.xs, ro.info["done"])
-    return {"depth": d, "vertical": v}
+    i = nd.final_index(ro.info["done"], SETTLE)
+    reached = jnp.any((jnp.arange(ro.xs.shape[0]) <= i) & (ro.xs[:, 5] >= 1.0))
+    return {"depth": d, "vertical": v, "perforated": reached}
+
+
+def choose_settings(rows):
+    """The cross-simulation's choice among settings rows: fewest simulated perforations, then the
+    lowest mean depth error."""
+    return min(rows, key=lambda r: (r["perf"], r["depth"][0]))
 
 
 @partial(jax.jit, static_argnames=("n_corneas", "per"))
@@ -244,16 +259,37 @@ def main(argv=None):
     cands, trials = cfg["cands"], cfg["trials"]
     x0s = train.x[:, 0]
     cs_rows = []
+    cs_runs = {}    # (planning model, settings) -> (controller, result): the settings stage reuses them
     for plan_name, sim_name in cands:
         pm = all_models[plan_name]
         pp = fitted[plan_name] if plan_name in fitted else pm.fit(train, k_fit)
         kw = {"Q": (1.0, 1.0, 10.0, 0.0, 0.0, 0.0), "F": (20.0, 20.0, 0.0), "G": (20.0, 20.0, 0.0)} if plan_name == "ARX4-NA" else {}
         ctrl = needle_mpc(pm, max_steps=40, tail=SETTLE + 2, backend="osqp")
         res = cross_simulation(all_models[sim_name], train, ctrl, needle_params(pp, **kw), x0s, STEPS, k_cs, trials, crosssim_score)
+        cs_runs[(plan_name, sim_name, cfg["settings"][0])] = (ctrl, res)
         d, v = np.asarray(res.metrics["depth"]), np.asarray(res.metrics["vertical"])
         cs_rows.append((plan_name, sim_name, mean_ci(d), mean_ci(v)))
         print(f"cross-sim {plan_name}: depth {np.mean(d):.2f} %, vertical {np.mean(v):.1f} µm", flush=True)
     timings["crosssim"] = time.time() - t
+
+    # --- the ARX4-NDA-MPC's own settings by cross-simulation (§3.6 applied to its levers): where
+    # replanning stops and a ceiling on the planned depth; the same trials (key) for each
+    t = time.time()
+    m4 = all_models["ARX4-NDA"]
+    ctrl4 = next((c for (pn, _, _), (c, _) in cs_runs.items() if pn == "ARX4-NDA"), None) \
+        or needle_mpc(m4, max_steps=40, tail=SETTLE + 2, backend="osqp")
+    set_rows = []
+    for sd, dmx in cfg["settings"]:
+        hit = cs_runs.get(("ARX4-NDA", "ARX4-NDA", (sd, dmx)))
+        res = hit[1] if hit else cross_simulation(m4, train, ctrl4, needle_params(fitted["ARX4-NDA"], stop_dist=sd, d_max=dmx),
+                                                  x0s, STEPS, k_cs, trials, crosssim_score)
+        d, v, pf = (np.asarray(res.metrics[k]) for k in ("depth", "vertical", "perforated"))
+        set_rows.append(dict(stop_dist=sd, d_max=dmx, depth=mean_ci(d), vertical=mean_ci(v), perf=int(pf.sum())))
+        print(f"settings stop_dist {sd:.0f}, d_max {dmx}: {int(pf.sum())} of {trials} simulated perforations, "
+              f"depth {np.mean(d):.2f} %", flush=True)
+    chosen = choose_settings(set_rows)
+    thesis_set = set_rows[0]
+    timings["settings"] = time.time() - t
 
     # --- "ex vivo" analogue (Table 3.2) on held-out synthetic corneas
     t = time.time()
@@ -266,13 +302,20 @@ def main(argv=None):
     mpc = needle_mpc(m4, max_steps=40, tail=SETTLE + 2, backend="osqp")
     n_mpc = int(assign.sum())
     stack = lambda p, n: jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (n,) + jnp.shape(a)), p)   # noqa: E731
-    ins_mpc = nd.insert_chunked(mpc, STEPS, take(cor, assign), take(s0, assign),
-                                stack(needle_params(fitted["ARX4-NDA"]), n_mpc), keys[assign], chunk=None)
+    run_mpc = lambda r: nd.insert_chunked(mpc, STEPS, take(cor, assign), take(s0, assign),   # noqa: E731
+                                          stack(needle_params(fitted["ARX4-NDA"], stop_dist=r["stop_dist"], d_max=r["d_max"]), n_mpc),
+                                          keys[assign], chunk=None)
+    ins_mpc = run_mpc(chosen)
+    # the thesis's settings on the same insertions, when cross-simulation chose others
+    ins_thesis = run_mpc(thesis_set) if chosen is not thesis_set else None
     # the baseline through the data's compiled program (nd.CHUNK insertions a call)
     ins_line = nd.insert_chunked(nd.LINE_PLANNER, STEPS, take(cor, ~assign), take(s0, ~assign),
                                  stack(nd.line_params(noise=(0.0, 0.0, 0.0)), len(assign) - n_mpc), keys[~assign])
     vivo = {}
-    for name, ins, mask in (("MPC", ins_mpc, assign), ("Baseline", ins_line, ~assign)):
+    runs = [("MPC", ins_mpc, assign), ("Baseline", ins_line, ~assign)]
+    if ins_thesis is not None:
+        runs.insert(1, ("MPC, thesis settings", ins_thesis, assign))
+    for name, ins, mask in runs:
         d, v, dp, perf = (np.asarray(a) for a in grade(ins))
         vivo[name] = dict(depth=d, vertical=v, perf=int(perf.sum()), depth_auto=dp, ins=ins,
                           perforations=perforation_report(ins, np.asarray(take(cor, mask).thickness)))
@@ -386,23 +429,42 @@ def main(argv=None):
         vm, vs = fmt(*vci)
         L.append(f"| {plan_name}-MPC | {sim_name} | {dm} | {ds_} | {vm} | {vs} | {thesis31[plan_name][0]} | {thesis31[plan_name][1]} |")
     L += ["", "ARX4-NA drops the depth costs (its model does not predict depth)." if any(c[0] == "ARX4-NA" for c in cs_rows) else "", ""]
+    fmt_set = lambda r: f"stop_dist {r['stop_dist']:.0f} µm, " + ("no depth ceiling" if not np.isfinite(r["d_max"])   # noqa: E731
+                                                                 else f"d_max {r['d_max']:.2f}")
+    L += [f"## The MPC's settings by cross-simulation ({trials} trials each)", "",
+          "The same cross-simulation (ARX4-NDA plans, ARX4-NDA simulates, the same trials) chooses the ARX4-NDA-MPC's "
+          "own levers: `stop_dist`, where replanning stops, and `d_max`, a ceiling on every planned depth ratio "
+          "(a hard state bound of the QP, `needle_params(d_max=...)`; the thesis's eq. 3.3 has none). A trial "
+          "perforates when its simulated depth ratio reaches 1 by the graded frame. The choice "
+          "(`choose_settings`): fewest simulated perforations, then the lowest mean depth error. It is made on "
+          "the training insertions only; the \"ex vivo\" corneas below grade it.", "",
+          "| settings | simulated perforations | depth error (%) μ | σ | vertical error (µm) μ | σ | |",
+          "|---|---|---|---|---|---|---|"]
+    for r in set_rows:
+        dm, ds_ = fmt(*r["depth"], digits=2)
+        vm, vs = fmt(*r["vertical"])
+        tag = "**chosen**" if r is chosen else ("the thesis's" if r is thesis_set else "")
+        L.append(f"| {fmt_set(r)} | {r['perf']} of {trials} | {dm} | {ds_} | {vm} | {vs} | {tag} |")
+    L += ["", f"The \"ex vivo\" MPC below runs the chosen settings ({fmt_set(chosen)})"
+          + ("; the row \"MPC, thesis settings\" runs eq. 3.3 as the thesis does, on the same insertions." if ins_thesis is not None
+             else ", which are the thesis's."), ""]
     L += [f"## \"Ex vivo\" analogue (Table 3.2): {n_corneas} held-out synthetic corneas × {per} insertions, half MPC half baseline", "",
           "Graded on the plant's *true* final state (depth and vertical error); \"auto\" = graded from perception.", "",
           "| controller | n | perforations | depth error (%) μ | σ | depth (auto, %) μ | vertical error (µm) μ | σ |", "|---|---|---|---|---|---|---|---|"]
-    for name in ("MPC", "Baseline"):
+    for name in vivo:
         r = vivo[name]
         dm, ds_ = fmt(*mean_ci(r["depth"]), digits=2)
         am, _ = fmt(*mean_ci(r["depth_auto"]), digits=2)
         vm, vs = fmt(*mean_ci(r["vertical"]))
         L.append(f"| {name} | {len(r['depth'])} | {r['perf']} | {dm} | {ds_} | {am} | {vm} | {vs} |")
-    L += [f"| p-value (two-sample t-test, scipy.stats.ttest_ind) | | | {p_depth:.3g} | | {p_auto:.3g} | {p_vert:.3g} | |", "",
+    L += [f"| p-value, MPC vs baseline (two-sample t-test, scipy.stats.ttest_ind) | | | {p_depth:.3g} | | {p_auto:.3g} | {p_vert:.3g} | |", "",
           "Thesis (Table 3.2, 22 MPC / 24 baseline on 6 corneas): perforations 0 / 2; depth 3.96 ± 1.48 % vs "
           "7.80 ± 3.37 % (p = 0.039); vertical 43.29 ± 15.78 µm vs 75.71 ± 33.90 µm (p = 0.082).", ""]
     rows = vivo["MPC"]["perforations"]
     if rows:
         L += ["### The MPC's perforations", "",
-              "Each perforated MPC insertion (`perforation_report`): replanning stops within "
-              "`stop_dist` (0.5 mm) of the apex and the rest of the last plan runs open loop.", "",
+              "Each perforated insertion of the MPC row (`perforation_report`): replanning stops within "
+              f"`stop_dist` ({chosen['stop_dist'] / 1000:.2f} mm) of the apex and the rest of the last plan runs open loop.", "",
               "| insertion | thickness (µm) | replanning stopped at frame | true depth there | perforated at frame "
               "| frames after the stop at u_y = -60 (the bound) | frame-0 depth perception error | final depth error (%) |",
               "|---|---|---|---|---|---|---|---|"]
@@ -417,9 +479,8 @@ def main(argv=None):
               "make the whole descent in a few frames, at the vertical-control bound; the needle's deflection "
               "lag carries it past the plan. A large frame-0 depth error is a perception outlier on the first "
               "frame, which the rejection (against the rigid prediction from the last accepted frame) cannot "
-              "catch. Not changed here: `t_lag` (0 in `needle_params`), `stop_dist` and the "
-              "frame-0 check are the controller's levers, and choosing them belongs to cross-simulation on the "
-              "training corneas, not to these held-out ones.", ""]
+              "catch. `stop_dist` and the depth ceiling were chosen by cross-simulation above; `t_lag` (0) and "
+              "the frame-0 check are levers left as they are.", ""]
     L += ["## Plan-tracking error (Fig. 3.8a analogue)", "",
           "Distance from the true tip at t + h to the path planned at t (MPC: its predicted tip path; baseline:",
           "the straight line to the goal), averaged over insertions and plan times.", "",
@@ -445,7 +506,9 @@ def main(argv=None):
           f"- MPC final depth error smaller than the baseline's with p < 0.05: **{'holds' if dep_ok else 'does not hold'}** "
           f"({vivo['MPC']['depth'].mean():.2f} % vs {vivo['Baseline']['depth'].mean():.2f} %, p = {p_depth:.3g}).",
           f"- Fewer perforations than the baseline: **{'holds' if perf_ok else 'does not hold'}** "
-          f"({vivo['MPC']['perf']} vs {vivo['Baseline']['perf']}).", ""]
+          f"({vivo['MPC']['perf']} vs {vivo['Baseline']['perf']}"
+          + (f"; with the thesis's settings {vivo['MPC, thesis settings']['perf']}" if "MPC, thesis settings" in vivo else "")
+          + ").", ""]
     with open(args.out, "w") as f:
         f.write("\n".join(L))
     print(f"wrote {args.out} ({wall:.0f} s)")

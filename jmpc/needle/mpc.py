@@ -11,7 +11,8 @@ At every OCT frame (a control period) the controller
    ``g = (a_x + x_off, a_y + y_off, 0, a_x, a_y, g_d)``, ``m = floor(|s_x - g_x| / v_ref)``,
    the straight-line reference ``x_i^ref = (i/m) g + ((m-i)/m) x_init`` (0 <= i <= m; apex at the
    current apex), reference controls from the rigid model ``u_i^ref = x_{i+1}^ref[N] - x_i^ref[N]``,
-   and solves eq. 3.3 over m + l + 1 states, the last l controls zero:
+   and solves eq. 3.3 over m + l + 1 states, the last l controls zero (with ``d_max`` < inf, also
+   ``d_i <= d_max`` for 1 <= i <= m + l: a ceiling on the planned depth, not in the thesis):
 
        min  sum_{i=1}^{m} xb_i' Q xb_i + sum_{i=0}^{m-1} ub_i' R ub_i + xt_m' F xt_m + xt_{m+l}' G xt_{m+l}
        s.t. x_0 = x_init,  x_{i+1} = model(history, x_i, u_i),  u_min <= u_i <= u_max (i < m),  u_i = 0 (i >= m)
@@ -140,7 +141,10 @@ def needle_mpc(model: Model, max_steps: int = 40, tail: int = 5, backend: str = 
         lo = jnp.where(free, params["u_min"], 0.0).astype(dt)
         hi = jnp.where(free, params["u_max"], 0.0).astype(dt)
         inf = jnp.full((6,), jnp.inf, dt)
-        return ProblemParams(params["model"], cost_params(x_init, goal, m, params, H, L), lo, hi, -inf, inf)
+        # the planned depth's ceiling, a hard bound on x_1..x_{m+l} (rows of the QP's states x_1..x_H)
+        capped = (jnp.arange(H) < m + L)[:, None] & (jnp.arange(6) == 5)[None, :]
+        cap = jnp.where(capped, params["d_max"], jnp.inf).astype(dt)
+        return ProblemParams(params["model"], cost_params(x_init, goal, m, params, H, L), lo, hi, -inf, cap)
 
     def init(x0, params, key):
         dt = x0.dtype
@@ -197,10 +201,12 @@ def needle_mpc(model: Model, max_steps: int = 40, tail: int = 5, backend: str = 
 
 def needle_params(model_params, Q=(1.0, 1.0, 10.0, 0.0, 0.0, 3.0e5), R=(0.1, 0.1, 10.0), F=(20.0, 20.0, 6.0e6),
                   G=(20.0, 20.0, 6.0e6), v_ref=90.0, x_off=0.0, y_off=57.5, g_d=0.9, t_lag=0.0, stop_dist=500.0,
-                  outlier_thresh=60.0, u_min=(0.0, -60.0, -3.0), u_max=(150.0, 60.0, 3.0)) -> dict:
+                  outlier_thresh=60.0, u_min=(0.0, -60.0, -3.0), u_max=(150.0, 60.0, 3.0), d_max=float("inf")) -> dict:
     """Traced MPC numbers (diagonal Q (6,), R (3,), F, G (3,) on (n_x, n_y, d)). The depth weights
-    are 575^2 times the µm weights (1 % depth ~ 5.75 µm of a 575 µm cornea)."""
+    are 575^2 times the µm weights (1 % depth ~ 5.75 µm of a 575 µm cornea). ``d_max``: a ceiling on
+    every planned depth ratio (a state bound of the QP; inf: none, the thesis's eq. 3.3)."""
     a = lambda v: jnp.asarray(v, jnp.asarray(0.0).dtype)   # noqa: E731
     return {"model": model_params, "Q": jnp.diag(a(Q)), "R": jnp.diag(a(R)), "F": jnp.diag(a(F)), "G": jnp.diag(a(G)),
             "v_ref": a(v_ref), "x_off": a(x_off), "y_off": a(y_off), "g_d": a(g_d), "t_lag": a(t_lag),
-            "stop_dist": a(stop_dist), "outlier_thresh": a(outlier_thresh), "u_min": a(u_min), "u_max": a(u_max)}
+            "stop_dist": a(stop_dist), "outlier_thresh": a(outlier_thresh), "u_min": a(u_min), "u_max": a(u_max),
+            "d_max": a(d_max)}

@@ -19,7 +19,8 @@ def test_needle_benchmark_smoke_writes_every_section(tmp_path):
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
     text = out.read_text()
-    for section in ("## Model accuracy", "## Cross-simulation controller selection", '## "Ex vivo" analogue',
+    for section in ("## Model accuracy", "## Cross-simulation controller selection", "## The MPC's settings by cross-simulation",
+                    '## "Ex vivo" analogue',
                     "## Plan-tracking error", "## The chapter's findings"):
         assert section in text, section
     assert "smoke run" in text and "--smoke" in text
@@ -45,3 +46,5 @@ def test_needle_benchmark_quick_writes_every_row(tmp_path):
         assert row in text, row
     findings = text.split("## The chapter's findings", 1)[1]
     assert findings.count("**holds**") + findings.count("**does not hold**") == 4
+    settings = text.split("## The MPC's settings by cross-simulation", 1)[1].split("\n## ", 1)[0]
+    assert settings.count("**chosen**") == 1 and settings.count("| stop_dist ") == 6

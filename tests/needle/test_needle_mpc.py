@@ -39,8 +39,9 @@ def setup():
     return ds, model, mp
 
 
-def osqp_plan(coef, hist_x, hist_u, x_init, goal, m, p):
-    """Eq. 3.3 with variables w = [x_0..x_{m+L} (6 each), u_0..u_{m-1} (3 each)], solved by OSQP."""
+def osqp_plan(coef, hist_x, hist_u, x_init, goal, m, p, d_max=None):
+    """Eq. 3.3 with variables w = [x_0..x_{m+L} (6 each), u_0..u_{m-1} (3 each)], solved by OSQP;
+    ``d_max``: also d_i <= d_max for 1 <= i <= m + L."""
     n, nu = 6, 3
     S = m + L + 1
     nx, nw = S * n, S * n + m * nu
@@ -87,6 +88,9 @@ def osqp_plan(coef, hist_x, hist_u, x_init, goal, m, p):
         rows.append(row); lo.append(-const); hi.append(-const)
     Bu = np.zeros((m * nu, nw)); Bu[:, nx:] = np.eye(m * nu)
     rows.append(Bu); lo.append(np.tile(p["u_min"], m)); hi.append(np.tile(p["u_max"], m))
+    if d_max is not None:
+        Dr = np.zeros((S - 1, nw)); Dr[np.arange(S - 1), [i * n + 5 for i in range(1, S)]] = 1.0
+        rows.append(Dr); lo.append(np.full(S - 1, -np.inf)); hi.append(np.full(S - 1, d_max))
     Am = sp.csc_matrix(np.vstack(rows))
     solver = osqp.OSQP()
     solver.setup(sp.triu(sp.csc_matrix(P), format="csc"), q, Am, np.concatenate(lo), np.concatenate(hi),
@@ -123,6 +127,44 @@ def test_plan_equals_an_independent_osqp_solve_of_eq_3_3(setup, backend):
             np.testing.assert_allclose(u, U_ref[0], **tol)
         hist_x.append(x_used)
         hist_u.append(np.asarray(u))
+
+
+def _plan_at_step_3(model, mp, xs, **kw):
+    """The controller run on the measurements xs[0..3]: (its plan, planned states, m, x_init, goal,
+    the measurements and controls before step 3)."""
+    params = needle_params(mp, outlier_thresh=1e9, **kw)
+    ctrl = needle_mpc(model, max_steps=M, tail=L, backend="osqp", tol=1e-9, maxiter=20000)
+    step = jax.jit(ctrl.step)
+    state = ctrl.init(jnp.asarray(xs[0]), params, jax.random.key(0))
+    hist_x, hist_u = [], []
+    for t in range(4):
+        u, state, info = step(state, jnp.asarray(xs[t]), params)
+        if t < 3:
+            hist_x.append(xs[t])
+            hist_u.append(np.asarray(u))
+    x_init = xs[3].copy()
+    goal = np.r_[x_init[3], x_init[4] + 57.5, 0.0, x_init[3], x_init[4], 0.9]
+    m = int(info["m"])
+    return np.asarray(state.plan), np.asarray(info["plan_x"]), m, x_init, goal, hist_x, hist_u, params
+
+
+def test_a_depth_ceiling_is_the_independent_solve_with_the_depth_rows(setup):
+    """``d_max`` bounds every planned depth d_1..d_{m+L}: the plan equals eq. 3.3 with those rows
+    added (built and solved independently), and the ceiling is active where the free plan went above it."""
+    ds, model, mp = setup
+    xs = ds.x[1]
+    _, X_free, m, *_ = _plan_at_step_3(model, mp, xs)
+    d_free = X_free[1:m + L + 1, 5]
+    d_max = float(xs[3, 5] + 0.6 * (d_free.max() - xs[3, 5]))      # below the free plan's deepest point
+    U, X, m2, x_init, goal, hist_x, hist_u, params = _plan_at_step_3(model, mp, xs, d_max=d_max)
+    assert m2 == m and d_free.max() > d_max + 1e-3
+    params = {k: np.asarray(v) if k != "model" else v for k, v in params.items()}
+    U_ref, X_ref = osqp_plan(np.asarray(mp.coef), hist_x, hist_u, x_init, goal, m, params, d_max=d_max)
+    # with the ceiling active the late controls are weakly determined: two solvers agree to 0.01 µm
+    np.testing.assert_allclose(U[:m], U_ref, rtol=1e-4, atol=1e-2)
+    np.testing.assert_allclose(X[:m + L + 1], X_ref, rtol=1e-4, atol=1e-2)
+    assert X[1:m + L + 1, 5].max() <= d_max + 1e-6
+    assert X[1:m + L + 1, 5].max() >= d_max - 1e-4                   # active
 
 
 def test_outlier_is_replaced_by_the_rigid_prediction(setup):
