@@ -55,7 +55,7 @@ MODES = {
                  settings=ALL_SETTINGS),
     "quick": dict(acc=["rigid", "ARX1-NDA", "ARX4-NDA", "ARX4-NA", "ARX4-NDAS", "MLP"], mlp_iters=5,
                   cands=[ALL_CANDS[1], ALL_CANDS[5]], trials=20, corneas=6, per=8, max_h=20, starts=30,
-                  settings=ALL_SETTINGS),
+                  settings=[ALL_SETTINGS[0], ALL_SETTINGS[2], ALL_SETTINGS[5]]),
     "smoke": dict(acc=["rigid", "ARX4-NDA", "ARX4-NDAS"], mlp_iters=0, cands=[ALL_CANDS[1]], trials=4, corneas=2, per=4,
                   max_h=20, starts=30, settings=[ALL_SETTINGS[0], ALL_SETTINGS[4]]),
 }

@@ -47,4 +47,4 @@ def test_needle_benchmark_quick_writes_every_row(tmp_path):
     findings = text.split("## The chapter's findings", 1)[1]
     assert findings.count("**holds**") + findings.count("**does not hold**") == 4
     settings = text.split("## The MPC's settings by cross-simulation", 1)[1].split("\n## ", 1)[0]
-    assert settings.count("**chosen**") == 1 and settings.count("| stop_dist ") == 6
+    assert settings.count("**chosen**") == 1 and settings.count("| stop_dist ") == 3
