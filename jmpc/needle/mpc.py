@@ -12,7 +12,8 @@ At every OCT frame (a control period) the controller
    the straight-line reference ``x_i^ref = (i/m) g + ((m-i)/m) x_init`` (0 <= i <= m; apex at the
    current apex), reference controls from the rigid model ``u_i^ref = x_{i+1}^ref[N] - x_i^ref[N]``,
    and solves eq. 3.3 over m + l + 1 states, the last l controls zero (with ``d_max`` < inf, also
-   ``d_i <= d_max`` for 1 <= i <= m + l: a ceiling on the planned depth, not in the thesis):
+   ``d_i <= d_max`` for 1 <= i <= m + l: a ceiling on the planned depth, not in the thesis; where
+   that QP is infeasible, the plan is the one without the ceiling):
 
        min  sum_{i=1}^{m} xb_i' Q xb_i + sum_{i=0}^{m-1} ub_i' R ub_i + xt_m' F xt_m + xt_{m+l}' G xt_{m+l}
        s.t. x_0 = x_init,  x_{i+1} = model(history, x_i, u_i),  u_min <= u_i <= u_max (i < m),  u_i = 0 (i >= m)
@@ -37,7 +38,7 @@ import numpy as np
 
 from jmpc.costs.base import Cost, CostTraits
 from jmpc.errors import JmpcError
-from jmpc.optim.base import Problem, ProblemParams
+from jmpc.optim.base import RESULT, Problem, ProblemParams
 from jmpc.optim.qp import QPState, init_qp_state, qp
 from jmpc.sysid.base import Model
 from jmpc.types import Controller
@@ -135,7 +136,7 @@ def needle_mpc(model: Model, max_steps: int = 40, tail: int = 5, backend: str = 
     solver = qp(horizon=H, backend=backend, maxiter=maxiter, tol=tol)
     problem = Problem(model.step, model.observe, tracking_cost(), H, model.init)
 
-    def problem_params(params, x_init, goal, m):
+    def problem_params(params, x_init, goal, m, ceiling=True):
         dt = x_init.dtype
         free = (jnp.arange(H) < m)[:, None]
         lo = jnp.where(free, params["u_min"], 0.0).astype(dt)
@@ -143,7 +144,7 @@ def needle_mpc(model: Model, max_steps: int = 40, tail: int = 5, backend: str = 
         inf = jnp.full((6,), jnp.inf, dt)
         # the planned depth's ceiling, a hard bound on x_1..x_{m+l} (rows of the QP's states x_1..x_H)
         capped = (jnp.arange(H) < m + L)[:, None] & (jnp.arange(6) == 5)[None, :]
-        cap = jnp.where(capped, params["d_max"], jnp.inf).astype(dt)
+        cap = jnp.where(capped & ceiling, params["d_max"], jnp.inf).astype(dt)
         return ProblemParams(params["model"], cost_params(x_init, goal, m, params, H, L), lo, hi, -inf, cap)
 
     def init(x0, params, key):
@@ -175,10 +176,17 @@ def needle_mpc(model: Model, max_steps: int = 40, tail: int = 5, backend: str = 
         m = jnp.clip(jnp.floor(jnp.abs(x_init[0] - goal[0]) / params["v_ref"]), 0, M).astype(jnp.int32)
         new_plan = replanning & (m > 0) & ~state.done
 
-        def solve(_):
-            pp = problem_params(params, x_init, goal, m)
+        def solve_with(ceiling):
+            pp = problem_params(params, x_init, goal, m, ceiling)
             U, ss, info = solver.solve(problem, pp, state.solver, filtered(x_init))
             return U, info["X"], ss, info["result"], info["cost"]
+
+        def solve(_):
+            # a depth ceiling the plan cannot keep (the depth already past it, or carried past it by
+            # the lag) makes the QP infeasible: then the plan is eq. 3.3's, without the ceiling
+            got = solve_with(True)
+            kept = (got[3] == RESULT.SUCCESS) | (got[3] == RESULT.MAX_ITERATIONS) | ~jnp.isfinite(params["d_max"])
+            return jax.lax.cond(kept, lambda _: got, lambda _: solve_with(False), None)
 
         def keep(_):
             return state.plan, state.plan_x, state.solver, jnp.zeros((), jnp.int32), jnp.zeros((), x.dtype)

@@ -167,6 +167,18 @@ def test_a_depth_ceiling_is_the_independent_solve_with_the_depth_rows(setup):
     assert X[1:m + L + 1, 5].max() >= d_max - 1e-4                   # active
 
 
+def test_a_ceiling_the_plan_cannot_keep_gives_the_plan_without_it(setup):
+    """A ceiling below the current depth makes the QP infeasible: the controller then plans eq. 3.3
+    as if there were none (the same plan as ``d_max = inf``), not the infeasible solver's iterate."""
+    ds, model, mp = setup
+    xs = ds.x[1]
+    U_free, X_free, m, *_ = _plan_at_step_3(model, mp, xs)
+    U, X, m2, *_ = _plan_at_step_3(model, mp, xs, d_max=float(xs[:4, 5].min() - 0.3))   # out of one step's reach
+    assert m2 == m
+    np.testing.assert_allclose(U, U_free, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(X, X_free, rtol=1e-6, atol=1e-6)
+
+
 def test_outlier_is_replaced_by_the_rigid_prediction(setup):
     ds, model, mp = setup
     params = needle_params(mp, outlier_thresh=60.0)
