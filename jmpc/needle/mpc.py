@@ -11,9 +11,9 @@ At every OCT frame (a control period) the controller
    ``g = (a_x + x_off, a_y + y_off, 0, a_x, a_y, g_d)``, ``m = floor(|s_x - g_x| / v_ref)``,
    the straight-line reference ``x_i^ref = (i/m) g + ((m-i)/m) x_init`` (0 <= i <= m; apex at the
    current apex), reference controls from the rigid model ``u_i^ref = x_{i+1}^ref[N] - x_i^ref[N]``,
-   and solves eq. 3.3 over m + l + 1 states, the last l controls zero (with ``d_max`` < inf, also
-   ``d_i <= d_max`` for 1 <= i <= m + l: a ceiling on the planned depth, not in the thesis; where
-   that QP is infeasible, the plan is the one without the ceiling):
+   and solves eq. 3.3 over m + l + 1 states, the last l controls zero (where the params carry a
+   ``d_max``, also ``d_i <= d_max`` for 1 <= i <= m + l: a ceiling on the planned depth, not in the
+   thesis; where that QP is infeasible, the plan is the one without the ceiling):
 
        min  sum_{i=1}^{m} xb_i' Q xb_i + sum_{i=0}^{m-1} ub_i' R ub_i + xt_m' F xt_m + xt_{m+l}' G xt_{m+l}
        s.t. x_0 = x_init,  x_{i+1} = model(history, x_i, u_i),  u_min <= u_i <= u_max (i < m),  u_i = 0 (i >= m)
@@ -27,9 +27,15 @@ one compiled program serves every m. The model's history window at x_0 is the me
 (the thesis writes h = min(i, k) counting from the plan start; using the measured window is the
 same model with more information). Any affine model works (ARX, hybrids, rigid) and the solve is
 ``jmpc.optim.qp`` (``backend="jax"``: jaxopt BoxOSQP; ``"osqp"``: the OSQP C solver).
+
+Whether there is a ceiling is static, read from the params' structure (``"d_max"`` a key or not):
+without one a replanning step is the thesis's single QP solve. With one, the infeasibility
+fallback is a ``lax.cond``, which under ``vmap`` with a batched predicate becomes a select, so a
+batched replanning step solves the QP twice.
 """
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import jax
@@ -136,7 +142,7 @@ def needle_mpc(model: Model, max_steps: int = 40, tail: int = 5, backend: str = 
     solver = qp(horizon=H, backend=backend, maxiter=maxiter, tol=tol)
     problem = Problem(model.step, model.observe, tracking_cost(), H, model.init)
 
-    def problem_params(params, x_init, goal, m, ceiling=True):
+    def problem_params(params, x_init, goal, m, ceiling):
         dt = x_init.dtype
         free = (jnp.arange(H) < m)[:, None]
         lo = jnp.where(free, params["u_min"], 0.0).astype(dt)
@@ -144,13 +150,13 @@ def needle_mpc(model: Model, max_steps: int = 40, tail: int = 5, backend: str = 
         inf = jnp.full((6,), jnp.inf, dt)
         # the planned depth's ceiling, a hard bound on x_1..x_{m+l} (rows of the QP's states x_1..x_H)
         capped = (jnp.arange(H) < m + L)[:, None] & (jnp.arange(6) == 5)[None, :]
-        cap = jnp.where(capped & ceiling, params["d_max"], jnp.inf).astype(dt)
+        cap = jnp.where(capped, params["d_max"], jnp.inf).astype(dt) if ceiling else jnp.full((H, 6), jnp.inf, dt)
         return ProblemParams(params["model"], cost_params(x_init, goal, m, params, H, L), lo, hi, -inf, cap)
 
     def init(x0, params, key):
         dt = x0.dtype
         z = model.init(params["model"], x0)
-        pp = problem_params(params, x0, goal_state(x0, params), jnp.asarray(M))
+        pp = problem_params(params, x0, goal_state(x0, params), jnp.asarray(M), False)
         ss = init_qp_state(problem, pp, z, key, 3, H)
         i0 = jnp.zeros((), jnp.int32)
         return NeedleMPCState(z, ss, jnp.zeros((H, 3), dt), jnp.zeros((H + 1, 6), dt), i0, i0, x0,
@@ -182,6 +188,8 @@ def needle_mpc(model: Model, max_steps: int = 40, tail: int = 5, backend: str = 
             return U, info["X"], ss, info["result"], info["cost"]
 
         def solve(_):
+            if "d_max" not in params:                  # static: the thesis's eq. 3.3, one solve
+                return solve_with(False)
             # a depth ceiling the plan cannot keep (the depth already past it, or carried past it by
             # the lag) makes the QP infeasible: then the plan is eq. 3.3's, without the ceiling
             got = solve_with(True)
@@ -209,12 +217,15 @@ def needle_mpc(model: Model, max_steps: int = 40, tail: int = 5, backend: str = 
 
 def needle_params(model_params, Q=(1.0, 1.0, 10.0, 0.0, 0.0, 3.0e5), R=(0.1, 0.1, 10.0), F=(20.0, 20.0, 6.0e6),
                   G=(20.0, 20.0, 6.0e6), v_ref=90.0, x_off=0.0, y_off=57.5, g_d=0.9, t_lag=0.0, stop_dist=500.0,
-                  outlier_thresh=60.0, u_min=(0.0, -60.0, -3.0), u_max=(150.0, 60.0, 3.0), d_max=float("inf")) -> dict:
+                  outlier_thresh=60.0, u_min=(0.0, -60.0, -3.0), u_max=(150.0, 60.0, 3.0), d_max=None) -> dict:
     """Traced MPC numbers (diagonal Q (6,), R (3,), F, G (3,) on (n_x, n_y, d)). The depth weights
     are 575^2 times the µm weights (1 % depth ~ 5.75 µm of a 575 µm cornea). ``d_max``: a ceiling on
-    every planned depth ratio (a state bound of the QP; inf: none, the thesis's eq. 3.3)."""
+    every planned depth ratio (a state bound of the QP). None or a Python inf: no ``"d_max"`` key,
+    the thesis's eq. 3.3 solved once per replanning step; an array (inf entries allowed, e.g. to
+    vmap over ceilings) or a finite number: the key, and the ceiling's infeasibility fallback."""
     a = lambda v: jnp.asarray(v, jnp.asarray(0.0).dtype)   # noqa: E731
+    ceiling = {} if d_max is None or (isinstance(d_max, (int, float)) and math.isinf(d_max)) else {"d_max": a(d_max)}
     return {"model": model_params, "Q": jnp.diag(a(Q)), "R": jnp.diag(a(R)), "F": jnp.diag(a(F)), "G": jnp.diag(a(G)),
             "v_ref": a(v_ref), "x_off": a(x_off), "y_off": a(y_off), "g_d": a(g_d), "t_lag": a(t_lag),
             "stop_dist": a(stop_dist), "outlier_thresh": a(outlier_thresh), "u_min": a(u_min), "u_max": a(u_max),
-            "d_max": a(d_max)}
+            **ceiling}

@@ -219,3 +219,19 @@ def test_one_program_for_every_plan_length(setup):
         ms.append(int(info["m"]))
     assert len(set(ms)) == 3
     assert step._cache_size() == 1
+
+
+def test_without_a_ceiling_a_batched_replanning_step_solves_the_qp_once(setup):
+    """The ceiling is static (a ``"d_max"`` key or none): without it the vmapped step carries one
+    OSQP call, the thesis's single solve; with it two (the infeasibility fallback's select)."""
+    ds, model, mp = setup
+    ctrl = needle_mpc(model, max_steps=M, tail=L, backend="osqp")
+    x = jnp.asarray(ds.x[:2, 0])
+    calls = {}
+    for name, kw in (("none", {}), ("inf", dict(d_max=float("inf"))), ("0.95", dict(d_max=0.95))):
+        params = needle_params(mp, **kw)
+        state = jax.vmap(ctrl.init, in_axes=(0, None, None))(x, params, jax.random.key(0))
+        jaxpr = jax.make_jaxpr(jax.vmap(ctrl.step, in_axes=(0, 0, None)))(state, x, params)
+        calls[name] = str(jaxpr).count("pure_callback")
+        assert ("d_max" in params) == (name == "0.95")
+    assert calls == {"none": 1, "inf": 1, "0.95": 2}
