@@ -42,3 +42,19 @@ def _absl_handler_writes_to_the_current_stderr():
         if not isinstance(handler.stream, _CurrentStderr):
             handler.stream = _CurrentStderr()
     yield
+
+
+@pytest.fixture(autouse=True)
+def _room_for_memory_mappings():
+    """Start each test with at most half of the process's memory mappings held. One process that
+    runs many tests keeps their compiled programs; past 75 % of ``vm.max_map_count`` the tuner drops
+    them all between trials (``jmpc._memo.relieve_mappings``) and compiles again, so a test that
+    counts compiles would see that depend on the tests before it (the whole default tier in one
+    process, 2026-12-23: ``test_free_mlp_sizes_compile_once`` counted 2). Clearing here, before the
+    test, keeps what each test measures its own."""
+    from jmpc import _memo
+
+    got = _memo.mappings()
+    if got is not None and got[0] > 0.5 * got[1]:
+        jax.clear_caches()
+    yield

@@ -58,6 +58,7 @@ def _toy_control(*argv):
                            "toygreedy", *argv, "--json"], env=env, capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.slow   # issue 15: the default tier's time (10-21 s here at -O0, 2026-12-23)
 def test_control_uses_the_benchmarks_own_objective_and_names_a_wrong_one():
     """--objective auto takes ``Benchmark.objectives`` (half-cheetah: cheetah), else quad; the
     benchmark may come from an --import module; an unknown objective is a one-line error."""

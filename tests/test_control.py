@@ -80,6 +80,7 @@ PTASK = make_task(PSYS, quadratic_metric([1.0, 0.1], [0.01]), [-50.0], [50.0], [
 PMODEL = {"g": jnp.asarray(9.8), "b": jnp.asarray(0.3)}
 
 
+@pytest.mark.slow   # issue 15: the default tier's time (10-21 s here at -O0, 2026-12-23)
 @pytest.mark.parametrize("solver", [ilqr(horizon=5, maxiter=1),
                                     pytest.param(ilqr(horizon=6, maxiter=2), marks=pytest.mark.slow),
                                     pytest.param(mppi(horizon=6, numtrajs=32, maxiter=2), marks=pytest.mark.slow)],

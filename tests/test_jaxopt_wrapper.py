@@ -40,6 +40,7 @@ def test_box_qp_matches_osqp(seed):
     assert np.all(G @ np.asarray(sol.w) >= l - 1e-6) and np.all(G @ np.asarray(sol.w) <= h + 1e-6)
 
 
+@pytest.mark.slow   # issue 15: the default tier's time (10-21 s here at -O0, 2026-12-23)
 def test_box_qp_vmap_and_implicit_grad_match_finite_differences():
     P, q, G, l, h = map(jnp.asarray, _random_qp(3))
     f = lambda qq: box_qp(P, qq, G, l, h, maxiter=20000, tol=1e-10).w

@@ -96,6 +96,7 @@ def test_spd_inverse_on_either_side_of_its_blocked_size_against_numpy(M):
     np.testing.assert_allclose(np.asarray(la.spd_inverse(jnp.asarray(A))), np.linalg.inv(A), rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.slow   # issue 15: the default tier's time (10-21 s here at -O0, 2026-12-23)
 def test_large_factors_gradients_read_the_triangle_their_values_read():
     """The factor reads A's lower triangle and each substitution one triangle of its matrix, so
     their gradients are zero in the other triangle and equal central differences in theirs."""

@@ -120,6 +120,7 @@ def _stress(names, batch, reps, timeout):
     return r.stdout
 
 
+@pytest.mark.slow   # issue 15: the default tier's time (10-21 s here at -O0, 2026-12-23)
 def test_solvers_and_fits_on_two_devices_do_not_hang():
     """dt hung here on its first call before the change (see the module docstring); the other
     solvers, which never hung there, run in the slow variant."""

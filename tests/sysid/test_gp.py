@@ -1,6 +1,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jmpc.sysid import gp, linearize, one_step_rmse
 from jmpc.sysid.gp import config_space
@@ -21,6 +22,7 @@ def test_beats_trivial_predictor_and_linearizes(pendulum_data):
     np.testing.assert_allclose(np.asarray(B[:, 0]), np.asarray(fd), rtol=1e-5, atol=1e-7)
 
 
+@pytest.mark.slow   # issue 15: the default tier's time (10-21 s here at -O0, 2026-12-23)
 def test_shapes_dtype_and_shared_step(pendulum_data):
     _, ds = pendulum_data
     m = gp(inducingcount=8, steps=5)

@@ -1,6 +1,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jmpc.sysid import linearize, mlp, one_step_rmse, rollout_rmse
 from jmpc.sysid.mlp import config_space
@@ -67,6 +68,7 @@ def test_config_space_conditionals():
     assert ("hiddensize4" in dict(cfg)) == (cfg["numhiddenlayers"] == 4)
 
 
+@pytest.mark.slow   # issue 15: the default tier's time (10-21 s here at -O0, 2026-12-23)
 def test_control_affine_mlp_is_affine_in_u_and_extrapolates_in_u():
     # pendulum data has torques in [-2, 2] (BENCHMARKS.md); the task allows [-10, 10]
     from jmpc import benchmarks

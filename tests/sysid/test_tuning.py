@@ -94,6 +94,7 @@ def test_failing_or_nan_fit_costs_crash_cost(pendulum_data):
     assert ok.status == "success" and 0 < ok.cost < 77.0 and ok.model_params is not None
 
 
+@pytest.mark.slow   # issue 15: the default tier's time (10-21 s here at -O0, 2026-12-23)
 def test_sysid_tuning_evaluates_the_default_configuration_first(pendulum_data):
     """SMAC's Sobol design leaves the default out; tune_model puts it first (the hand-chosen SINDy
     library is the one that fits swing-up mechanics, so leaving it to chance lost Table 5.1 cells)."""

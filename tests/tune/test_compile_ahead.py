@@ -47,6 +47,7 @@ def _tune(monkeypatch, ahead: bool):
     return res.history, kept[0], list(_THREADS)
 
 
+@pytest.mark.slow   # issue 15: the default tier's time (10-21 s here at -O0, 2026-12-23)
 def test_scorers_compile_in_the_background_once_and_the_run_is_unchanged(monkeypatch):
     _tune(monkeypatch, False)           # the process's shared programs (data, plant) compile here
     on, ev, compiles = _tune(monkeypatch, True)

@@ -27,6 +27,7 @@ def _pair(config):
     return config["model"], config["optimizer"]
 
 
+@pytest.mark.slow   # issue 15: the default tier's time (10-21 s here at -O0, 2026-12-23)
 def test_focus_spends_the_last_trials_on_the_incumbent_pair_without_recompiling():
     res = _tune(10, backend="process", focus=0.4)
     first = [r for r in res.history if r["phase"] == "end-to-end"]

@@ -68,6 +68,7 @@ def test_free_mlp_sizes_compile_once(batch, monkeypatch):
     assert [f._cache_size() - b for f, b in zip(fits, before)] == ([1, 0] if batch == 1 else [0, 1])
 
 
+@pytest.mark.slow   # issue 15: the default tier's time (10-21 s here at -O0, 2026-12-23)
 def test_free_arx_history_compiles_once():
     """ARX histories 1, 3, 2 under a declared history_max of 3: one compiled closed loop."""
     bm = benchmarks.get("pendulum")

@@ -37,6 +37,7 @@ def _tune(monkeypatch, tmp_path, ahead: bool, backend: str = "inprocess", iters:
     return res, started, load_pytree(os.path.join(out, "surrogate.npz"))
 
 
+@pytest.mark.slow   # issue 15: the default tier's time (10-21 s here at -O0, 2026-12-23)
 def test_the_run_is_the_one_without_it(monkeypatch, tmp_path):
     on, started, saved_on = _tune(monkeypatch, tmp_path, True)
     off, none, saved_off = _tune(monkeypatch, tmp_path, False)
