@@ -113,6 +113,7 @@ nav:
       - Optimizers (Table 5.2): results/optimizer_table.md
       - Half-cheetah end to end: results/halfcheetah.md
       - Half-cheetah seed 1 on an H200: results/halfcheetah_h200_s18/halfcheetah.md
+      - Half-cheetah seed 2 on an H200: results/halfcheetah_h200_s24/halfcheetah.md
       - Half-cheetah Fig. 6.1 on an H200: results/halfcheetah_fig61_gpu/halfcheetah.md
       - Surrogate vs true (Fig. 5.1): results/surrogate_fidelity.md
       - Tuning procedures (Fig. 5.2): results/tuning_modes.md
