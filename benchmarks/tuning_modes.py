@@ -21,6 +21,8 @@ Usage::
     python benchmarks/tuning_modes.py --smoke              # a test's budget
     python benchmarks/tuning_modes.py --quick --doc        # 20 trials, 1 seed
     python benchmarks/tuning_modes.py --doc                # the thesis's: 100 trials, 5 seeds (hours on a CPU)
+    python benchmarks/tuning_modes.py --seeds 0 1 --out D & python benchmarks/tuning_modes.py --seeds 2 3 --out D
+    python benchmarks/tuning_modes.py --render D/a.json D/b.json --doc   # seeds of separate runs, one page
 
 Writes ``OUT/tuning_modes.json`` and, with ``--doc``, ``docs/results/tuning_modes.md`` and
 ``docs/results/tuning_modes.png`` (median over seeds of the incumbent's true score per trial).
@@ -150,6 +152,27 @@ def write_doc(summary: dict, path: str, png: str, command: str) -> None:
         fh.write("\n".join(lines) + "\n")
 
 
+def merge_summaries(parts: list[dict]) -> dict:
+    """One summary from runs saved by separate invocations (e.g. seeds on two cores at once): runs
+    and seeds concatenated in seed order, commands joined, wall times summed (CPU-seconds of the
+    invocations, not the elapsed time when they ran side by side). Mode, trials and data must agree."""
+    keys = ("mode", "iters", "trajectories")
+    for p in parts[1:]:
+        if any(p[k] != parts[0][k] for k in keys):
+            raise SystemExit(f"tuning_modes: cannot merge runs with different {keys}: "
+                             f"{[tuple(q[k] for k in keys) for q in parts]}")
+    seeds = [s for p in parts for s in p["seeds"]]
+    if len(set(seeds)) != len(seeds):
+        raise SystemExit(f"tuning_modes: a seed appears in two files: {seeds}")
+    if len(parts) == 1:
+        return dict(parts[0])
+    order = {s: i for i, s in enumerate(sorted(seeds))}
+    runs = sorted((r for p in parts for r in p["runs"]), key=lambda r: order[r["seed"]])
+    return dict(parts[0], seeds=sorted(seeds), runs=runs, wall_s=sum(p["wall_s"] for p in parts),
+                command="; ".join(p["command"] for p in parts),
+                notes=[n for p in parts for n in p.get("notes", [])])
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     g = ap.add_mutually_exclusive_group()
@@ -161,15 +184,16 @@ def main(argv=None):
     ap.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "tuning_modes"))
     ap.add_argument("--doc", action="store_true")
     ap.add_argument("--note", action="append", default=[], help="a line on the run's conditions for the page")
-    ap.add_argument("--render", metavar="JSON", default=None, help="only re-render a saved tuning_modes.json")
+    ap.add_argument("--render", metavar="JSON", nargs="+", default=None,
+                    help="only re-render saved tuning_modes.json files (several: their seeds merged)")
     args = ap.parse_args(argv)
     if args.render:
-        with open(args.render) as fh:
-            saved = json.load(fh)
+        saved = merge_summaries([json.load(open(f)) for f in args.render])
         saved["notes"] = saved.get("notes", []) + args.note
         base = os.path.join(ROOT, "docs", "results") if args.doc else args.out
+        names = " ".join(os.path.basename(f) for f in args.render)
         write_doc(saved, os.path.join(base, "tuning_modes.md"), plot(saved, os.path.join(base, "tuning_modes.png")),
-                  saved.get("command", "python benchmarks/tuning_modes.py") + f" (rendered by --render {os.path.basename(args.render)})")
+                  saved.get("command", "python benchmarks/tuning_modes.py") + f" (rendered by --render {names})")
         return 0
     mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
     cfg = mode_config(args, MODES, mode, ("seeds", "iters", "trajectories"))

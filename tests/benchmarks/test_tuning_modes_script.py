@@ -27,3 +27,31 @@ def test_tuning_modes_smoke(tmp_path):
         cfg = runs[proc]["best_config"]
         assert all(cfg[k] == v for k, v in base.items() if k.startswith("quad:"))
     assert "| end-to-end |" in (tmp_path / "tuning_modes.md").read_text()
+
+
+def _part(seeds, wall, iters=3):
+    runs = [{"procedure": p, "seed": s, "true_score": 20.0 + s, "curve": [None, 30.0, 20.0 + s]}
+            for s in seeds for p in ("baseline", "sysid-accuracy", "sysid-surrogate", "decoupled", "end-to-end")]
+    return {"mode": "full", "iters": iters, "trajectories": 40, "seeds": list(seeds), "runs": runs, "wall_s": wall,
+            "command": f"python benchmarks/tuning_modes.py --seeds {' '.join(map(str, seeds))}", "notes": [],
+            "machine": "test"}
+
+
+def test_render_merges_seeds_run_by_separate_invocations(tmp_path):
+    """Seeds tuned by two invocations (two cores at once) render as one page: seeds and runs in
+    seed order, commands joined, walls summed; a seed in both files or a different budget is refused."""
+    for i, part in enumerate((_part([2, 3], 50.0), _part([0, 1], 70.0))):
+        (tmp_path / f"p{i}.json").write_text(json.dumps(part))
+    run = lambda *files: subprocess.run(   # noqa: E731
+        [sys.executable, os.path.join(ROOT, "benchmarks", "tuning_modes.py"), "--out", str(tmp_path), "--render",
+         *[str(tmp_path / f) for f in files]], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    p = run("p0.json", "p1.json")
+    assert p.returncode == 0, p.stderr[-2000:]
+    page = (tmp_path / "tuning_modes.md").read_text()
+    assert "seeds [0, 1, 2, 3]" in page and "--seeds 2 3; python benchmarks/tuning_modes.py --seeds 0 1" in page
+    assert "| end-to-end | 20, 21, 22, 23 | 22 |" in page and "Wall time 2.0 min" in page
+    (tmp_path / "dup.json").write_text(json.dumps(_part([1], 5.0)))
+    (tmp_path / "other.json").write_text(json.dumps(_part([4], 5.0, iters=100)))
+    for bad, says in (("dup.json", "a seed appears in two files"), ("other.json", "cannot merge")):
+        p = run("p0.json", "p1.json", bad)
+        assert p.returncode != 0 and says in p.stderr and "Traceback" not in p.stderr
