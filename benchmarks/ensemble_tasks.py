@@ -29,6 +29,8 @@ and ``OUT/ensemble_fig62.png``; the tuner runs go to ``--runs`` (default
     PYTHONHASHSEED=0 .venv/bin/python benchmarks/ensemble_tasks.py --quick    # 200 traj., 20 iterations
     PYTHONHASHSEED=0 .venv/bin/python benchmarks/ensemble_tasks.py --only fig62 --start portfolio \
         --out docs/results/ensemble_tasks_portfolio   # Fig. 6.2, each run's first trial at the task's weights
+    PYTHONHASHSEED=0 .venv/bin/python benchmarks/ensemble_tasks.py --only fig62 --horizon free \
+        --out docs/results/ensemble_tasks_horizon     # Fig. 6.2 with the iLQR horizon tuned (5-40)
     .venv/bin/python benchmarks/ensemble_tasks.py --smoke --out /tmp/et       # the test's: 40 traj., 3 iterations
 """
 from __future__ import annotations
@@ -58,10 +60,12 @@ CEILING = 201.0       # J of a closed loop that never reaches the goal (201 visi
 WITHIN = 2.0          # the issue's "within 2 of the single-task score"
 
 
-def protocol(hidden: int = 64, horizon: int = 20, start: str = "sobol"):
+def protocol(hidden: int = 64, horizon: int | None = 20, start: str = "sobol"):
     """(SearchSpace, Scoring kwargs) of ``benchmarks/tuning.py --affine`` (its non-auto branch).
 
     ``benchmarks/tuning.py`` builds these inside its ``main``; the same values are spelled here.
+    ``horizon=None``: the iLQR horizon is tuned too (Table 4.1's one iLQR hyperparameter, 5-40,
+    padded to 40, so every horizon shares one compiled program).
     ``start="portfolio"``: the first trial is the protocol's defaults with the task's weights
     (:func:`jmpc.tune._portfolio.task_weights`, as a class-free ``jmpc tune`` starts) instead of
     SMAC's Sobol design.
@@ -70,7 +74,9 @@ def protocol(hidden: int = 64, horizon: int = 20, start: str = "sobol"):
     from jmpc.tune import SearchSpace
 
     fixed = {"mlp:numhiddenlayers": 2, "mlp:hiddensize1": hidden, "mlp:hiddensize2": hidden,
-             "mlp:activation": "tanh", "ilqr:horizon": horizon, "mlp:controlaffine": "yes"}
+             "mlp:activation": "tanh", "mlp:controlaffine": "yes"}
+    if horizon is not None:
+        fixed["ilqr:horizon"] = int(horizon)
     surrogate = dict(mlp_space().get_default_configuration())
     surrogate["controlaffine"] = "yes"
     return (SearchSpace(["mlp"], ["quad"], ["ilqr"], fixed=fixed, portfolio=start == "portfolio"),
@@ -88,11 +94,11 @@ def split_data(bm, trajectories: int, seed: int, holdout: float = 0.5):
 
 
 def tune(bm, tasks, data, ensemble: int, how: str, iters: int, seed: int, backend: str, out: str, progress: bool,
-         start: str = "sobol"):
+         start: str = "sobol", horizon: int | None = 20):
     """One end-to-end run of the protocol; resumes ``out`` when it holds a history."""
     from jmpc.tune import AutoMPC, Execution, Scoring
 
-    space, scoring = protocol(start=start)
+    space, scoring = protocol(horizon=horizon, start=start)
     resume = os.path.exists(os.path.join(out, "history.jsonl"))
     t0 = time.perf_counter()
     res = AutoMPC(bm.system, list(tasks), data, space=space,
@@ -168,7 +174,7 @@ def fig61(bm, data, cfg: dict, args, runs: str) -> dict:
     from jmpc.plots import band_coverage, plot_tuning_curve
 
     res, wall = tune(bm, [bm.task], data, cfg["ensemble61"], "p80", cfg["iters"], args.seed, args.backend,
-                     os.path.join(runs, "fig61"), args.progress, args.start)
+                     os.path.join(runs, "fig61"), args.progress, args.start, args.horizon)
     c = band_coverage(res.history)
     lo, hi, true, defined, inside = c["band"][:, 0], c["band"][:, 1], c["true_score"], c["defined"], c["inside"]
     plot_tuning_curve(res.history, "surrogate p80", os.path.join(args.out, "ensemble_fig61.png"))
@@ -196,7 +202,7 @@ def fig62(bm, data, cfg: dict, args, runs: str) -> dict:
     goals = [float(t.goal[2]) for t in tasks]
     E, how = cfg["ensemble62"], "median"
     res, wall = tune(bm, tasks, data, E, how, cfg["iters"], args.seed, args.backend,
-                     os.path.join(runs, "fig62", "multitask"), args.progress, args.start)
+                     os.path.join(runs, "fig62", "multitask"), args.progress, args.start, args.horizon)
     rows, cache, scored, pipe = incumbents(res.history), {}, {}, None
     for r in rows:
         if r is not None and r["index"] not in scored:
@@ -218,7 +224,7 @@ def fig62(bm, data, cfg: dict, args, runs: str) -> dict:
     single = {}
     for t, gx in zip(tasks, goals):
         rs, ws = tune(bm, [t], data, E, how, cfg["iters"], args.seed, args.backend,
-                      os.path.join(runs, "fig62", f"single_x{gx:+g}"), args.progress, args.start)
+                      os.path.join(runs, "fig62", f"single_x{gx:+g}"), args.progress, args.start, args.horizon)
         single[f"{gx:+g}"] = {"true_score": rs.true_score, "surrogate_score": rs.surrogate_score,
                               "curve_true": [_num(v) for v in _curve_true(rs.history)],
                               "best_config": rs.best_config, "run": trial_stats(rs.history, ws), "run_dir": rs.out}
@@ -289,7 +295,9 @@ def write_markdown(path: str, rep: dict) -> None:
          f"{rep['trajectories']} trajectories x 200 steps, {rep['iters']} iterations per run.  ",
          f"Machine: {rep['machine']['platform']}, {rep['machine']['cpus']} CPUs, JAX {rep['machine']['jax']} on "
          f"{rep['machine']['devices']}.  ", f"Wall time: {rep['wall_s']:.0f} s.", "",
-         "Protocol: `benchmarks/tuning.py --affine` (MLP 2 x 64 tanh control-affine + quadratic + iLQR horizon 20, "
+         "Protocol: `benchmarks/tuning.py --affine` (MLP 2 x 64 tanh control-affine + quadratic + iLQR "
+         + (f"horizon {rep['horizon']}" if rep.get("horizon", 20) is not None
+            else "with its horizon tuned (5-40, padded to 40: one program)") + ", "
          "surrogate = the MLP component's default configuration, control-affine, on bootstrap resamples of D_H; "
          "50/50 split; " + ("SMAC Sobol initial design then model-based, no hand-set hints" if rep.get("start", "sobol") == "sobol"
                              else "first trial: the protocol's defaults with the task's weights (`--start portfolio`), then SMAC model-based")
@@ -373,6 +381,9 @@ def parse(argv=None):
     ap.add_argument("--only", choices=("fig61", "fig62"), default=None)
     ap.add_argument("--start", choices=("sobol", "portfolio"), default="sobol",
                     help="each run's first trials: SMAC's Sobol design, or the defaults with the task's weights")
+    ap.add_argument("--horizon", default="20", metavar="N|free",
+                    help="the iLQR horizon: fixed at N (default 20, benchmarks/tuning.py --affine's), or 'free': "
+                         "tuned 5-40 like the thesis's other iLQR hyperparameters (one padded program)")
     ap.add_argument("--backend", default=None, help="inprocess (default with --smoke) | process (default otherwise)")
     ap.add_argument("--iters", type=int, default=None, help="override the mode's iterations per run")
     ap.add_argument("--trajectories", type=int, default=None, help="override the mode's trajectories")
@@ -381,6 +392,15 @@ def parse(argv=None):
     args.mode = "smoke" if args.smoke else "quick" if args.quick else "full"
     args.backend = args.backend or ("inprocess" if args.smoke else "process")
     args.progress = not args.smoke
+    if args.horizon == "free":
+        args.horizon = None
+    else:
+        try:
+            args.horizon = int(args.horizon)
+        except ValueError:
+            ap.error(f"--horizon must be an integer or 'free', got {args.horizon!r}")
+        if not 5 <= args.horizon <= 40:
+            ap.error(f"--horizon must be in 5..40 (the iLQR space), got {args.horizon}")
     return args
 
 
@@ -403,12 +423,14 @@ def main(argv=None) -> dict:
         cfg["goals"] = tuple(float(g) for g in args.goals)
     runs = args.runs or (os.path.join(args.out, "runs") if args.smoke
                          else os.path.join(ROOT, "runs", "ensemble_tasks", args.mode,
-                                      f"seed{args.seed}" + ("" if args.start == "sobol" else "-" + args.start)))
+                                      f"seed{args.seed}" + ("" if args.start == "sobol" else "-" + args.start)
+                                      + ("" if args.horizon == 20 else f"-h{args.horizon or 'free'}")))
     os.makedirs(args.out, exist_ok=True)
     t0 = time.perf_counter()
     argv_s = sys.argv[1:] if argv is None else list(argv)
     rep = {"command": "PYTHONHASHSEED=0 .venv/bin/python benchmarks/ensemble_tasks.py " + shlex.join(argv_s),
            "mode": args.mode, "seed": args.seed, "backend": args.backend, "iters": cfg["iters"], "start": args.start,
+           "horizon": args.horizon,
            "trajectories": cfg["trajectories"], "pythonhashseed": os.environ.get("PYTHONHASHSEED"),
            "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                        "cpus": os.cpu_count(), "jax": jax.__version__, "devices": [str(d) for d in jax.devices()]},

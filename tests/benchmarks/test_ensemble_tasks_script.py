@@ -45,3 +45,27 @@ def test_smoke_writes_both_figures(tmp_path):
 
     text = (tmp_path / "ensemble_tasks.md").read_text()
     assert "Fig. 6.1" in text and "Fig. 6.2" in text and ("| met" in text or "| not met" in text)
+
+
+def _load_script():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("ensemble_tasks_script", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_free_horizon_leaves_the_ilqr_horizon_to_smac():
+    from jmpc.benchmarks.cartpole import SYSTEM
+    from jmpc.tune import config_space
+
+    mod = _load_script()
+    space = lambda s: config_space(SYSTEM, s.models, s.objectives, s.optimizers, fixed=s.fixed)   # noqa: E731
+    fixed, free = space(mod.protocol()[0]), space(mod.protocol(horizon=None)[0])
+    assert fixed["ilqr:horizon"].value == 20                 # a Constant in the fixed protocol
+    h = free["ilqr:horizon"]
+    assert (h.lower, h.upper) == (5, 40)
+    assert free["ilqr:horizon_max"].value == 40              # one padded program for every horizon
+    assert mod.parse(["--horizon", "free"]).horizon is None and mod.parse([]).horizon == 20
+    with pytest.raises(SystemExit):
+        mod.parse(["--horizon", "3"])
