@@ -115,6 +115,7 @@ def test_closed_loop_gradients_match_finite_differences(solver):
             np.testing.assert_allclose(g, fd, rtol=2e-5, atol=1e-8)
 
 
+@pytest.mark.slow   # about 10 s in one process (the default tier's ~10 minutes, issue 15)
 def test_refine_weights_reduces_the_closed_loop_cost():
     tt = quad_transformer([1.0, 0.1], [2.0, 0.2], [0.01])
     ctrl = mpc(PEND, tt.cost, ilqr(horizon=5, maxiter=1))

@@ -36,6 +36,7 @@ def test_against_scipy(M):
                                scipy.linalg.solve(A, B, assume_a="pos"), rtol=1e-10, atol=1e-12)
 
 
+@pytest.mark.slow   # about 9 s in one process (the default tier's ~10 minutes, issue 15)
 def test_vmap_and_gradient_match_lapack_versions():
     """Batched values and gradients through a symmetric parametrisation A(T) = T T^T + 6 I (the
     factor reads A's lower triangle, so only derivatives along symmetric directions are defined)."""
@@ -308,6 +309,7 @@ def test_lstsq_against_numpy(case):
         assert np.all(got[3] == 0.0)
 
 
+@pytest.mark.slow   # about 10 s in one process (the default tier's ~10 minutes, issue 15)
 def test_lstsq_vmap_and_gradient():
     rng = np.random.default_rng(8)
     As = jnp.asarray(rng.standard_normal((3, 40, 5)))
@@ -330,6 +332,7 @@ def test_lstsq_vmap_and_gradient():
     assert _lapack_calls(jax.vmap(jax.grad(f_ours, (0, 1))), As, Bs) == []
 
 
+@pytest.mark.slow   # about 15 s in one process (the default tier's ~10 minutes, issue 15)
 @pytest.mark.parametrize("lower", [False, True])
 def test_scipy_cholesky_stand_ins_against_scipy(lower):
     """``scipy_cho_factor``/``scipy_cho_solve`` (what MJX plants trace instead of LAPACK): the

@@ -167,6 +167,7 @@ def test_a_depth_ceiling_is_the_independent_solve_with_the_depth_rows(setup):
     assert X[1:m + L + 1, 5].max() >= d_max - 1e-4                   # active
 
 
+@pytest.mark.slow   # about 8 s in one process (the default tier's ~10 minutes, issue 15)
 def test_a_ceiling_the_plan_cannot_keep_gives_the_plan_without_it(setup):
     """A ceiling below the current depth makes the QP infeasible: the controller then plans eq. 3.3
     as if there were none (the same plan as ``d_max = inf``), not the infeasible solver's iterate."""

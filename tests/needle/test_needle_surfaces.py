@@ -4,6 +4,7 @@ frame, and the ARX4-NDAS fit against numpy.linalg.lstsq on the same 26-feature w
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jmpc.benchmarks import needle as nd
 from jmpc.data import make_dataset
@@ -81,6 +82,7 @@ def windows(x, u, lengths, k):
     return np.array(F), np.array(Y)
 
 
+@pytest.mark.slow   # about 9 s in one process (the default tier's ~10 minutes, issue 15)
 def test_arx4_ndas_equals_numpy_lstsq_on_the_26_features():
     rng = np.random.default_rng(3)
     N, T = 10, 30

@@ -28,6 +28,7 @@ def test_padded_arx_predicts_like_the_unpadded(data, k):
     np.testing.assert_allclose(rollout(b, pb, x0, us), rollout(a, pa, x0, us), rtol=1e-9, atol=1e-10)
 
 
+@pytest.mark.slow   # about 9 s in one process (the default tier's ~10 minutes, issue 15)
 def test_padded_arx_gives_lqr_the_same_controls_and_gradients(data):
     a, b = arx(2), arx(2, pad=4)
     assert_same_closed_loop(a, a.fit(data, None), b, b.fit(data, None), lqr(horizon=6, ishorizonfinite=True),

@@ -7,6 +7,7 @@ from jmpc.sysid import gp, linearize, one_step_rmse
 from jmpc.sysid.gp import config_space
 
 
+@pytest.mark.slow   # about 10 s in one process (the default tier's ~10 minutes, issue 15)
 def test_beats_trivial_predictor_and_linearizes(pendulum_data):
     _, ds = pendulum_data
     train, test = ds.take(np.arange(20)), ds.take(np.arange(30, 40))

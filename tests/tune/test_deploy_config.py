@@ -2,6 +2,7 @@
 the objective's and optimizer's padded maxima are dropped, the model's kept (its fitted
 parameters have the padded shapes)."""
 import jax
+import pytest
 
 from jmpc import benchmarks
 from jmpc.optim import lqr, mppi
@@ -35,6 +36,7 @@ def test_deploy_config_builds_the_tuned_sizes():
     assert seen == {"mppi", "lqr"}
 
 
+@pytest.mark.slow   # about 9 s in one process (the default tier's ~10 minutes, issue 15)
 def test_fixed_structure_config_fits_the_padded_mlp_and_plans_the_padded_horizon():
     """The focus phase's configuration (``fixed_structure_config``): the solver's and objective's
     maxima dropped as in ``deploy_config``, and the padded MLP replaced by the unpadded one that

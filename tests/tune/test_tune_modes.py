@@ -79,6 +79,7 @@ def test_plausibility_and_multitask(data):
     assert bad.status == "implausible" and bad.cost == tu.scoring.crash_cost
 
 
+@pytest.mark.slow   # about 8 s in one process (the default tier's ~10 minutes, issue 15)
 def test_an_ensembles_band_uses_the_aggregates_percentiles(data):
     """A pXX aggregate and the recorded 20-80 % band read the same percentiles of the members'
     scores (nearest rank): a p80 incumbent sits on its band's upper edge, never above it (thesis
