@@ -120,6 +120,8 @@ nav:
       - Offline RL, BCQ (Fig. 5.3): results/offline_rl.md
       - Ensembles and multi-task (Figs. 6.1, 6.2): results/ensemble_tasks.md
       - Multi-task, portfolio start (Fig. 6.2): results/ensemble_tasks_portfolio/ensemble_tasks.md
+      - Multi-task, iLQR horizon tuned (Fig. 6.2): results/ensemble_tasks_horizon/ensemble_tasks.md
+      - Multi-task, horizon tuned, portfolio start (Fig. 6.2): results/ensemble_tasks_horizon_portfolio/ensemble_tasks.md
       - Tuning-time scaling (Table 6.1): results/scaling.md
       - End-to-end tuning: results/tuning.md
       - Torque-limited pendulum: results/torque_pendulum.md
