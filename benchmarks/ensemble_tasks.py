@@ -2,7 +2,8 @@
 
 The protocol is ``benchmarks/tuning.py``'s fixed-structure one with ``--affine`` (MLP 2 x 64 tanh,
 control-affine, quadratic objective, iLQR horizon 20; the surrogate: the MLP component's default
-configuration, control-affine): random-control data (``--trajectories`` x 200 steps, key
+configuration, control-affine; ``--horizon free`` tunes the iLQR horizon too, 5-40 in one padded
+program, as the thesis's iLQR space has it): random-control data (``--trajectories`` x 200 steps, key
 ``1000 + seed``), split 50/50 by trajectory into D_I and D_H, SMAC end-to-end (Sobol initial
 design, then model-based; no hand-set hints, as in ``benchmarks/tuning.py`` and ``jmpc tune``).
 
