@@ -122,6 +122,7 @@ nav:
       - Multi-task, portfolio start (Fig. 6.2): results/ensemble_tasks_portfolio/ensemble_tasks.md
       - Multi-task, iLQR horizon tuned (Fig. 6.2): results/ensemble_tasks_horizon/ensemble_tasks.md
       - Multi-task, horizon tuned, portfolio start (Fig. 6.2): results/ensemble_tasks_horizon_portfolio/ensemble_tasks.md
+      - Multi-task, horizon tuned, portfolio start, seed 1 (Fig. 6.2): results/ensemble_tasks_horizon_portfolio_s1/ensemble_tasks.md
       - Tuning-time scaling (Table 6.1): results/scaling.md
       - End-to-end tuning: results/tuning.md
       - Torque-limited pendulum: results/torque_pendulum.md
