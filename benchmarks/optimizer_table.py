@@ -1,12 +1,18 @@
 """Thesis Table 5.2: the optimizers compared with a fixed hand-chosen model (issue 12, item 3).
 
-For each benchmark (pendulum, cart-pole) and each optimizer row (LQR, iLQR, iLQR + Gaussian
-regularisation, direct transcription, MPPI): the model is fixed to a hand-chosen SINDy (the
-benchmark's ``SINDY_HAND`` below, fitted once on D_I), and the objective + optimizer are tuned by
+For each benchmark (pendulum, cart-pole, half-cheetah) and each optimizer row (LQR, iLQR, iLQR +
+Gaussian regularisation, direct transcription, MPPI): the model is fixed to a hand-chosen one
+(pendulum and cart-pole: the SINDy ``SINDY_HAND`` below; half-cheetah: the MLP of
+``benchmarks/halfcheetah.py``, 2 x 200 tanh, with the component's training defaults; fitted once
+on D_I), and the objective + optimizer are tuned by
 SMAC for ``--iters`` trials on an MLP surrogate trained on D_H (jmpc's ``decoupled`` mode with a
 one-point SysID space: one fit, then ``iters - 1`` control trials on that model). Each row is
 tuned ``--tunes`` times (seeds 0..tunes-1; the thesis: best of 3); the table shows the best true
-score and every tune's. Half-cheetah (MLP model) is not in this script.
+score and every tune's. The half-cheetah's objective is the thesis's custom ``cheetah`` (and
+``cheetah+gaussreg`` for the regularised row) instead of the full quadratic ``quad``; it is not in
+the default ``--benchmarks`` (a full row takes about half an hour of one core)::
+
+    python benchmarks/optimizer_table.py --benchmarks halfcheetah --tunes 1 --jobs 1 --out DIR
 
     python benchmarks/optimizer_table.py                      # full: 100 trials, 3 tunes
     python benchmarks/optimizer_table.py --quick              # 20 trials, 1 tune
@@ -19,6 +25,7 @@ isolated worker, ``--trial-timeout`` seconds each). Writes ``OUT/optimizer_table
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import platform
@@ -33,13 +40,24 @@ import time
 #: threshold 1e-3; the same for both benchmarks
 SINDY_HAND = {"usepolybasis": "false", "usetrigbasis": "true", "trigfreq": 1, "triginteraction": "true",
               "threshold": 1e-3}
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from halfcheetah import MLP_FIXED  # noqa: E402  (the half-cheetah's hand-chosen MLP, its end-to-end runs' too)
+
+#: benchmark -> (model class, its fixed hyperparameters (flat names))
+HAND = {"pendulum": ("sindy", {"sindy:" + k: v for k, v in SINDY_HAND.items()}),
+        "cartpole": ("sindy", {"sindy:" + k: v for k, v in SINDY_HAND.items()}),
+        "halfcheetah": ("mlp", dict(MLP_FIXED))}
+#: the benchmarks whose objective is their own custom one: row objective -> it
+OBJECTIVE = {"halfcheetah": {"quad": "cheetah", "quad+gaussreg": "cheetah+gaussreg"}}
 #: row -> (objective, optimizer)
 ROWS = {"LQR": ("quad", "lqr"), "iLQR": ("quad", "ilqr"), "iLQR + Gaussian reg.": ("quad+gaussreg", "ilqr"),
         "Direct transcription": ("quad", "dt"), "MPPI": ("quad", "mppi")}
 #: thesis Table 5.2 (BENCHMARKS.md)
-THESIS = {"LQR": {"pendulum": 31.0, "cartpole": 201.0}, "iLQR": {"pendulum": 35.0, "cartpole": 21.0},
-          "iLQR + Gaussian reg.": {"pendulum": 31.0, "cartpole": 21.0},
-          "Direct transcription": {"pendulum": 30.0, "cartpole": 21.0}, "MPPI": {"pendulum": 31.0, "cartpole": 21.0}}
+THESIS = {"LQR": {"pendulum": 31.0, "cartpole": 201.0, "halfcheetah": 261.5},
+          "iLQR": {"pendulum": 35.0, "cartpole": 21.0, "halfcheetah": -29.5},
+          "iLQR + Gaussian reg.": {"pendulum": 31.0, "cartpole": 21.0, "halfcheetah": 134.1},
+          "Direct transcription": {"pendulum": 30.0, "cartpole": 21.0, "halfcheetah": 221.8},
+          "MPPI": {"pendulum": 31.0, "cartpole": 21.0, "halfcheetah": 52.2}}
 MODES = {"full": dict(iters=100, tunes=3, trajectories=500),
          "quick": dict(iters=20, tunes=1, trajectories=500),
          "smoke": dict(iters=3, tunes=1, trajectories=40)}
@@ -56,14 +74,17 @@ def run_one(bench: str, row: str, seed: int, iters: int, trajectories: int, tria
     from jmpc.tune import AutoMPC, Execution, Scoring, SearchSpace
 
     bm = benchmarks.get(bench)
+    for module in bm.imports:   # the benchmark's own components (the half-cheetah's objectives)
+        importlib.import_module(module)
     objective, optimizer = ROWS[row]
-    fixed = {"sindy:" + k: v for k, v in SINDY_HAND.items()}
+    objective = OBJECTIVE.get(bench, {}).get(objective, objective)
+    model, fixed = HAND[bench]
     data = bm.generate(jax.random.key(1000 + seed), trajectories, 200)
     t0 = time.perf_counter()
     res = AutoMPC(bm.system, bm.task, data, mode="decoupled", sysid_iters=1,
-                  space=SearchSpace(["sindy"], [objective], [optimizer], fixed=fixed, portfolio=start == "portfolio"),
+                  space=SearchSpace([model], [objective], [optimizer], fixed=fixed, portfolio=start == "portfolio"),
                   scoring=Scoring("mlp"), plant=bm.plant, seed=seed,
-                  execution=Execution("process", trial_timeout=trial_timeout)).tune(iters)
+                  execution=Execution("process", trial_timeout=trial_timeout, imports=tuple(bm.imports))).tune(iters)
     control = [r for r in res.history if r["phase"] == "control"]
     return {"benchmark": bench, "row": row, "seed": seed, "iters": iters, "true_score": res.true_score,
             "surrogate_score": res.surrogate_score, "wall_s": time.perf_counter() - t0,
@@ -183,7 +204,7 @@ def write(out, runs, quiet=False, rendered=None):
         if r.get("true_score") is not None:
             k = (r["benchmark"], r["row"])
             best[k] = min(best.get(k, float("inf")), r["true_score"])
-    L = ["# Table 5.2: optimizers with a fixed hand-chosen SINDy model", ""]
+    L = ["# Table 5.2: optimizers with a fixed hand-chosen model", ""]
     if rendered:
         L += [f"This page: `{rendered}`, from the saved runs below (each run's JSON as its `--out` held it).", ""]
     for run in runs:
@@ -193,8 +214,10 @@ def write(out, runs, quiet=False, rendered=None):
               f"{', '.join(str(x) for x in sorted({r['seed'] for r in run['results']}))}; "
               f"{', '.join(benches_run) or 'no tune finished'})" + (f" **partial: {run['partial']}**" if run.get("partial") else ""),
               f"  - machine: {run['machine']}; {run.get('jobs', 1)} rows at a time; wall time {run['wall_s']:.0f} s"]
-    L += ["- model: SINDy " + ", ".join(f"{k}={v}" for k, v in SINDY_HAND.items())
-          + " (both benchmarks), fitted once on D_I; objective + optimizer tuned by SMAC on an MLP surrogate "
+    L += ["- model: pendulum and cart-pole, SINDy " + ", ".join(f"{k}={v}" for k, v in SINDY_HAND.items())
+          + "; half-cheetah, MLP " + ", ".join(f"{k.split(':')[1]}={v}" for k, v in MLP_FIXED.items())
+          + " (the component's training defaults), objective `cheetah` (`cheetah+gaussreg` for the regularised row); "
+          "each fitted once on D_I; objective + optimizer tuned by SMAC on an MLP surrogate "
             "(the component's default configuration, trained on D_H); jmpc's `decoupled` mode with a one-point SysID space",
           "- cell: best true score of the tunes (thesis: best of 3), met when <= the thesis",
           "- start: " + ", ".join(sorted({r.get("start", "sobol") for r in results})) + " (portfolio: each tune's "
@@ -207,7 +230,7 @@ def write(out, runs, quiet=False, rendered=None):
         if iters < 100 or tunes < 3:
             L += [f"**{b}: {iters} trials and {tunes} tune(s) per cell**, against the thesis's 100 trials and best "
                   "of 3. A cell that is not met here is not the full protocol's verdict.", ""]
-    benches = [b for b in ("pendulum", "cartpole") if any(r["benchmark"] == b for r in results)]
+    benches = [b for b in ("pendulum", "cartpole", "halfcheetah") if any(r["benchmark"] == b for r in results)]
     L.append("| optimizer | " + " | ".join(f"{b} jmpc | {b} thesis | {b}" for b in benches) + " |")
     L.append("|---|" + "---|---|---|" * len(benches))
     for row in ROWS:

@@ -187,11 +187,14 @@ OBJECTIVE_DIMS = ("q_rootz", "v_rootx", "q_fthigh", "q_fshin", "q_ffoot")
 TARGET_VELOCITY = (0.0, 10.0, 2.0)   # m/s: range and default
 
 
-def objective_component():
-    """The ``cheetah`` objective component (:func:`jmpc.costs.selected_quad_component`)."""
+def objective_component(gaussreg: bool = False):
+    """The ``cheetah`` objective component (:func:`jmpc.costs.selected_quad_component`); with
+    ``gaussreg``, ``cheetah+gaussreg``: the same plus the Gaussian data regularisation (eq. 4.8,
+    thesis Table 5.2's "iLQR + Gaussian reg." row)."""
     from jmpc.costs.objectives import selected_quad_component
 
-    return selected_quad_component("cheetah", SYSTEM, OBJECTIVE_DIMS, {"v_rootx": TARGET_VELOCITY}, R=0.1)
+    return selected_quad_component("cheetah+gaussreg" if gaussreg else "cheetah", SYSTEM, OBJECTIVE_DIMS,
+                                   {"v_rootx": TARGET_VELOCITY}, R=0.1, gaussreg=gaussreg)
 
 
 #: hand-set ``jmpc control`` settings for ``cheetah`` (flat tuner names): round values near the

@@ -150,7 +150,7 @@ def objective_component(name: str, cost: Cost, params: Callable[[Any, Any, Any],
 
 
 def selected_quad_component(name: str, system, weighted: tuple, targets: Mapping | None = None,
-                            R: float = 0.1, weight_range=WEIGHT_RANGE) -> Component:
+                            R: float = 0.1, weight_range=WEIGHT_RANGE, gaussreg: bool = False) -> Component:
     """A quadratic objective over a few named state dims, with tunable weights and goal values.
 
     L = sum_t (x_t - g)^T Q (x_t - g) + u_t^T R u_t + (x_H - g)^T Q (x_H - g), where Q is zero
@@ -159,6 +159,9 @@ def selected_quad_component(name: str, system, weighted: tuple, targets: Mapping
     (hyperparameters ``target_<dim>``; ``targets = {dim: (low, high, default)}``). For systems whose
     state is large and whose task cares about a few dims (the thesis's half-cheetah objective, 5.4:
     vertical position, forward velocity and the front leg's angles, plus a target velocity).
+    With ``gaussreg``, the Gaussian data regularisation (eq. 4.8) is added, with tuned
+    ``stateregweight`` and ``controlregweight`` (log, ``REG_RANGE``), as ``quad+gaussreg`` adds it
+    to ``quad``.
 
     Args:
       name: component name.
@@ -166,6 +169,7 @@ def selected_quad_component(name: str, system, weighted: tuple, targets: Mapping
       weighted: names of the weighted state dims.
       targets: names of the dims whose goal value is tuned, with their range and default.
       R: the control weight (every control).
+      gaussreg: add the Gaussian data regularisation (its params need ``Dataset.statistics()``).
     Example::
 
         comp = selected_quad_component("cheetah", SYSTEM, ("q_rootz", "v_rootx"),
@@ -189,12 +193,18 @@ def selected_quad_component(name: str, system, weighted: tuple, targets: Mapping
         cs.add([CS.Float(f"w_{d}", weight_range, default=1.0, log=True) for d in weighted])
         cs.add([CS.Float(f"target_{d}", (float(lo), float(hi)), default=float(dflt))
                 for d, (lo, hi, dflt) in targets.items()])
+        if gaussreg:
+            cs.add([CS.Float("stateregweight", REG_RANGE, default=1e-2, log=True),
+                    CS.Float("controlregweight", REG_RANGE, default=1e-2, log=True)])
         return cs
+
+    cost = add(quadratic(name), gaussian_reg()) if gaussreg else quadratic(name)
 
     def build(config, sys_):
         try:
             w = np.array([float(config[f"w_{d}"]) for d in weighted])
             g = np.array([float(config[f"target_{d}"]) for d in targets])
+            reg = (float(config["stateregweight"]), float(config["controlregweight"])) if gaussreg else None
         except KeyError as e:
             raise JmpcError(f"objective configuration is missing {e.args[0]!r}") from None
         Q = np.zeros(system.n)
@@ -204,11 +214,16 @@ def selected_quad_component(name: str, system, weighted: tuple, targets: Mapping
         def params(task, stats=None):
             goal = np.array(task.goal, dtype=float)
             goal[it] = g
-            return quadratic_params(Q, Q, Rv, goal, key=name)
+            p = quadratic_params(Q, Q, Rv, goal, key=name)
+            if reg is None:
+                return p
+            if stats is None:
+                raise JmpcError(f"the {name} objective needs dataset statistics (Dataset.statistics())")
+            return {**p, **gaussian_reg_params(stats, *reg)}
 
-        return TaskTransformer(quadratic(name), params)
+        return TaskTransformer(cost, params)
 
-    return Component("objective", name, space, build, quadratic(name).traits,
+    return Component("objective", name, space, build, cost.traits,
                      applies=lambda sys_: tuple(sys_.state_names) == names_)
 
 

@@ -1,4 +1,5 @@
-"""Importing this module registers the half-cheetah objective ``cheetah`` with the tuner's catalog.
+"""Importing this module registers the half-cheetah objectives ``cheetah`` and ``cheetah+gaussreg``
+(the same with the Gaussian data regularisation) with the tuner's catalog.
 
 It lives in :mod:`jmpc.tune` because registering imports the tuner, which the benchmark layer
 below it never does (``tests/test_import_graph.py``); the component itself is built by
@@ -15,3 +16,4 @@ from jmpc.benchmarks.halfcheetah import objective_component
 from jmpc.tune import register
 
 OBJECTIVE = register(objective_component())
+OBJECTIVE_GAUSSREG = register(objective_component(gaussreg=True))

@@ -26,6 +26,23 @@ def test_smoke_row(tmp_path):
     assert "| iLQR | " in text and "| 35 |" in text
 
 
+@pytest.mark.slow   # one tiny half-cheetah tune of 3 trials (about 80 s on one core)
+def test_smoke_halfcheetah_regularised_row_tunes_the_cheetah_objective_with_gaussreg(tmp_path):
+    """The half-cheetah's rows: the hand-chosen MLP, the thesis's ``cheetah`` objective, and for
+    the regularised row ``cheetah+gaussreg`` with its two tuned regularisation weights."""
+    env = dict(os.environ, PYTHONHASHSEED="0")
+    p = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "optimizer_table.py"), "--smoke",
+                        "--benchmarks", "halfcheetah", "--rows", "iLQR + Gaussian reg.", "--jobs", "1",
+                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=900, env=env, cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-3000:]
+    (r,) = json.loads((tmp_path / "optimizer_table.json").read_text())["results"]
+    c = r["best_config"]
+    assert (c["model"], c["objective"], c["optimizer"]) == ("mlp", "cheetah+gaussreg", "ilqr"), c
+    assert c["mlp:hiddensize1"] == 200 and c["cheetah+gaussreg:stateregweight"] > 0, c
+    assert r["trials"] == 2 and r["true_score"] is not None
+    assert "| iLQR + Gaussian reg. | " in (tmp_path / "optimizer_table.md").read_text()
+
+
 def _saved(bench, mode, iters, tunes, scores):
     rows = ["LQR", "iLQR"]
     return {"mode": mode, "config": {"iters": iters, "tunes": tunes, "trajectories": 500}, "wall_s": 1.0,
@@ -42,13 +59,15 @@ def test_render_puts_saved_runs_on_one_page_and_refuses_a_tune_twice_or_mixed_pr
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     a.write_text(json.dumps(_saved("cartpole", "full", 100, 3, [[201, 37, 90], [25, 21, 22]])))
     b.write_text(json.dumps(_saved("pendulum", "full", 100, 1, [[31], [30]])))
+    h = tmp_path / "h.json"   # the half-cheetah: its own thesis column (LQR 261.5, iLQR -29.5)
+    h.write_text(json.dumps(_saved("halfcheetah", "full", 100, 1, [[250.5], [-12.0]])))
     script = os.path.join(ROOT, "benchmarks", "optimizer_table.py")
-    p = subprocess.run([sys.executable, script, "--render", str(a), str(b), "--out", str(tmp_path / "page")],
+    p = subprocess.run([sys.executable, script, "--render", str(a), str(b), str(h), "--out", str(tmp_path / "page")],
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert p.returncode == 0, p.stderr[-2000:]
     text = (tmp_path / "page" / "optimizer_table.md").read_text()
-    assert "| LQR | 31 | 31 | met | 37 | 201 | met |" in text
-    assert "| iLQR | 30 | 35 | met | 21 | 21 | met |" in text
+    assert "| LQR | 31 | 31 | met | 37 | 201 | met | 250.5 | 261.5 | met |" in text
+    assert "| iLQR | 30 | 35 | met | 21 | 21 | met | -12 | -29.5 | not met |" in text
     assert "--benchmarks cartpole" in text and "--benchmarks pendulum" in text
     assert "pendulum: 100 trials and 1 tune(s) per cell" in text and "cartpole: 100 trials" not in text
     p = subprocess.run([sys.executable, script, "--render", str(a), str(a), "--out", str(tmp_path / "twice")],

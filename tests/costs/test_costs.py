@@ -126,12 +126,39 @@ def test_selected_quad_objective_weights_named_dims_and_tunes_their_goal():
         comp.space(benchmarks.get("pendulum").system)
 
 
+def test_selected_quad_objective_with_gaussreg_adds_eq_4_8():
+    """gaussreg=True: the selected-dims quadratic plus h1 (x - mu_x)^T Sx^+ (x - mu_x) + h2 (u - mu_u)^T Su^+ (u - mu_u)
+    at every stage and the state part at the end, from the dataset statistics (NumPy's pinv)."""
+    from jmpc.types import System
+    system = System(("p", "z", "v"), ("u1",), 0.1)
+    comp = costs.selected_quad_component("selg", system, ("z",), {"v": (0.0, 5.0, 1.0)}, R=0.5, gaussreg=True)
+    assert set(comp.space(system)) == {"w_z", "target_v", "stateregweight", "controlregweight"}
+    tt = comp.build({"w_z": 3.0, "target_v": 2.0, "stateregweight": 0.7, "controlregweight": 0.2}, system)
+    rng = np.random.default_rng(4)
+    a = rng.normal(size=(3, 3))
+    stats = (rng.normal(size=3), a @ a.T + np.eye(3), rng.normal(size=1), np.array([[2.5]]))
+    task = benchmarks.get("pendulum").task._replace(goal=np.array([0.0, 1.5, 0.0]))
+    xs, us = rng.normal(size=(5, 3)), rng.normal(size=(4, 1))
+    L = costs.horizon_cost(tt.cost, tt.params(task, stats), jnp.asarray(xs), jnp.asarray(us))
+    Px, Pu = np.linalg.pinv(stats[1]), np.linalg.pinv(stats[3])
+    def stage(x):
+        return 3.0 * (x[1] - 1.5) ** 2 + 0.7 * (x - stats[0]) @ Px @ (x - stats[0])
+    ref = sum(stage(xs[t]) + 0.5 * us[t] @ us[t] + 0.2 * (us[t] - stats[2]) @ Pu @ (us[t] - stats[2])
+              for t in range(4)) + stage(xs[4])
+    np.testing.assert_allclose(L, ref, rtol=1e-6)
+    with pytest.raises(JmpcError, match="needs dataset statistics"):
+        tt.params(task)
+
+
 def test_halfcheetah_objective_is_the_thesis_choice_of_dims():
     """The registered ``cheetah`` objective weights rootz, the forward velocity and the front leg's
     three angles (thesis 5.4) and tunes the target forward velocity."""
     import jmpc.tune.halfcheetah_objective  # noqa: F401 - registers it
     bm = benchmarks.get("halfcheetah")
-    assert bm.objectives == ("cheetah",) and "cheetah" in names("objective")
+    assert bm.objectives == ("cheetah",) and {"cheetah", "cheetah+gaussreg"} <= set(names("objective"))
+    assert set(get("objective", "cheetah+gaussreg").space(bm.system)) == {
+        "w_q_rootz", "w_v_rootx", "w_q_fthigh", "w_q_fshin", "w_q_ffoot", "target_v_rootx", "stateregweight",
+        "controlregweight"}
     cs = get("objective", "cheetah").space(bm.system)
     assert set(cs) == {"w_q_rootz", "w_v_rootx", "w_q_fthigh", "w_q_fshin", "w_q_ffoot", "target_v_rootx"}
     tt = get("objective", "cheetah").build(dict(cs.get_default_configuration()), bm.system)
