@@ -229,7 +229,8 @@ def write(out, runs, quiet=False, rendered=None):
         iters = next(run["config"]["iters"] for run in runs if any(r["benchmark"] == b for r in run["results"]))
         if iters < 100 or tunes < 3:
             L += [f"**{b}: {iters} trials and {tunes} tune(s) per cell**, against the thesis's 100 trials and best "
-                  "of 3. A cell that is not met here is not the full protocol's verdict.", ""]
+                  "of 3. A cell that is not met here is not the full protocol's verdict"
+                  + (" (a met one is: the best of 3 tunes is at most the best of these)." if iters >= 100 else "."), ""]
     benches = [b for b in ("pendulum", "cartpole", "halfcheetah") if any(r["benchmark"] == b for r in results)]
     L.append("| optimizer | " + " | ".join(f"{b} jmpc | {b} thesis | {b}" for b in benches) + " |")
     L.append("|---|" + "---|---|---|" * len(benches))

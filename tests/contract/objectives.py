@@ -44,8 +44,8 @@ def _bounds(n, m, dt, sharp=None):
     return d
 
 
-def _registered(name):
-    comp = get("objective", name)
+def _registered(name, comp=None):
+    comp = comp or get("objective", name)
     system = cartpole.SYSTEM
     tt = comp.build(dict(comp.space(system).get_default_configuration()), system)
 
@@ -68,4 +68,7 @@ OBJECTIVES = [
                   lambda n, m, dt: {**_quad(n, m, dt), "s": jnp.asarray(0.5, dt)}),
     _registered("quad"),
     _registered("quad+gaussreg"),
+    # a selected-dims objective with the data regularisation (the half-cheetah's cheetah+gaussreg, on a 4-state system)
+    _registered("selected+gaussreg", costs.selected_quad_component(
+        "selected+gaussreg", cartpole.SYSTEM, ("theta", "x"), {"x": (-1.0, 1.0, 0.5)}, gaussreg=True)),
 ]
