@@ -3,7 +3,7 @@
 For each benchmark (pendulum, cart-pole, half-cheetah) and each optimizer row (LQR, iLQR, iLQR +
 Gaussian regularisation, direct transcription, MPPI): the model is fixed to a hand-chosen one
 (pendulum and cart-pole: the SINDy ``SINDY_HAND`` below; half-cheetah: the MLP of
-``benchmarks/halfcheetah.py``, 2 x 200 tanh, with the component's training defaults; fitted once
+``benchmarks/halfcheetah.py``, 2 x 200 tanh, learning rate 1e-2 (the component's default); fitted once
 on D_I), and the objective + optimizer are tuned by
 SMAC for ``--iters`` trials on an MLP surrogate trained on D_H (jmpc's ``decoupled`` mode with a
 one-point SysID space: one fit, then ``iters - 1`` control trials on that model). Each row is
@@ -46,7 +46,9 @@ from halfcheetah import MLP_FIXED  # noqa: E402  (the half-cheetah's hand-chosen
 #: benchmark -> (model class, its fixed hyperparameters (flat names))
 HAND = {"pendulum": ("sindy", {"sindy:" + k: v for k, v in SINDY_HAND.items()}),
         "cartpole": ("sindy", {"sindy:" + k: v for k, v in SINDY_HAND.items()}),
-        "halfcheetah": ("mlp", dict(MLP_FIXED))}
+        "halfcheetah": ("mlp", {**MLP_FIXED, "mlp:learnrate": 1e-2})}   # learnrate: the component's default
+#   (left free, the one SysID trial of decoupled mode draws it from SMAC's initial design: 1.2e-4 on
+#   seed 0, an undertrained model)
 #: the benchmarks whose objective is their own custom one: row objective -> it
 OBJECTIVE = {"halfcheetah": {"quad": "cheetah", "quad+gaussreg": "cheetah+gaussreg"}}
 #: row -> (objective, optimizer)
@@ -215,8 +217,8 @@ def write(out, runs, quiet=False, rendered=None):
               f"{', '.join(benches_run) or 'no tune finished'})" + (f" **partial: {run['partial']}**" if run.get("partial") else ""),
               f"  - machine: {run['machine']}; {run.get('jobs', 1)} rows at a time; wall time {run['wall_s']:.0f} s"]
     L += ["- model: pendulum and cart-pole, SINDy " + ", ".join(f"{k}={v}" for k, v in SINDY_HAND.items())
-          + "; half-cheetah, MLP " + ", ".join(f"{k.split(':')[1]}={v}" for k, v in MLP_FIXED.items())
-          + " (the component's training defaults), objective `cheetah` (`cheetah+gaussreg` for the regularised row); "
+          + "; half-cheetah, MLP " + ", ".join(f"{k.split(':')[1]}={v}" for k, v in HAND["halfcheetah"][1].items())
+          + " (the rest the component's defaults), objective `cheetah` (`cheetah+gaussreg` for the regularised row); "
           "each fitted once on D_I; objective + optimizer tuned by SMAC on an MLP surrogate "
             "(the component's default configuration, trained on D_H); jmpc's `decoupled` mode with a one-point SysID space",
           "- cell: best true score of the tunes (thesis: best of 3), met when <= the thesis",

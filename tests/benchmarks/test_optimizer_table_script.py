@@ -38,7 +38,7 @@ def test_smoke_halfcheetah_regularised_row_tunes_the_cheetah_objective_with_gaus
     (r,) = json.loads((tmp_path / "optimizer_table.json").read_text())["results"]
     c = r["best_config"]
     assert (c["model"], c["objective"], c["optimizer"]) == ("mlp", "cheetah+gaussreg", "ilqr"), c
-    assert c["mlp:hiddensize1"] == 200 and c["cheetah+gaussreg:stateregweight"] > 0, c
+    assert c["mlp:hiddensize1"] == 200 and c["mlp:learnrate"] == 1e-2 and c["cheetah+gaussreg:stateregweight"] > 0, c
     assert r["trials"] == 2 and r["true_score"] is not None
     assert "| iLQR + Gaussian reg. | " in (tmp_path / "optimizer_table.md").read_text()
 
