@@ -39,6 +39,7 @@ from jmpc.needle.mpc import needle_mpc, needle_params  # noqa: E402
 
 SETTLE = 3     # frames after the robot stops at which an insertion is graded (= the data's settle)
 STEPS = 48
+NO_RESYNC = "MPC, the thesis's outlier rule alone"   # the ex-vivo row without the re-sync (resync=False)
 ALL_ACC = ["rigid", "ARX1-NDA", "ARX2-NDA", "ARX3-NDA", "ARX4-NDA", "ARX5-NDA", "ARX4-DA-RN", "ARX4-ND-RA", "ARX4-NA",
            "ARX4-NDAS", "MLP"]
 ALL_CANDS = [("ARX3-NDA", "ARX3-NDA"), ("ARX4-NDA", "ARX4-NDA"), ("ARX5-NDA", "ARX5-NDA"),
@@ -149,7 +150,8 @@ def perforation_report(ins, thickness, u_min_y=-60.0) -> list:
     """One row per perforated insertion (at its graded frame): its cornea's thickness, the frame
     it perforated, where replanning stopped (MPC) and its true depth there, the frames after that
     with the vertical control at its bound, and the first frame's perception error in depth
-    (a frame-0 outlier has no earlier measurement to be rejected against)."""
+    (a frame-0 outlier has no earlier measurement to be rejected against), and how many frames
+    before the perforation the outlier rule rejected."""
     d, _, _, perf = (np.asarray(a) for a in grade(ins))
     rows = []
     true, xs, us = np.asarray(ins.true), np.asarray(ins.xs), np.asarray(ins.us)
@@ -157,7 +159,8 @@ def perforation_report(ins, thickness, u_min_y=-60.0) -> list:
     for i in np.flatnonzero(perf):
         at = int(np.argmax(np.asarray(ins.perforated[i])))
         row = {"insertion": int(i), "thickness": float(thickness[i]), "perforated_at": at,
-               "final_depth_error": float(d[i]), "frame0_depth_error": float(abs(xs[i, 0, 5] - true[i, 0, 5]))}
+               "final_depth_error": float(d[i]), "frame0_depth_error": float(abs(xs[i, 0, 5] - true[i, 0, 5])),
+               "rejected": int(np.asarray(ins.info["outlier"])[i, :at].sum()) if "outlier" in ins.info else 0}
         if replanned is not None:
             last = int(np.flatnonzero(replanned[i])[-1]) if replanned[i].any() else -1
             row.update(replan_stop=last + 1, depth_at_stop=float(true[i, last + 1, 5]),
@@ -302,12 +305,15 @@ def main(argv=None):
     mpc = needle_mpc(m4, max_steps=40, tail=SETTLE + 2, backend="osqp")
     n_mpc = int(assign.sum())
     stack = lambda p, n: jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (n,) + jnp.shape(a)), p)   # noqa: E731
-    run_mpc = lambda r: nd.insert_chunked(mpc, STEPS, take(cor, assign), take(s0, assign),   # noqa: E731
-                                          stack(needle_params(fitted["ARX4-NDA"], stop_dist=r["stop_dist"], d_max=r["d_max"]), n_mpc),
-                                          keys[assign], chunk=None)
+    run_mpc = lambda r, resync=True: nd.insert_chunked(   # noqa: E731
+        mpc, STEPS, take(cor, assign), take(s0, assign),
+        stack(needle_params(fitted["ARX4-NDA"], stop_dist=r["stop_dist"], d_max=r["d_max"], resync=resync), n_mpc),
+        keys[assign], chunk=None)
     ins_mpc = run_mpc(chosen)
     # the thesis's settings on the same insertions, when cross-simulation chose others
     ins_thesis = run_mpc(thesis_set) if chosen is not thesis_set else None
+    # the chosen settings with the thesis's outlier rule alone (no re-sync after a wrong estimate)
+    ins_norsync = run_mpc(chosen, resync=False)
     # the baseline through the data's compiled program (nd.CHUNK insertions a call)
     ins_line = nd.insert_chunked(nd.LINE_PLANNER, STEPS, take(cor, ~assign), take(s0, ~assign),
                                  stack(nd.line_params(noise=(0.0, 0.0, 0.0)), len(assign) - n_mpc), keys[~assign])
@@ -315,6 +321,7 @@ def main(argv=None):
     runs = [("MPC", ins_mpc, assign), ("Baseline", ins_line, ~assign)]
     if ins_thesis is not None:
         runs.insert(1, ("MPC, thesis settings", ins_thesis, assign))
+    runs.insert(len(runs) - 1, (NO_RESYNC, ins_norsync, assign))
     for name, ins, mask in runs:
         d, v, dp, perf = (np.asarray(a) for a in grade(ins))
         vivo[name] = dict(depth=d, vertical=v, perf=int(perf.sum()), depth_auto=dp, ins=ins,
@@ -466,21 +473,31 @@ def main(argv=None):
               "Each perforated insertion of the MPC row (`perforation_report`): replanning stops within "
               f"`stop_dist` ({chosen['stop_dist'] / 1000:.2f} mm) of the apex and the rest of the last plan runs open loop.", "",
               "| insertion | thickness (µm) | replanning stopped at frame | true depth there | perforated at frame "
-              "| frames after the stop at u_y = -60 (the bound) | frame-0 depth perception error | final depth error (%) |",
-              "|---|---|---|---|---|---|---|---|"]
+              "| frames after the stop at u_y = -60 (the bound) | frame-0 depth perception error | frames rejected as outliers "
+              "before it | final depth error (%) |",
+              "|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
             L.append(f"| {r['insertion']} | {r['thickness']:.0f} | {r['replan_stop']} | {r['depth_at_stop']:.2f} | "
                      f"{r['perforated_at']} | {r['bound_after_stop']} | {r['frame0_depth_error']:.2f} | "
-                     f"{r['final_depth_error']:.1f} |")
+                     f"{r['rejected']} | {r['final_depth_error']:.1f} |")
         late = [r for r in rows if r["perforated_at"] >= r["replan_stop"]]
         L += ["", f"{len(late)} of {len(rows)} perforated after replanning had stopped, i.e. while the last plan "
               "ran open loop" + (f"; {len(rows) - len(late)} while still replanning" if len(late) < len(rows) else "")
               + ". Where the true depth at the stop is far below the goal of 0.9, that plan must "
               "make the whole descent in a few frames, at the vertical-control bound; the needle's deflection "
-              "lag carries it past the plan. A large frame-0 depth error is a perception outlier on the first "
-              "frame, which the rejection (against the rigid prediction from the last accepted frame) cannot "
-              "catch. `stop_dist` and the depth ceiling were chosen by cross-simulation above; `t_lag` (0) and "
-              "the frame-0 check are levers left as they are.", ""]
+              "lag carries it past the plan. `stop_dist` and the depth ceiling were chosen by cross-simulation "
+              "above; `t_lag` (0) is left as it is.", ""]
+    lock = vivo[NO_RESYNC]["perforations"]
+    L += ["### The thesis's outlier rule alone", ""]
+    L += [f"The row *{NO_RESYNC}* runs the chosen settings with `needle_params(resync=False)`: a measurement "
+          "far from the rigid prediction is always rejected. A perception outlier on the first frame has no earlier "
+          "frame to be rejected against, so the estimate starts at the outlier and every later, correct, frame "
+          "disagrees with its rigid path: the estimate is locked out for the whole insertion. jmpc's MPC (the other "
+          "rows) also accepts a measurement that agrees with the previous raw one (`jmpc.needle.mpc`, step 1). "
+          f"That row's {len(lock)} perforation(s): "
+          + (", ".join(f"insertion {r['insertion']} ({r['rejected']} of its {r['perforated_at']} frames before "
+                       f"the perforation rejected, frame-0 depth error {r['frame0_depth_error']:.2f})" for r in lock)
+             if lock else "none") + ".", ""]
     L += ["## Plan-tracking error (Fig. 3.8a analogue)", "",
           "Distance from the true tip at t + h to the path planned at t (MPC: its predicted tip path; baseline:",
           "the straight line to the goal), averaged over insertions and plan times.", "",
@@ -506,9 +523,10 @@ def main(argv=None):
           f"- MPC final depth error smaller than the baseline's with p < 0.05: **{'holds' if dep_ok else 'does not hold'}** "
           f"({vivo['MPC']['depth'].mean():.2f} % vs {vivo['Baseline']['depth'].mean():.2f} %, p = {p_depth:.3g}).",
           f"- Fewer perforations than the baseline: **{'holds' if perf_ok else 'does not hold'}** "
-          f"({vivo['MPC']['perf']} vs {vivo['Baseline']['perf']}"
+          + ("(as few as the baseline's) " if vivo["MPC"]["perf"] == vivo["Baseline"]["perf"] else "")
+          + f"({vivo['MPC']['perf']} vs {vivo['Baseline']['perf']}"
           + (f"; with the thesis's settings {vivo['MPC, thesis settings']['perf']}" if "MPC, thesis settings" in vivo else "")
-          + ").", ""]
+          + f"; with the thesis's outlier rule alone {vivo[NO_RESYNC]['perf']}).", ""]
     with open(args.out, "w") as f:
         f.write("\n".join(L))
     print(f"wrote {args.out} ({wall:.0f} s)")

@@ -4,7 +4,12 @@ At every OCT frame (a control period) the controller
 
 1. rejects a needle-tracking outlier: when the perceived tip (n_x, n_y) is farther than
    ``outlier_thresh`` from the rigid prediction (last accepted needle + last control), the needle
-   dims are replaced by that prediction and the depth by the last accepted depth (apex untouched);
+   dims are replaced by that prediction and the depth by the last accepted depth (apex untouched).
+   A measurement within ``outlier_thresh`` of the rigid prediction from the previous *raw*
+   measurement is accepted all the same: two consecutive measurements that agree with each other
+   and not with the estimate mean the estimate is wrong (a first-frame outlier, which has no
+   earlier measurement to be rejected against, would otherwise lock the estimate out for the
+   whole insertion; ``resync=False`` is the thesis's rule alone);
 2. feeds the accepted measurement to the model state (``model.update``);
 3. while replanning (until the needle-apex horizontal distance falls below ``stop_dist``):
    start ``s = n + t_lag v`` (v = the commanded velocity, the last control per period), goal
@@ -67,6 +72,7 @@ class NeedleMPCState(NamedTuple):
     replanning: jax.Array  # () bool
     done: jax.Array      # () bool
     t: jax.Array         # () int32
+    x_raw: jax.Array     # (6,) last measurement as perceived (accepted or not)
 
 
 def tracking_cost() -> Cost:
@@ -160,13 +166,16 @@ def needle_mpc(model: Model, max_steps: int = 40, tail: int = 5, backend: str = 
         ss = init_qp_state(problem, pp, z, key, 3, H)
         i0 = jnp.zeros((), jnp.int32)
         return NeedleMPCState(z, ss, jnp.zeros((H, 3), dt), jnp.zeros((H + 1, 6), dt), i0, i0, x0,
-                              jnp.zeros((3,), dt), jnp.asarray(True), jnp.asarray(False), i0)
+                              jnp.zeros((3,), dt), jnp.asarray(True), jnp.asarray(False), i0, x0)
 
     def step(state: NeedleMPCState, x, params):
         first = state.t == 0
         # 1. outlier rejection against the rigid prediction (needle and depth only)
         rigid_tip = state.x_prev[NEEDLE] + state.u_prev
         outlier = (~first) & (jnp.linalg.norm(x[:2] - rigid_tip[:2]) > params["outlier_thresh"])
+        if "resync" in params:   # static: agreeing with the last raw measurement re-syncs the estimate
+            raw_tip = state.x_raw[:2] + state.u_prev[:2]
+            outlier = outlier & ((jnp.linalg.norm(x[:2] - raw_tip) > params["outlier_thresh"]) | ~params["resync"])
         x_clean = jnp.where(outlier, x.at[NEEDLE].set(rigid_tip).at[5].set(state.x_prev[5]), x)
         # 2. the model state
         def filtered(xm):
@@ -210,22 +219,25 @@ def needle_mpc(model: Model, max_steps: int = 40, tail: int = 5, backend: str = 
         ss = ss._replace(U=jnp.concatenate([U[1:], jnp.zeros_like(U[:1])]))
         info = {"done": done, "m": m, "replanned": new_plan, "outlier": outlier, "plan_x": X,
                 "result": result, "cost": cost, "x_clean": x_clean}
-        return u, NeedleMPCState(z, ss, U, X, plan_len, since, x_clean, u, replanning, done, state.t + 1), info
+        return u, NeedleMPCState(z, ss, U, X, plan_len, since, x_clean, u, replanning, done, state.t + 1, x), info
 
     return Controller(init, step)
 
 
 def needle_params(model_params, Q=(1.0, 1.0, 10.0, 0.0, 0.0, 3.0e5), R=(0.1, 0.1, 10.0), F=(20.0, 20.0, 6.0e6),
                   G=(20.0, 20.0, 6.0e6), v_ref=90.0, x_off=0.0, y_off=57.5, g_d=0.9, t_lag=0.0, stop_dist=500.0,
-                  outlier_thresh=60.0, u_min=(0.0, -60.0, -3.0), u_max=(150.0, 60.0, 3.0), d_max=None) -> dict:
+                  outlier_thresh=60.0, u_min=(0.0, -60.0, -3.0), u_max=(150.0, 60.0, 3.0), d_max=None,
+                  resync=True) -> dict:
     """Traced MPC numbers (diagonal Q (6,), R (3,), F, G (3,) on (n_x, n_y, d)). The depth weights
     are 575^2 times the µm weights (1 % depth ~ 5.75 µm of a 575 µm cornea). ``d_max``: a ceiling on
     every planned depth ratio (a state bound of the QP). None or a Python inf: no ``"d_max"`` key,
     the thesis's eq. 3.3 solved once per replanning step; an array (inf entries allowed, e.g. to
-    vmap over ceilings) or a finite number: the key, and the ceiling's infeasibility fallback."""
+    vmap over ceilings) or a finite number: the key, and the ceiling's infeasibility fallback.
+    ``resync``: accept a measurement that agrees with the previous raw one even where it disagrees
+    with the estimate (module docstring, step 1); False is the thesis's rejection rule alone."""
     a = lambda v: jnp.asarray(v, jnp.asarray(0.0).dtype)   # noqa: E731
     ceiling = {} if d_max is None or (isinstance(d_max, (int, float)) and math.isinf(d_max)) else {"d_max": a(d_max)}
     return {"model": model_params, "Q": jnp.diag(a(Q)), "R": jnp.diag(a(R)), "F": jnp.diag(a(F)), "G": jnp.diag(a(G)),
             "v_ref": a(v_ref), "x_off": a(x_off), "y_off": a(y_off), "g_d": a(g_d), "t_lag": a(t_lag),
             "stop_dist": a(stop_dist), "outlier_thresh": a(outlier_thresh), "u_min": a(u_min), "u_max": a(u_max),
-            **ceiling}
+            **ceiling, **({"resync": jnp.asarray(True)} if resync else {})}

@@ -207,6 +207,36 @@ def test_outlier_is_replaced_by_the_rigid_prediction(setup):
     assert flags == [False, False, False, True, False, False]
 
 
+@pytest.mark.parametrize("resync", [True, False])
+def test_a_first_frame_outlier_does_not_lock_the_estimate_out(setup, resync):
+    """Frame 0 has no earlier measurement to be rejected against. With ``resync`` the second
+    measurement that agrees with its predecessor (and not with the estimate built on the outlier)
+    is accepted, and from then on the estimate follows the measurements; the thesis's rule alone
+    rejects every later frame against the outlier's rigid prediction."""
+    ds, model, mp = setup
+    params = needle_params(mp, outlier_thresh=60.0, resync=resync)
+    ctrl = needle_mpc(model, max_steps=M, tail=L, backend="osqp")
+    step = jax.jit(ctrl.step)
+    x = ds.x[2, 0].copy()
+    first = x.copy()
+    first[1] += 300.0                       # the first frame's tip is a tracking failure
+    state = ctrl.init(jnp.asarray(first), params, jax.random.key(0))
+    rng = np.random.default_rng(1)
+    flags, gaps = [], []
+    for t in range(6):
+        seen = first if t == 0 else x
+        u, state, info = step(state, jnp.asarray(seen), params)
+        flags.append(bool(info["outlier"]))
+        gaps.append(float(np.linalg.norm(np.asarray(info["x_clean"])[:2] - x[:2])))
+        x = x + np.r_[np.asarray(u), 0.0, 0.0, 0.0] + np.r_[rng.normal(0, 10, 2), 0, 0, 0, 0]
+    if resync:
+        assert flags == [False, True, False, False, False, False]
+        assert max(gaps[2:]) == 0.0          # the accepted measurements are the true ones
+    else:
+        assert flags == [False] + [True] * 5
+        assert min(gaps[1:]) > 200.0         # the estimate stays near the outlier's rigid path
+
+
 def test_one_program_for_every_plan_length(setup):
     ds, model, mp = setup
     params = needle_params(mp)
