@@ -119,6 +119,8 @@ def main(argv=None):
     ap.add_argument("--render", default=None, nargs="+", metavar="JSON",
                     help="only render OUT/optimizer_table.md from saved optimizer_table.json files (no tuning); "
                          "several: one page, each benchmark's cells from the runs that tuned it")
+    ap.add_argument("--note", action="append", default=None,
+                    help="with --render: a paragraph added at the end of the page (repeatable)")
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)     # BENCH|ROW|SEED|ITERS|TRAJ -> JSON on stdout
     args = ap.parse_args(argv)
     if args.one:
@@ -147,7 +149,7 @@ def main(argv=None):
                          for run in runs if any(r["benchmark"] == b for r in run["results"])}
             if len(protocols) > 1:
                 raise SystemExit(f"error: {b} was tuned under different protocols in the saved runs; render them apart")
-        write(args.out, runs, rendered="python benchmarks/optimizer_table.py "
+        write(args.out, runs, notes=args.note or (), rendered="python benchmarks/optimizer_table.py "
               + shlex.join(sys.argv[1:] if argv is None else argv))
         return
     mode = "smoke" if args.smoke else "quick" if args.quick else "full"
@@ -196,7 +198,7 @@ def main(argv=None):
     write(args.out, [dict(run, results=results, wall_s=time.perf_counter() - t0)])
 
 
-def write(out, runs, quiet=False, rendered=None):
+def write(out, runs, quiet=False, rendered=None, notes=()):
     """``OUT/optimizer_table.md`` and ``.json`` from ``runs`` (dicts: mode, config, command, machine,
     jobs, wall_s, results); a page of several runs states each one's protocol."""
     os.makedirs(out, exist_ok=True)
@@ -262,6 +264,8 @@ def write(out, runs, quiet=False, rendered=None):
         L += ["", f"{len(worse)} of {len(results)} tunes ended truly worse than their first trial (the surrogate "
               "ranked their incumbent above it): " + ", ".join(f"{r['benchmark']} {r['row']} seed {r['seed']} "
               f"({r['first_true']:g} -> {r['true_score']:g})" for r in worse) + "."]
+    for note in notes:   # --render --note: what the saved runs cannot say (a row left out, and why)
+        L += ["", note]
     with open(os.path.join(out, "optimizer_table.md"), "w") as fh:
         fh.write("\n".join(L) + "\n")
     with open(os.path.join(out, "optimizer_table.json"), "w") as fh:
