@@ -10,7 +10,8 @@ one-point SysID space: one fit, then ``iters - 1`` control trials on that model)
 tuned ``--tunes`` times (seeds 0..tunes-1; the thesis: best of 3); the table shows the best true
 score and every tune's. The half-cheetah's objective is the thesis's custom ``cheetah`` (and
 ``cheetah+gaussreg`` for the regularised row) instead of the full quadratic ``quad``; it is not in
-the default ``--benchmarks`` (a full row takes about half an hour of one core)::
+the default ``--benchmarks``. On one CPU core a 100-trial tune took 2 min (LQR) and 5-9 min (the
+iLQR rows); MPPI 14-72 s a trial, and a direct-transcription trial ran past the 300 s timeout::
 
     python benchmarks/optimizer_table.py --benchmarks halfcheetah --tunes 1 --jobs 1 --out DIR
 
