@@ -173,7 +173,7 @@ def needle_mpc(model: Model, max_steps: int = 40, tail: int = 5, backend: str = 
         # 1. outlier rejection against the rigid prediction (needle and depth only)
         rigid_tip = state.x_prev[NEEDLE] + state.u_prev
         outlier = (~first) & (jnp.linalg.norm(x[:2] - rigid_tip[:2]) > params["outlier_thresh"])
-        if "resync" in params:   # static: agreeing with the last raw measurement re-syncs the estimate
+        if "resync" in params:   # traced flag (static presence): agreeing with the last raw measurement re-syncs
             raw_tip = state.x_raw[:2] + state.u_prev[:2]
             outlier = outlier & ((jnp.linalg.norm(x[:2] - raw_tip) > params["outlier_thresh"]) | ~params["resync"])
         x_clean = jnp.where(outlier, x.at[NEEDLE].set(rigid_tip).at[5].set(state.x_prev[5]), x)
@@ -234,10 +234,11 @@ def needle_params(model_params, Q=(1.0, 1.0, 10.0, 0.0, 0.0, 3.0e5), R=(0.1, 0.1
     the thesis's eq. 3.3 solved once per replanning step; an array (inf entries allowed, e.g. to
     vmap over ceilings) or a finite number: the key, and the ceiling's infeasibility fallback.
     ``resync``: accept a measurement that agrees with the previous raw one even where it disagrees
-    with the estimate (module docstring, step 1); False is the thesis's rejection rule alone."""
+    with the estimate (module docstring, step 1); False is the thesis's rejection rule alone. It is a
+    traced boolean, so both settings share one compiled insertion program (and can be vmapped)."""
     a = lambda v: jnp.asarray(v, jnp.asarray(0.0).dtype)   # noqa: E731
     ceiling = {} if d_max is None or (isinstance(d_max, (int, float)) and math.isinf(d_max)) else {"d_max": a(d_max)}
     return {"model": model_params, "Q": jnp.diag(a(Q)), "R": jnp.diag(a(R)), "F": jnp.diag(a(F)), "G": jnp.diag(a(G)),
             "v_ref": a(v_ref), "x_off": a(x_off), "y_off": a(y_off), "g_d": a(g_d), "t_lag": a(t_lag),
             "stop_dist": a(stop_dist), "outlier_thresh": a(outlier_thresh), "u_min": a(u_min), "u_max": a(u_max),
-            **ceiling, **({"resync": jnp.asarray(True)} if resync else {})}
+            **ceiling, "resync": jnp.asarray(bool(resync))}

@@ -237,6 +237,17 @@ def test_a_first_frame_outlier_does_not_lock_the_estimate_out(setup, resync):
         assert min(gaps[1:]) > 200.0         # the estimate stays near the outlier's rigid path
 
 
+def test_the_resync_flag_is_traced_so_both_rules_share_one_program(setup):
+    ds, model, mp = setup
+    ctrl = needle_mpc(model, max_steps=M, tail=L, backend="osqp")
+    step = jax.jit(ctrl.step)
+    x = jnp.asarray(ds.x[2, 0])
+    for resync in (True, False):
+        params = needle_params(mp, resync=resync)
+        step(ctrl.init(x, params, jax.random.key(0)), x, params)
+    assert step._cache_size() == 1
+
+
 def test_one_program_for_every_plan_length(setup):
     ds, model, mp = setup
     params = needle_params(mp)
