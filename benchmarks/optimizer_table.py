@@ -18,6 +18,7 @@ iLQR rows); MPPI 14-72 s a trial, and a direct-transcription trial ran past the 
     python benchmarks/optimizer_table.py                      # full: 100 trials, 3 tunes
     python benchmarks/optimizer_table.py --quick              # 20 trials, 1 tune
     python benchmarks/optimizer_table.py --smoke --out DIR    # the test's: 3 trials, tiny data
+    python benchmarks/optimizer_table.py ... --runs DIR       # keep (and resume) each tune's run directory
 
 Rows run as separate processes, ``--jobs`` at a time (each one's trials run in its own
 isolated worker, ``--trial-timeout`` seconds each). Writes ``OUT/optimizer_table.md`` and
@@ -67,10 +68,11 @@ MODES = {"full": dict(iters=100, tunes=3, trajectories=500),
 
 
 def run_one(bench: str, row: str, seed: int, iters: int, trajectories: int, trial_timeout: float | None,
-            start: str = "portfolio") -> dict:
+            start: str = "portfolio", runs: str | None = None) -> dict:
     """One tune of one row: its incumbent, true score and wall time. ``start``: "portfolio" (the
     row's first trial is its components' defaults with the task's weights, as ``jmpc tune`` starts
-    a class-free run) or "sobol" (SMAC's own Sobol initial design)."""
+    a class-free run) or "sobol" (SMAC's own Sobol initial design). ``runs``: a folder for the
+    tune's run directory (``BENCH_ROW_SEED``); a stopped tune found there is resumed."""
     import jax
 
     from jmpc import benchmarks
@@ -83,17 +85,23 @@ def run_one(bench: str, row: str, seed: int, iters: int, trajectories: int, tria
     objective = OBJECTIVE.get(bench, {}).get(objective, objective)
     model, fixed = HAND[bench]
     data = bm.generate(jax.random.key(1000 + seed), trajectories, 200)
+    out = None if runs is None else os.path.join(runs, f"{bench}_{_slug(row)}_{seed}")
+    resume = out is not None and os.path.exists(os.path.join(out, "history.jsonl"))
     t0 = time.perf_counter()
-    res = AutoMPC(bm.system, bm.task, data, mode="decoupled", sysid_iters=1,
+    res = AutoMPC(bm.system, bm.task, data, mode="decoupled", sysid_iters=1, out=out,
                   space=SearchSpace([model], [objective], [optimizer], fixed=fixed, portfolio=start == "portfolio"),
                   scoring=Scoring("mlp"), plant=bm.plant, seed=seed,
-                  execution=Execution("process", trial_timeout=trial_timeout, imports=tuple(bm.imports))).tune(iters)
+                  execution=Execution("process", trial_timeout=trial_timeout, imports=tuple(bm.imports))).tune(iters, resume=resume)
     control = [r for r in res.history if r["phase"] == "control"]
     return {"benchmark": bench, "row": row, "seed": seed, "iters": iters, "true_score": res.true_score,
             "surrogate_score": res.surrogate_score, "wall_s": time.perf_counter() - t0,
             "failed": sum(r["status"] != "success" for r in control), "trials": len(control), "start": start,
             "first_true": next((r.get("true_score") for r in control), None),
             "sysid_rmse": res.history[0]["score"] if res.history else None, "best_config": res.best_config}
+
+
+def _slug(row: str) -> str:
+    return row.replace(" ", "_").replace("+", "p").replace(".", "")
 
 
 def _machine() -> str:
@@ -117,6 +125,8 @@ def main(argv=None):
     ap.add_argument("--start", choices=("portfolio", "sobol"), default="portfolio",
                     help="the first trials: the row's defaults with the task's weights, or SMAC's Sobol design")
     ap.add_argument("--out", default="docs/results")
+    ap.add_argument("--runs", default=None, metavar="DIR",
+                    help="keep each tune's run directory under DIR (history, incumbent); a stopped tune found there resumes")
     ap.add_argument("--render", default=None, nargs="+", metavar="JSON",
                     help="only render OUT/optimizer_table.md from saved optimizer_table.json files (no tuning); "
                          "several: one page, each benchmark's cells from the runs that tuned it")
@@ -127,7 +137,7 @@ def main(argv=None):
     if args.one:
         b, row, seed, iters, traj = args.one.split("|")
         print("RESULT " + json.dumps(run_one(b, row, int(seed), int(iters), int(traj), args.trial_timeout,
-                                             args.start)), flush=True)
+                                             args.start, args.runs)), flush=True)
         return
     if args.render:   # one page from saved runs (e.g. one benchmark's full run beside another's)
         runs = []
@@ -172,10 +182,11 @@ def main(argv=None):
     while pending or running:
         while pending and len(running) < args.jobs:
             b, r, s = pending.pop(0)
-            log = open(os.path.join(logs, f"{b}_{r.replace(' ', '_').replace('+', 'p')}_{s}.log"), "w+")
+            log = open(os.path.join(logs, f"{b}_{_slug(r)}_{s}.log"), "w+")
             p = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--one",
                                   f"{b}|{r}|{s}|{cfg['iters']}|{cfg['trajectories']}",
-                                  "--trial-timeout", str(args.trial_timeout), "--start", args.start], stdout=log, stderr=subprocess.STDOUT, env=env)
+                                  "--trial-timeout", str(args.trial_timeout), "--start", args.start]
+                                 + (["--runs", os.path.abspath(args.runs)] if args.runs else []), stdout=log, stderr=subprocess.STDOUT, env=env)
             running.append((p, log, (b, r, s)))
         time.sleep(1.0)
         for item in list(running):

@@ -10,13 +10,25 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
-@pytest.mark.slow   # one tiny tune of 3 trials in its own process (about 60-110 s on 2 cores)
+@pytest.mark.slow   # a tiny tune of 3 trials in its own process, resumed to 4 (about 90-140 s on 2 cores)
 def test_smoke_row(tmp_path):
     env = dict(os.environ, PYTHONHASHSEED="0")
-    p = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "optimizer_table.py"), "--smoke",
-                        "--benchmarks", "pendulum", "--rows", "iLQR", "--jobs", "1", "--out", str(tmp_path)],
-                       capture_output=True, text=True, timeout=900, env=env, cwd=ROOT)
+    tune = lambda *extra: subprocess.run(   # noqa: E731
+        [sys.executable, os.path.join(ROOT, "benchmarks", "optimizer_table.py"), "--smoke", "--benchmarks", "pendulum",
+         "--rows", "iLQR", "--jobs", "1", "--runs", str(tmp_path / "runs"), *extra],
+        capture_output=True, text=True, timeout=900, env=env, cwd=ROOT)
+    p = tune("--out", str(tmp_path))
     assert p.returncode == 0, p.stderr[-3000:]
+    history = tmp_path / "runs" / "pendulum_iLQR_0" / "history.jsonl"
+    assert len(history.read_text().splitlines()) == 3            # the SysID fit and 2 control trials
+    # --runs keeps the run directory: a second call with a larger budget resumes it (a stopped
+    # device call's tune goes on where it stopped) instead of starting again
+    p2 = tune("--out", str(tmp_path / "resumed"), "--iters", "4")
+    assert p2.returncode == 0, p2.stderr[-3000:]
+    lines = [json.loads(ln) for ln in history.read_text().splitlines()]
+    assert len(lines) == 4 and len({json.dumps(ln["config"], sort_keys=True) for ln in lines[1:]}) == 3
+    (r2,) = json.loads((tmp_path / "resumed" / "optimizer_table.json").read_text())["results"]
+    assert r2["trials"] == 3
     rep = json.loads((tmp_path / "optimizer_table.json").read_text())
     (r,) = rep["results"]
     assert (r["benchmark"], r["row"], r["seed"]) == ("pendulum", "iLQR", 0), r
