@@ -106,7 +106,9 @@ def _slug(row: str) -> str:
 
 def _machine() -> str:
     import jax
-    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__} on {jax.devices()[0].platform}"
+    dev = jax.devices()[0]
+    card = "" if dev.platform == "cpu" else f" ({dev.device_kind})"
+    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__} on {dev.platform}{card}"
 
 
 def main(argv=None):

@@ -1,0 +1,76 @@
+"""Why direct transcription does not move on the half-cheetah (Table 5.2's missing cell, issue 12).
+
+Reads a saved tune's run directory (``history.jsonl`` and the fitted model
+``sysid_incumbent_model.npz``; the committed one is
+``docs/results/optimizer_table_runs/halfcheetah_dt_h100_seed0/``, the first trials of
+``optimizer_table.py --benchmarks halfcheetah --rows "Direct transcription"`` on an H100) and, for
+each control trial's configuration, solves the first MPC step from the task's first initial state:
+the first control, the SQP's result, its plan cost against the zero-control rollout's. Then the
+first configuration again with more ADMM iterations per QP (``qp_maxiter``), to show whether the
+QP budget is what holds the SQP at its start::
+
+    python benchmarks/dt_halfcheetah_probe.py docs/results/optimizer_table_runs/halfcheetah_dt_h100_seed0
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", help="run directory with history.jsonl and sysid_incumbent_model.npz")
+    ap.add_argument("--qp-maxiter", type=int, nargs="+", default=[50, 500, 5000])
+    args = ap.parse_args(argv)
+
+    from jmpc import benchmarks
+    from jmpc.control import mpc
+    from jmpc.io import load_pytree
+    from jmpc.optim import transcription
+    from jmpc.tune._pipeline import build_pipeline
+
+    bm = benchmarks.get("halfcheetah")
+    for module in bm.imports:
+        importlib.import_module(module)
+    with open(os.path.join(args.run, "history.jsonl")) as fh:
+        hist = [json.loads(line) for line in fh]
+    model_cfg = hist[0]["config"]
+    mp = jax.tree_util.tree_map(jnp.asarray, load_pytree(os.path.join(args.run, "sysid_incumbent_model.npz"))["params"])
+    x0 = jnp.asarray(bm.task.init_states[0])
+
+    def first_step(pl, solver=None):
+        ctrl = pl.controller if solver is None else mpc(pl.model, pl.transformer.cost, solver)
+        p = pl.params(mp, bm.task)
+        u, _, info = jax.jit(ctrl.step)(ctrl.init(x0, p, jax.random.key(0)), x0, p)
+        return np.asarray(u), {k: np.asarray(info[k]).item() for k in ("cost", "defect", "converged", "result")}
+
+    print("| trial | horizon | surrogate score | first control | SQP result | plan cost | max defect |")
+    print("|---|---|---|---|---|---|---|")
+    for r in hist[1:]:
+        pl = build_pipeline({**model_cfg, **r["config"]}, bm.system)
+        u, info = first_step(pl)
+        print(f"| {r['index']} | {r['config'].get('dt:horizon')} | {r['score']:.6g} | {[round(float(v), 3) for v in u]} | "
+              f"{info['result']} | {info['cost']:.4g} | {info['defect']:.2e} |")
+    cfg = {**model_cfg, **hist[1]["config"]}
+    pl = build_pipeline(cfg, bm.system)
+    H = int(cfg["dt:horizon_max"])
+    variants = [(f"qp_maxiter={k}", dict(qp_maxiter=k)) for k in args.qp_maxiter]
+    variants += [("line_search down to 1e-4", dict(line_search=(1.0, 0.5, 0.25, 0.1, 0.025, 1e-2, 1e-3, 1e-4, 0.0))),
+                 ("reg=1e-2 (Hessian floor and proximal term)", dict(reg=1e-2)),
+                 ("reg=1", dict(reg=1.0)),
+                 ("merit_weight=0.1", dict(merit_weight=0.1))]
+    print("\n| solver (trial 1's configuration; else the defaults) | first control | SQP result | plan cost | max defect |")
+    print("|---|---|---|---|---|")
+    for name, kw in variants:
+        u, info = first_step(pl, transcription(horizon=H, **kw))
+        print(f"| {name} | {[round(float(v), 3) for v in u]} | {info['result']} | {info['cost']:.4g} | {info['defect']:.2e} |")
+
+
+if __name__ == "__main__":
+    main()
