@@ -9,7 +9,10 @@ the first control, the SQP's result, its plan cost against the zero-control roll
 first configuration again with more ADMM iterations per QP (``qp_maxiter``), to show whether the
 QP budget is what holds the SQP at its start::
 
-    python benchmarks/dt_halfcheetah_probe.py docs/results/optimizer_table_runs/halfcheetah_dt_h100_seed0
+    python benchmarks/dt_halfcheetah_probe.py docs/results/optimizer_table_runs/halfcheetah_dt_h100_seed0 [--swingups]
+
+``--swingups`` first compares DT with and without ``rollout_search`` on the true cart-pole and
+pendulum models (the hand-set weights of ``jmpc control``).
 """
 from __future__ import annotations
 
@@ -27,7 +30,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run", help="run directory with history.jsonl and sysid_incumbent_model.npz")
     ap.add_argument("--qp-maxiter", type=int, nargs="+", default=[50, 500, 5000])
+    ap.add_argument("--swingups", action="store_true",
+                    help="also: the true-model swing-ups of cart-pole and pendulum (hand-set weights of "
+                         "`jmpc control`) with and without rollout_search")
     args = ap.parse_args(argv)
+    if args.swingups:
+        swingups()
 
     from jmpc import benchmarks
     from jmpc.control import mpc
@@ -64,12 +72,42 @@ def main(argv=None):
     variants += [("line_search down to 1e-4", dict(line_search=(1.0, 0.5, 0.25, 0.1, 0.025, 1e-2, 1e-3, 1e-4, 0.0))),
                  ("reg=1e-2 (Hessian floor and proximal term)", dict(reg=1e-2)),
                  ("reg=1", dict(reg=1.0)),
-                 ("merit_weight=0.1", dict(merit_weight=0.1))]
+                 ("merit_weight=0.1", dict(merit_weight=0.1)),
+                 ("rollout_search (each step's controls also rolled out)", dict(rollout_search=True))]
     print("\n| solver (trial 1's configuration; else the defaults) | first control | SQP result | plan cost | max defect |")
     print("|---|---|---|---|---|")
     for name, kw in variants:
         u, info = first_step(pl, transcription(horizon=H, **kw))
         print(f"| {name} | {[round(float(v), 3) for v in u]} | {info['result']} | {info['cost']:.4g} | {info['defect']:.2e} |")
+
+
+def swingups():
+    """J of the default DT with and without ``rollout_search`` on the true cart-pole and pendulum
+    (known model, the hand-set weights of ``jmpc control``), from each task's first initial state."""
+    from jmpc import benchmarks
+    from jmpc.control import mpc, mpc_params
+    from jmpc.costs import quad_transformer
+    from jmpc.optim import transcription
+    from jmpc.sim import closed_loop
+    from jmpc.sysid.base import known
+
+    weights = {"cartpole": ([100.0, 1.0, 1.0, 0.01], [100.0, 10.0, 0.1, 0.01], [0.001]),
+               "pendulum": ([100.0, 1.0], [100.0, 1.0], [0.001])}
+    print("| benchmark | DT | rollout_search=True |")
+    print("|---|---|---|")
+    for name, (Q, F, R) in weights.items():
+        bm = benchmarks.get(name)
+        tt = quad_transformer(Q, F, R)
+        params = mpc_params(bm.plant.params, tt.params(bm.task, None), bm.task)
+        x0 = jnp.asarray(bm.task.init_states[0])
+        J = []
+        for rs in (False, True):
+            ctrl = mpc(known(bm.plant.step, bm.plant.params), tt.cost, transcription(horizon=20, rollout_search=rs))
+            ro = jax.jit(lambda p: closed_loop(bm.plant.step, bm.plant.params, ctrl, p, x0, bm.task.steps,
+                                               jax.random.key(0)))(params)
+            J.append(float(bm.task.score(ro.xs, ro.us)))
+        print(f"| {name} | {J[0]:.1f} | {J[1]:.1f} |")
+    print()
 
 
 if __name__ == "__main__":

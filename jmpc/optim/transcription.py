@@ -21,6 +21,12 @@ each other; a converged lane stops moving):
    0.0 included so the merit never rises) on the l1 merit
    ``L + nu * (||defects||_1 + ||state-bound violation||_1)``, nu = max(merit_weight, 2 max|y|);
    a non-finite QP step is rejected (the plan is kept, result NONFINITE if it never recovers).
+   With ``rollout_search`` each length's controls are also rolled out through the model (states
+   with no defects) and the best of both candidate sets is taken. On a learned model whose
+   linearisation holds only near the plan this is what moves the SQP: on the half-cheetah's 2 x 200
+   MLP the multiple-shooting candidates raise the merit at every length >= 0.025 and the plan
+   stays at its zero-control start (``benchmarks/dt_halfcheetah_probe.py``). Off by default, so the
+   tuned DT results in docs/results stay those of this solver.
 
 Converged (``info["converged"]``): the full step and the largest dynamics defect below ``tol``.
 The original AutoMPC used IPOPT; this is a JAX-native replacement.
@@ -105,7 +111,7 @@ REQUIREMENTS = Requirements(differentiable_model=True, twice_differentiable_cost
 @functools.lru_cache(maxsize=None)   # same arguments -> the same Solver object: jit caches hit
 def transcription(horizon: int = 20, maxiter: int = 10, qp_maxiter: int = 50, tol: float = 1e-5,
                   line_search: tuple = (1.0, 0.5, 0.25, 0.1, 0.025, 0.0), reg: float = 1e-6,
-                  merit_weight: float = 10.0) -> Solver:
+                  merit_weight: float = 10.0, rollout_search: bool = False) -> Solver:
     """Direct transcription solved by SQP with a fixed iteration budget.
 
     Args:
@@ -119,6 +125,8 @@ def transcription(horizon: int = 20, maxiter: int = 10, qp_maxiter: int = 50, to
       line_search: step lengths tried in parallel (static); 0.0 keeps the merit monotone.
       reg: Hessian eigenvalue floor / proximal term.
       merit_weight: lower bound on the l1 merit weight nu (raised to 2 max|multiplier|).
+      rollout_search: also try each line-search length's controls rolled out through the model
+        (static; module docstring, step 3).
     Returns:
       :class:`~jmpc.optim.base.Solver`: ``init(problem, params, z0, key) -> DTState`` (zero
       controls, rolled-out states) and ``solve(problem, params, state, z0) -> (U (H, m), state,
@@ -172,6 +180,9 @@ def transcription(horizon: int = 20, maxiter: int = 10, qp_maxiter: int = 50, to
                 dfc, bnd = jnp.where(real[:, None], dfc, 0.0), jnp.where(real[:, None], bnd, 0.0)
             return jnp.sum(jnp.abs(dfc)) + jnp.sum(bnd), jnp.max(jnp.abs(dfc))
 
+        def rollout(U):
+            return jax.lax.scan(lambda z, u: (f(mp, z, u),) * 2, zf0, U)[1]
+
         def merit(Z, U, nu):
             v, _ = violation(Z, U)
             return plan_cost(problem, params, zf0, Z, U, obs) + nu * v
@@ -196,11 +207,19 @@ def transcription(horizon: int = 20, maxiter: int = 10, qp_maxiter: int = 50, to
             dU = jnp.where(ok, dU, 0.0)
             y_new = jnp.where(ok, y_new, c.y)
             nu = jnp.maximum(merit_weight, 2.0 * jnp.max(jnp.abs(y_new)))
-            cand = jax.vmap(lambda a: merit(c.Z + a * dZ, jnp.clip(c.U + a * dU, params.u_min, params.u_max), nu))(alphas)
+            Us = jax.vmap(lambda a: jnp.clip(c.U + a * dU, params.u_min, params.u_max))(alphas)
+            Zs = c.Z[None] + alphas[:, None, None] * dZ[None]
+            if rollout_search:   # also each step's controls rolled out through the model (no defects)
+                Zs = jnp.concatenate([Zs, jax.vmap(rollout)(Us)])
+                Us = jnp.concatenate([Us, Us])
+                alphas_all = jnp.concatenate([alphas, alphas])
+            else:
+                alphas_all = alphas
+            cand = jax.vmap(lambda Z, U: merit(Z, U, nu))(Zs, Us)
             cand = jnp.where(jnp.isfinite(cand), cand, jnp.inf)
-            a = alphas[jnp.argmin(cand)]
-            Zn = c.Z + a * dZ
-            Un = jnp.clip(c.U + a * dU, params.u_min, params.u_max)
+            best = jnp.argmin(cand)
+            a = alphas_all[best]
+            Zn, Un = Zs[best], Us[best]
             _, dmax = violation(Zn, Un)
             step = a * jnp.maximum(jnp.max(jnp.abs(dZ)), jnp.max(jnp.abs(dU)))
             full = jnp.maximum(jnp.max(jnp.abs(dZ)), jnp.max(jnp.abs(dU)))

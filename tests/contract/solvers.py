@@ -30,6 +30,8 @@ SOLVERS = [
     SolverCase("mppi", lambda H: (optim.mppi(horizon=H, numtrajs=64, maxiter=2), optim.mppi_params(0.3, 1.0)),
                grad_rtol=1e-3),
     SolverCase("dt", lambda H: (optim.transcription(horizon=H, maxiter=3, qp_maxiter=50), {}), grad_rtol=1e-3),
+    SolverCase("dt-rollout", lambda H: (optim.transcription(horizon=H, maxiter=3, qp_maxiter=50, rollout_search=True), {}),
+               grad_rtol=1e-3),
     SolverCase("qp", lambda H: (optim.qp(horizon=H, maxiter=2000, tol=1e-8), {}), grad_rtol=1e-3),
 ]
 

@@ -19,7 +19,7 @@ def _cases(slow=()):
 
 
 #: the contract's two costliest checks (20-40 s each on 2 cores) for these solvers run in the slow tier
-HEAVY = ("qp", "dt", "mppi")
+HEAVY = ("qp", "dt", "dt-rollout", "mppi")
 
 
 def _setup(case, dtype=jnp.float64):

@@ -26,6 +26,7 @@ PADDED = {"ilqr": lambda H: ilqr(horizon=H, maxiter=2), "mppi": lambda H: mppi(h
           "lqr": lambda H: lqr(horizon=H, ishorizonfinite=True)}
 SOLVER_PARAMS = {"ilqr": {}, "mppi": dict(mppi_params(0.3, 5.0, 0.5, 0.5)), "lqr": {}}
 KKT = {"dt": lambda H: transcription(horizon=H, maxiter=3, qp_maxiter=50),
+       "dt-rollout": lambda H: transcription(horizon=H, maxiter=3, qp_maxiter=50, rollout_search=True),
        "qp": lambda H: qp(horizon=H, maxiter=2000, tol=1e-8)}
 
 
@@ -92,12 +93,14 @@ def test_mppi_sample_count_as_traced_data():
 
 
 @pytest.mark.slow
-def test_dt_padded_horizon_on_the_cartpole():
-    """DT on a nonlinear plant (line search and l1 merit in play), in the cart-pole loop above:
-    1.4e-13 on the controls, 1e-10 relative on the gradient measured."""
+@pytest.mark.parametrize("name", ["dt", "dt-rollout"])
+def test_dt_padded_horizon_on_the_cartpole(name):
+    """DT on a nonlinear plant (line search and l1 merit in play; with ``rollout_search`` the
+    rolled-out candidates too), in the cart-pole loop above: 1.4e-13 on the controls, 1e-10
+    relative on the gradient measured (plain DT)."""
     bm, tt, model = _setup()
-    ref = _loop(bm, tt, model, KKT["dt"](9))
-    pad = _loop(bm, tt, model, KKT["dt"](16), h=9)
+    ref = _loop(bm, tt, model, KKT[name](9))
+    pad = _loop(bm, tt, model, KKT[name](16), h=9)
     np.testing.assert_allclose(jax.jit(pad)(1.0), jax.jit(ref)(1.0), rtol=1e-10, atol=1e-10)
     g = lambda f: jax.jit(jax.grad(lambda r: jnp.sum(f(r)[:10] ** 2)))(1.0)
     np.testing.assert_allclose(g(pad), g(ref), rtol=1e-7)
@@ -140,7 +143,7 @@ def test_padded_kkt_solvers_give_the_unpadded_controls_and_gradients(name, h=5):
     pad = _linear_loop(KKT[name](9), h=h)
     ro_ref, ro_pad = jax.jit(ref)(1.0), jax.jit(pad)(1.0)
     assert np.min(ro_ref.info["X"][..., 1]) < -0.799                      # the bound binds in the plans
-    assert np.all(np.asarray(ro_ref.info["converged"])) or name == "dt"
+    assert np.all(np.asarray(ro_ref.info["converged"])) or name.startswith("dt")
     np.testing.assert_allclose(ro_pad.us, ro_ref.us, rtol=1e-10, atol=1e-10)
     g = lambda f: jax.jit(jax.grad(lambda r: jnp.sum(f(r).us ** 2)))(1.0)
     g_ref = g(ref)

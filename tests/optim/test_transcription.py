@@ -95,10 +95,11 @@ def dt_plan(solver, problem, pp, x0):
     return U, info
 
 
-def test_dt_equals_finite_horizon_lq_riccati():
+@pytest.mark.parametrize("rollout_search", [False, True])
+def test_dt_equals_finite_horizon_lq_riccati(rollout_search):
     problem, pp = lq_setup()
     x0 = jnp.array([1.0, -0.5, 0.3])
-    solver = transcription(H_LQ, maxiter=8, qp_maxiter=200, tol=1e-9)
+    solver = transcription(H_LQ, maxiter=8, qp_maxiter=200, tol=1e-9, rollout_search=rollout_search)
     U, info = jax.jit(lambda pp, x0: dt_plan(solver, problem, pp, x0))(pp, x0)
     U_ref = riccati_plan(np.asarray(x0), np.diag(QD), np.diag(RD), np.diag(FD_), H_LQ)
     np.testing.assert_allclose(U, U_ref, atol=1e-6)
@@ -187,3 +188,42 @@ def test_dt_registry_and_bad_arguments():
     assert solver is transcription(horizon=20) and sp_ == {}
     with pytest.raises(JmpcError):
         transcription(0)
+
+
+@pytest.mark.slow   # about 30 s: three first MPC steps on the saved 2 x 200 half-cheetah MLP
+def test_rollout_search_moves_dt_off_the_zero_plan_on_the_halfcheetah_mlp():
+    """The failure of docs/results/optimizer_table.md's half-cheetah row, kept as a regression case:
+    on the MLP fitted by that tune (``optimizer_table_runs/halfcheetah_dt_h100_seed0``), the l1-merit
+    line search of plain DT rejects every positive step at the first MPC step and plans zero
+    controls; with ``rollout_search`` the rolled-out candidates (no defects) are accepted and the plan
+    cost falls well below that of the zero-control rollout."""
+    import importlib
+    import json
+    import os
+
+    from jmpc.io import load_pytree
+    from jmpc.tune._pipeline import build_pipeline
+
+    run = os.path.join(os.path.dirname(__file__), "..", "..", "docs", "results", "optimizer_table_runs",
+                       "halfcheetah_dt_h100_seed0")
+    bm = jmpc.benchmarks.get("halfcheetah")
+    for module in bm.imports:
+        importlib.import_module(module)
+    with open(os.path.join(run, "history.jsonl")) as fh:
+        hist = [json.loads(line) for line in fh]
+    mp = jax.tree_util.tree_map(jnp.asarray, load_pytree(os.path.join(run, "sysid_incumbent_model.npz"))["params"])
+    pl = build_pipeline({**hist[0]["config"], **hist[1]["config"]}, bm.system)
+    x0 = jnp.asarray(bm.task.init_states[0])
+    p = pl.params(mp, bm.task)
+    H = int(hist[1]["config"]["dt:horizon_max"])
+
+    def first(solver):
+        ctrl = mpc(pl.model, pl.transformer.cost, solver)
+        u, _, info = jax.jit(ctrl.step)(ctrl.init(x0, p, jax.random.key(0)), x0, p)
+        return np.asarray(u), float(info["cost"]), float(info["defect"])
+
+    u0, zero_cost, _ = first(transcription(horizon=H, maxiter=1, line_search=(0.0,)))   # the zero-control rollout
+    u_plain, c_plain, _ = first(transcription(horizon=H))
+    u_roll, c_roll, d_roll = first(transcription(horizon=H, rollout_search=True))
+    assert np.all(u0 == 0.0) and np.all(u_plain == 0.0) and c_plain == pytest.approx(zero_cost, rel=1e-6)
+    assert np.max(np.abs(u_roll)) > 0.1 and c_roll < 0.5 * zero_cost and d_roll < 1e-4
