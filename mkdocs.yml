@@ -112,6 +112,7 @@ nav:
       - SysID at the thesis budget (Table 5.1): results/sysid_thesis_budget.md
       - Optimizers (Table 5.2): results/optimizer_table.md
       - "Table 5.2: direct transcription on the half-cheetah MLP": results/optimizer_table_runs/halfcheetah_dt_h100_seed0/probe.md
+      - "Table 5.2: direct transcription on a GPU, TF32": results/optimizer_table_runs/halfcheetah_dt_h100_seed0/gpu_precision.md
       - Half-cheetah end to end: results/halfcheetah.md
       - Half-cheetah seed 1 on an H200: results/halfcheetah_h200_s18/halfcheetah.md
       - Half-cheetah seed 2 on an H200: results/halfcheetah_h200_s24/halfcheetah.md

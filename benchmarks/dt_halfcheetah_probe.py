@@ -11,6 +11,7 @@ QP budget is what holds the SQP at its start::
 
     python benchmarks/dt_halfcheetah_probe.py docs/results/optimizer_table_runs/halfcheetah_dt_h100_seed0 [--swingups]
 
+``--closed-loop`` runs trial 1's controller on the true plant with and without ``rollout_search``;
 ``--swingups`` first compares DT with and without ``rollout_search`` on the true cart-pole and
 pendulum models (the hand-set weights of ``jmpc control``).
 """
@@ -20,6 +21,7 @@ import argparse
 import importlib
 import json
 import os
+import time
 
 import jax
 import jax.numpy as jnp
@@ -33,6 +35,9 @@ def main(argv=None):
     ap.add_argument("--swingups", action="store_true",
                     help="also: the true-model swing-ups of cart-pole and pendulum (hand-set weights of "
                          "`jmpc control`) with and without rollout_search")
+    ap.add_argument("--closed-loop", action="store_true",
+                    help="also: trial 1's controller on the true MJX half-cheetah for the task's steps, "
+                         "with and without rollout_search (its true J; the tuner recorded the plain one's)")
     args = ap.parse_args(argv)
     if args.swingups:
         swingups()
@@ -79,6 +84,21 @@ def main(argv=None):
     for name, kw in variants:
         u, info = first_step(pl, transcription(horizon=H, **kw))
         print(f"| {name} | {[round(float(v), 3) for v in u]} | {info['result']} | {info['cost']:.4g} | {info['defect']:.2e} |")
+    if args.closed_loop:
+        from jmpc.sim import closed_loop
+
+        print("\n| trial 1's configuration on the true MJX half-cheetah | true J (200 - reward) | mean |u| | seconds |")
+        print("|---|---|---|---|")
+        p = pl.params(mp, bm.task)
+        for name, solver in (("DT (the tuner's; it recorded true J "
+                              f"{hist[1].get('true_score', float('nan')):.2f})", transcription(horizon=H)),
+                             ("DT, rollout_search=True", transcription(horizon=H, rollout_search=True))):
+            ctrl = mpc(pl.model, pl.transformer.cost, solver)
+            t0 = time.perf_counter()
+            ro = jax.jit(lambda p: closed_loop(bm.plant.step, bm.plant.params, ctrl, p, x0, bm.task.steps,
+                                               jax.random.key(0)))(p)
+            J = float(bm.task.score(ro.xs, ro.us))
+            print(f"| {name} | {J:.2f} | {float(jnp.mean(jnp.abs(ro.us))):.3f} | {time.perf_counter() - t0:.0f} |")
 
 
 def swingups():

@@ -101,6 +101,20 @@ def traced_horizon(params: ProblemParams, H: int):
     return None
 
 
+def full_precision(fn: Callable) -> Callable:
+    """``fn`` traced with every matrix product at full precision (``jax.default_matmul_precision
+    ("highest")``): on a GPU the default float32 product is TF32 (10-bit mantissa), too coarse for
+    the KKT systems of direct transcription and QP-MPC; on a CPU it changes nothing."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapped(*args, **kwargs):
+        with jax.default_matmul_precision("highest"):
+            return fn(*args, **kwargs)
+
+    return wrapped
+
+
 def hold_after(U, h):
     """U (H, m) with the rows from ``h`` on replaced by row h - 1: what a plan of horizon h
     shifted by :func:`jmpc.optim.base.shift_plan` would repeat."""

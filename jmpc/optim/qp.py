@@ -45,7 +45,7 @@ from jmpc import _jaxopt
 from jmpc import _linalg as _la
 from jmpc.costs.base import Cost, CostTraits
 from jmpc.errors import JmpcError
-from jmpc.optim._common import hold_after, mask_cost, traced_horizon
+from jmpc.optim._common import full_precision, hold_after, mask_cost, traced_horizon
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
 from jmpc.types import Array, Component
 
@@ -419,6 +419,7 @@ def qp(horizon: int = 10, backend: str = "jax", maxiter: int = 1000, tol: float 
     def init(problem: Problem, params: ProblemParams, z0, key):
         return init_qp_state(problem, params, z0, key, jnp.shape(params.u_min)[0], int(horizon))
 
+    @full_precision
     def solve(problem: Problem, params: ProblemParams, state: QPState, z0):
         f, obs, zf0, _ = flat_problem(problem, z0)
         H, m = state.U.shape

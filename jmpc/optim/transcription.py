@@ -28,6 +28,12 @@ each other; a converged lane stops moving):
    stays at its zero-control start (``benchmarks/dt_halfcheetah_probe.py``). Off by default, so the
    tuned DT results in docs/results stay those of this solver.
 
+Every matrix product of ``solve`` runs at full float32/float64 precision
+(:func:`jmpc.optim._common.full_precision`): under a GPU's default TF32 products the ill-conditioned
+KKT inverse (equality rows weighted 1e3 x rho, sigma 1e-6) made every QP step useless, and on the
+half-cheetah the plan stayed at zero controls for the whole closed loop (an H200, session 27:
+mean |u| 0.0 against 0.307 at full precision and 0.309 on the CPU).
+
 Converged (``info["converged"]``): the full step and the largest dynamics defect below ``tol``.
 The original AutoMPC used IPOPT; this is a JAX-native replacement.
 
@@ -57,10 +63,10 @@ import jax.numpy as jnp
 
 from jmpc import _linalg as _la
 from jmpc.errors import JmpcError
-from jmpc.optim._common import hold_after, mask_cost, traced_horizon
+from jmpc.optim._common import full_precision, hold_after, mask_cost, traced_horizon
 from jmpc.optim.base import RESULT, Problem, ProblemParams, Requirements, Solver
-from jmpc.optim.qp import (QPState, flat_problem, horizon_qp, init_qp_state, mask_qp, plan_cost, split_duals,
-                           split_step, warm_plan)
+from jmpc.optim.qp import (QPState, flat_problem, horizon_qp, init_qp_state, mask_qp, plan_cost, rollout_states,
+                           split_duals, split_step, warm_plan)
 from jmpc.types import Array, Component
 
 DTState = QPState  # same fields: U, U_solved, Z, y_dyn, y_u, y_x, key, solved (see jmpc.optim.qp.QPState)
@@ -150,6 +156,7 @@ def transcription(horizon: int = 20, maxiter: int = 10, qp_maxiter: int = 50, to
     def init(problem: Problem, params: ProblemParams, z0, key):
         return init_qp_state(problem, params, z0, key, jnp.shape(params.u_min)[0], int(horizon))
 
+    @full_precision
     def solve(problem: Problem, params: ProblemParams, state: DTState, z0):
         f, obs, zf0, _ = flat_problem(problem, z0)
         H, m = state.U.shape
@@ -180,9 +187,6 @@ def transcription(horizon: int = 20, maxiter: int = 10, qp_maxiter: int = 50, to
                 dfc, bnd = jnp.where(real[:, None], dfc, 0.0), jnp.where(real[:, None], bnd, 0.0)
             return jnp.sum(jnp.abs(dfc)) + jnp.sum(bnd), jnp.max(jnp.abs(dfc))
 
-        def rollout(U):
-            return jax.lax.scan(lambda z, u: (f(mp, z, u),) * 2, zf0, U)[1]
-
         def merit(Z, U, nu):
             v, _ = violation(Z, U)
             return plan_cost(problem, params, zf0, Z, U, obs) + nu * v
@@ -210,7 +214,7 @@ def transcription(horizon: int = 20, maxiter: int = 10, qp_maxiter: int = 50, to
             Us = jax.vmap(lambda a: jnp.clip(c.U + a * dU, params.u_min, params.u_max))(alphas)
             Zs = c.Z[None] + alphas[:, None, None] * dZ[None]
             if rollout_search:   # also each step's controls rolled out through the model (no defects)
-                Zs = jnp.concatenate([Zs, jax.vmap(rollout)(Us)])
+                Zs = jnp.concatenate([Zs, jax.vmap(lambda U: rollout_states(f, mp, zf0, U))(Us)])
                 Us = jnp.concatenate([Us, Us])
                 alphas_all = jnp.concatenate([alphas, alphas])
             else:

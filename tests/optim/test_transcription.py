@@ -227,3 +227,35 @@ def test_rollout_search_moves_dt_off_the_zero_plan_on_the_halfcheetah_mlp():
     u_roll, c_roll, d_roll = first(transcription(horizon=H, rollout_search=True))
     assert np.all(u0 == 0.0) and np.all(u_plain == 0.0) and c_plain == pytest.approx(zero_cost, rel=1e-6)
     assert np.max(np.abs(u_roll)) > 0.1 and c_roll < 0.5 * zero_cost and d_roll < 1e-4
+
+
+def _dot_precisions(jaxpr, acc):
+    """The ``precision`` of every dot_general in ``jaxpr`` and its sub-jaxprs (scan, cond, ...)."""
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "dot_general":
+            acc.append(eqn.params["precision"])
+        for v in eqn.params.values():
+            for w in v if isinstance(v, (tuple, list)) else (v,):
+                inner = getattr(w, "jaxpr", w)
+                if hasattr(inner, "eqns"):
+                    _dot_precisions(inner, acc)
+    return acc
+
+
+@pytest.mark.parametrize("name", ["dt", "qp"])
+def test_kkt_solvers_trace_every_product_at_full_precision(name):
+    """On a GPU the default float32 product is TF32; under it DT's KKT inverse gave useless steps and
+    the half-cheetah plan stayed at zero for a whole closed loop (an H200, session 27: mean |u| 0.0,
+    0.307 at full precision, 0.309 on the CPU). Every product of DT's and QP-MPC's solve is HIGHEST,
+    whatever the caller's default; a plain product traced beside it keeps the default."""
+    from jmpc.optim import qp
+
+    problem, pp = lq_setup()
+    x0 = jnp.array([1.0, -0.5, 0.3])
+    solver = transcription(H_LQ, maxiter=2, qp_maxiter=5) if name == "dt" else qp(H_LQ)
+    state = solver.init(problem, pp, x0, jax.random.key(0))
+    jaxpr = jax.make_jaxpr(lambda st, x: solver.solve(problem, pp, st, x))(state, x0).jaxpr
+    precisions = _dot_precisions(jaxpr, [])
+    assert len(precisions) > 10
+    assert set(precisions) == {(jax.lax.Precision.HIGHEST, jax.lax.Precision.HIGHEST)}
+    assert _dot_precisions(jax.make_jaxpr(lambda a: a @ a)(jnp.eye(3)).jaxpr, []) == [None]
