@@ -24,8 +24,8 @@ each other; a converged lane stops moving):
    With ``rollout_search`` each length's controls are also rolled out through the model (states
    with no defects) and the best of both candidate sets is taken. On a learned model whose
    linearisation holds only near the plan this is what moves the SQP: on the half-cheetah's 2 x 200
-   MLP the multiple-shooting candidates raise the merit at every length >= 0.025 and the plan
-   stays at its zero-control start (``benchmarks/dt_halfcheetah_probe.py``). Off by default, so the
+   MLP, at the first MPC step, the multiple-shooting candidates raise the merit at every length
+   >= 0.025 and the plan stays at its zero-control start (``benchmarks/dt_halfcheetah_probe.py``). Off by default, so the
    tuned DT results in docs/results stay those of this solver.
 
 Every matrix product of ``solve`` runs at full float32/float64 precision
