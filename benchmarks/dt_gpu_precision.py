@@ -14,8 +14,6 @@ with it both rows agree with the CPU.
 """
 from __future__ import annotations
 
-import importlib
-import json
 import os
 import sys
 import time
@@ -24,25 +22,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from dt_halfcheetah_probe import load_run  # noqa: E402
+
 RUN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "docs", "results", "optimizer_table_runs",
                    "halfcheetah_dt_h100_seed0")
 
 
 def main(argv=None):
-    from jmpc import benchmarks
-    from jmpc.io import load_pytree
     from jmpc.sim import batched_closed_loop
-    from jmpc.tune._pipeline import build_pipeline
 
     steps = int((argv if argv is not None else sys.argv[1:] or ["10"])[0])
     print(jax.devices(), flush=True)
-    bm = benchmarks.get("halfcheetah")
-    for module in bm.imports:
-        importlib.import_module(module)
-    with open(os.path.join(RUN, "history.jsonl")) as fh:
-        hist = [json.loads(line) for line in fh]
-    mp = jax.tree_util.tree_map(jnp.asarray, load_pytree(os.path.join(RUN, "sysid_incumbent_model.npz"))["params"])
-    pl = build_pipeline({**hist[0]["config"], **hist[1]["config"]}, bm.system)
+    bm, _, mp, pl = load_run(RUN)
     cps = jax.tree_util.tree_map(lambda a: jnp.asarray(a)[None], pl.params(mp, bm.task))
     one = jax.tree_util.tree_map(lambda a: jnp.asarray(a)[None], bm.plant.params)
     x0s = jnp.asarray(bm.task.init_states)

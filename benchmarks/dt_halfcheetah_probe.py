@@ -28,6 +28,22 @@ import jax.numpy as jnp
 import numpy as np
 
 
+def load_run(run: str):
+    """(half-cheetah benchmark, the run's history records, its fitted model's params, trial 1's
+    pipeline) from a run directory with ``history.jsonl`` and ``sysid_incumbent_model.npz``."""
+    from jmpc import benchmarks
+    from jmpc.io import load_pytree
+    from jmpc.tune._pipeline import build_pipeline
+
+    bm = benchmarks.get("halfcheetah")
+    for module in bm.imports:
+        importlib.import_module(module)
+    with open(os.path.join(run, "history.jsonl")) as fh:
+        hist = [json.loads(line) for line in fh]
+    mp = jax.tree_util.tree_map(jnp.asarray, load_pytree(os.path.join(run, "sysid_incumbent_model.npz"))["params"])
+    return bm, hist, mp, build_pipeline({**hist[0]["config"], **hist[1]["config"]}, bm.system)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run", help="run directory with history.jsonl and sysid_incumbent_model.npz")
@@ -42,19 +58,12 @@ def main(argv=None):
     if args.swingups:
         swingups()
 
-    from jmpc import benchmarks
     from jmpc.control import mpc
-    from jmpc.io import load_pytree
     from jmpc.optim import transcription
     from jmpc.tune._pipeline import build_pipeline
 
-    bm = benchmarks.get("halfcheetah")
-    for module in bm.imports:
-        importlib.import_module(module)
-    with open(os.path.join(args.run, "history.jsonl")) as fh:
-        hist = [json.loads(line) for line in fh]
+    bm, hist, mp, _ = load_run(args.run)
     model_cfg = hist[0]["config"]
-    mp = jax.tree_util.tree_map(jnp.asarray, load_pytree(os.path.join(args.run, "sysid_incumbent_model.npz"))["params"])
     x0 = jnp.asarray(bm.task.init_states[0])
 
     def first_step(pl, solver=None):

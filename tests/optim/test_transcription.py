@@ -197,22 +197,14 @@ def test_rollout_search_moves_dt_off_the_zero_plan_on_the_halfcheetah_mlp():
     line search of plain DT rejects every positive step at the first MPC step and plans zero
     controls; with ``rollout_search`` the rolled-out candidates (no defects) are accepted and the plan
     cost falls well below that of the zero-control rollout."""
-    import importlib
-    import json
     import os
+    import sys
 
-    from jmpc.io import load_pytree
-    from jmpc.tune._pipeline import build_pipeline
+    root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
+    sys.path.insert(0, os.path.join(root, "benchmarks"))
+    from dt_halfcheetah_probe import load_run
 
-    run = os.path.join(os.path.dirname(__file__), "..", "..", "docs", "results", "optimizer_table_runs",
-                       "halfcheetah_dt_h100_seed0")
-    bm = jmpc.benchmarks.get("halfcheetah")
-    for module in bm.imports:
-        importlib.import_module(module)
-    with open(os.path.join(run, "history.jsonl")) as fh:
-        hist = [json.loads(line) for line in fh]
-    mp = jax.tree_util.tree_map(jnp.asarray, load_pytree(os.path.join(run, "sysid_incumbent_model.npz"))["params"])
-    pl = build_pipeline({**hist[0]["config"], **hist[1]["config"]}, bm.system)
+    bm, hist, mp, pl = load_run(os.path.join(root, "docs", "results", "optimizer_table_runs", "halfcheetah_dt_h100_seed0"))
     x0 = jnp.asarray(bm.task.init_states[0])
     p = pl.params(mp, bm.task)
     H = int(hist[1]["config"]["dt:horizon_max"])
