@@ -1,6 +1,7 @@
 """Helpers shared by the horizon solvers: a flat (array-state) view of a Problem and rollouts."""
 from __future__ import annotations
 
+import functools
 from typing import Callable, NamedTuple
 
 import jax
@@ -105,7 +106,6 @@ def full_precision(fn: Callable) -> Callable:
     """``fn`` traced with every matrix product at full precision (``jax.default_matmul_precision
     ("highest")``): on a GPU the default float32 product is TF32 (10-bit mantissa), too coarse for
     the KKT systems of direct transcription and QP-MPC; on a CPU it changes nothing."""
-    import functools
 
     @functools.wraps(fn)
     def wrapped(*args, **kwargs):
