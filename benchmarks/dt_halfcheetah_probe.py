@@ -1,4 +1,7 @@
-"""Why direct transcription does not move on the half-cheetah (Table 5.2's missing cell, issue 12).
+"""Direct transcription on the half-cheetah MLP: the first MPC step and the closed loop (issue 12).
+
+(The tune's all-zero plans on the GPU were TF32 products, ``benchmarks/dt_gpu_precision.py``; what
+this probe shows is on the CPU: a first-step stall of plain DT and ``rollout_search``.)
 
 Reads a saved tune's run directory (``history.jsonl`` and the fitted model
 ``sysid_incumbent_model.npz``; the committed one is

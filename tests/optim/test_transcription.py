@@ -192,8 +192,9 @@ def test_dt_registry_and_bad_arguments():
 
 @pytest.mark.slow   # about 30 s: three first MPC steps on the saved 2 x 200 half-cheetah MLP
 def test_rollout_search_moves_dt_off_the_zero_plan_on_the_halfcheetah_mlp():
-    """The failure of docs/results/optimizer_table.md's half-cheetah row, kept as a regression case:
-    on the MLP fitted by that tune (``optimizer_table_runs/halfcheetah_dt_h100_seed0``), the l1-merit
+    """The first-step stall found while probing docs/results/optimizer_table.md's half-cheetah row
+    (that row's all-zero GPU plans were TF32, ``gpu_precision.md``; this one is on the CPU too): on
+    the MLP fitted by that tune (``optimizer_table_runs/halfcheetah_dt_h100_seed0``), the l1-merit
     line search of plain DT rejects every positive step at the first MPC step and plans zero
     controls; with ``rollout_search`` the rolled-out candidates (no defects) are accepted and the plan
     cost falls well below that of the zero-control rollout."""
