@@ -156,12 +156,12 @@ def main(argv=None):
         twice = sorted({c for c in cells if cells.count(c) > 1})
         if twice:
             raise SystemExit(f"error: {twice[0][0]} {twice[0][1]} seed {twice[0][2]} is in more than one saved run")
-        for b in {c[0] for c in cells}:
-            protocols = {(run["config"]["iters"], run["config"]["trajectories"],
-                          tuple(sorted({r.get("start", "sobol") for r in run["results"] if r["benchmark"] == b})))
-                         for run in runs if any(r["benchmark"] == b for r in run["results"])}
+        # a cell's tunes share one protocol; cells of one benchmark may differ (a row run on a smaller budget)
+        for b, row in sorted({c[:2] for c in cells}):
+            protocols = {(run["config"]["iters"], run["config"]["trajectories"], r.get("start", "sobol"))
+                         for run in runs for r in run["results"] if (r["benchmark"], r["row"]) == (b, row)}
             if len(protocols) > 1:
-                raise SystemExit(f"error: {b} was tuned under different protocols in the saved runs; render them apart")
+                raise SystemExit(f"error: {b} {row} was tuned under different protocols in the saved runs; render them apart")
         write(args.out, runs, notes=args.note or (), rendered="python benchmarks/optimizer_table.py "
               + shlex.join(sys.argv[1:] if argv is None else argv))
         return
@@ -241,14 +241,26 @@ def write(out, runs, quiet=False, rendered=None, notes=()):
           "- start: " + ", ".join(sorted({r.get("start", "sobol") for r in results})) + " (portfolio: each tune's "
           "first trial is its components' defaults with the task's weights, `jmpc.tune._portfolio.task_weights`; "
           "sobol: SMAC's Sobol initial design)", ""]
+    budget = {}   # (benchmark, row) -> (trials per tune, tunes): below the thesis's (100, 3) the verdict says so
+    for run in runs:
+        for r in run["results"]:
+            it, n = budget.get((r["benchmark"], r["row"]), (run["config"]["iters"], 0))
+            budget[(r["benchmark"], r["row"])] = (it, n + 1)
     for b in sorted({r["benchmark"] for r in results}):
-        rb = [r for r in results if r["benchmark"] == b]
-        tunes = min(sum(1 for r in rb if r["row"] == row) for row in {r["row"] for r in rb})
-        iters = next(run["config"]["iters"] for run in runs if any(r["benchmark"] == b for r in run["results"]))
-        if iters < 100 or tunes < 3:
+        rows_b = {row: v for (bb, row), v in budget.items() if bb == b}
+        small = {row: v for row, v in rows_b.items() if v[0] < 100 or v[1] < 3}
+        if not small:
+            continue
+        if len(small) == len(rows_b) and len(set(small.values())) == 1:
+            iters, tunes = next(iter(small.values()))
             L += [f"**{b}: {iters} trials and {tunes} tune(s) per cell**, against the thesis's 100 trials and best "
                   "of 3. A cell that is not met here is not the full protocol's verdict"
                   + (" (a met one is: the best of 3 tunes is at most the best of these)." if iters >= 100 else "."), ""]
+        else:
+            rows = [f"{row} ({v[0]} trials, {v[1]} tune(s))" for (bb, row), v in sorted(budget.items())
+                    if bb == b and (v[0] < 100 or v[1] < 3)]
+            L += [f"**{b}: below the thesis's 100 trials and best of 3 in {', '.join(rows)}**; the verdict of such a "
+                  "cell names its budget.", ""]
     benches = [b for b in ("pendulum", "cartpole", "halfcheetah") if any(r["benchmark"] == b for r in results)]
     L.append("| optimizer | " + " | ".join(f"{b} jmpc | {b} thesis | {b}" for b in benches) + " |")
     L.append("|---|" + "---|---|---|" * len(benches))
@@ -259,7 +271,11 @@ def write(out, runs, quiet=False, rendered=None, notes=()):
         for b in benches:
             v = best.get((b, row))
             th = THESIS[row][b]
-            cells += ["-" if v is None else f"{v:g}", f"{th:g}", "-" if v is None else ("met" if v <= th else "not met")]
+            word = "-" if v is None else ("met" if v <= th else "not met")
+            it, n = budget.get((b, row), (100, 3))
+            if v is not None and (it < 100 or n < 3) and len({x for (bb, _), x in budget.items() if bb == b}) > 1:
+                word += f" ({it} trials, {n} tune{'s' * (n > 1)})"
+            cells += ["-" if v is None else f"{v:g}", f"{th:g}", word]
         L.append(f"| {row} | " + " | ".join(cells) + " |")
     L += ["", "Every tune (true score, wall time, failed trials):", "",
           "| benchmark | optimizer | seed | start | true | surrogate | first trial, true | wall (s) | failed / trials |",

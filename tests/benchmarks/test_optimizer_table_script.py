@@ -101,3 +101,22 @@ def test_render_puts_saved_runs_on_one_page_and_refuses_a_tune_twice_or_mixed_pr
     p = subprocess.run([sys.executable, script, "--render", str(b), str(c), "--out", str(tmp_path / "mixed")],
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert p.returncode != 0 and "different protocols" in p.stderr
+
+
+def test_render_states_the_budget_of_a_row_tuned_on_a_smaller_one(tmp_path):
+    """One benchmark's rows may come from runs of different budgets (a GPU-bound row stopped after
+    17 trials beside 100-trial rows): the page renders, and that cell's verdict names its budget."""
+    full = _saved("halfcheetah", "full", 100, 3, [[250.5, 270.0, 280.0], [-40.0, -12.0, 3.0]])
+    small = _saved("halfcheetah", "full", 17, 1, [[0.0], [-111.8]])
+    small["results"] = [dict(r, row="Direct transcription") for r in small["results"] if r["row"] == "iLQR"]
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps(full))
+    b.write_text(json.dumps(small))
+    script = os.path.join(ROOT, "benchmarks", "optimizer_table.py")
+    p = subprocess.run([sys.executable, script, "--render", str(a), str(b), "--out", str(tmp_path / "page")],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-2000:]
+    text = (tmp_path / "page" / "optimizer_table.md").read_text()
+    assert "| LQR | 250.5 | 261.5 | met |" in text and "| iLQR | -40 | -29.5 | met |" in text
+    assert "| Direct transcription | -111.8 | 221.8 | met (17 trials, 1 tune) |" in text
+    assert "below the thesis's 100 trials and best of 3 in Direct transcription (17 trials, 1 tune(s))" in text
