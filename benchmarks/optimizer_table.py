@@ -68,11 +68,13 @@ MODES = {"full": dict(iters=100, tunes=3, trajectories=500),
 
 
 def run_one(bench: str, row: str, seed: int, iters: int, trajectories: int, trial_timeout: float | None,
-            start: str = "portfolio", runs: str | None = None) -> dict:
+            start: str = "portfolio", runs: str | None = None, walltime: float | None = None) -> dict:
     """One tune of one row: its incumbent, true score and wall time. ``start``: "portfolio" (the
     row's first trial is its components' defaults with the task's weights, as ``jmpc tune`` starts
     a class-free run) or "sobol" (SMAC's own Sobol initial design). ``runs``: a folder for the
-    tune's run directory (``BENCH_ROW_SEED``); a stopped tune found there is resumed."""
+    tune's run directory (``BENCH_ROW_SEED``); a stopped tune found there is resumed. ``walltime``:
+    seconds after which the tune starts no new trial (``Execution.walltime``; the result is its
+    trials so far, ``"stopped": true``, and ``runs`` lets a later call go on)."""
     import jax
 
     from jmpc import benchmarks
@@ -91,13 +93,15 @@ def run_one(bench: str, row: str, seed: int, iters: int, trajectories: int, tria
     res = AutoMPC(bm.system, bm.task, data, mode="decoupled", sysid_iters=1, out=out,
                   space=SearchSpace([model], [objective], [optimizer], fixed=fixed, portfolio=start == "portfolio"),
                   scoring=Scoring("mlp"), plant=bm.plant, seed=seed,
-                  execution=Execution("process", trial_timeout=trial_timeout, imports=tuple(bm.imports))).tune(iters, resume=resume)
+                  execution=Execution("process", trial_timeout=trial_timeout, imports=tuple(bm.imports),
+                                      walltime=walltime)).tune(iters, resume=resume)
     control = [r for r in res.history if r["phase"] == "control"]
     return {"benchmark": bench, "row": row, "seed": seed, "iters": iters, "true_score": res.true_score,
             "surrogate_score": res.surrogate_score, "wall_s": time.perf_counter() - t0,
             "failed": sum(r["status"] != "success" for r in control), "trials": len(control), "start": start,
             "first_true": next((r.get("true_score") for r in control), None),
-            "sysid_rmse": res.history[0]["score"] if res.history else None, "best_config": res.best_config}
+            "sysid_rmse": res.history[0]["score"] if res.history else None, "best_config": res.best_config,
+            **({"stopped": True} if res.stopped else {})}
 
 
 def _slug(row: str) -> str:
@@ -127,6 +131,9 @@ def main(argv=None):
     ap.add_argument("--start", choices=("portfolio", "sobol"), default="portfolio",
                     help="the first trials: the row's defaults with the task's weights, or SMAC's Sobol design")
     ap.add_argument("--out", default="docs/results")
+    ap.add_argument("--walltime", type=float, default=None, metavar="SECONDS",
+                    help="each tune starts no new trial after SECONDS (with --runs, a later call resumes it); "
+                         "for device calls of bounded length")
     ap.add_argument("--runs", default=None, metavar="DIR",
                     help="keep each tune's run directory under DIR (history, incumbent); a stopped tune found there resumes")
     ap.add_argument("--render", default=None, nargs="+", metavar="JSON",
@@ -139,7 +146,7 @@ def main(argv=None):
     if args.one:
         b, row, seed, iters, traj = args.one.split("|")
         print("RESULT " + json.dumps(run_one(b, row, int(seed), int(iters), int(traj), args.trial_timeout,
-                                             args.start, args.runs)), flush=True)
+                                             args.start, args.runs, args.walltime)), flush=True)
         return
     if args.render:   # one page from saved runs (e.g. one benchmark's full run beside another's)
         runs = []
@@ -188,7 +195,8 @@ def main(argv=None):
             p = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--one",
                                   f"{b}|{r}|{s}|{cfg['iters']}|{cfg['trajectories']}",
                                   "--trial-timeout", str(args.trial_timeout), "--start", args.start]
-                                 + (["--runs", os.path.abspath(args.runs)] if args.runs else []), stdout=log, stderr=subprocess.STDOUT, env=env)
+                                 + (["--runs", os.path.abspath(args.runs)] if args.runs else [])
+                                 + (["--walltime", str(args.walltime)] if args.walltime else []), stdout=log, stderr=subprocess.STDOUT, env=env)
             running.append((p, log, (b, r, s)))
         time.sleep(1.0)
         for item in list(running):
@@ -244,8 +252,9 @@ def write(out, runs, quiet=False, rendered=None, notes=()):
     budget = {}   # (benchmark, row) -> (trials per tune, tunes): below the thesis's (100, 3) the verdict says so
     for run in runs:
         for r in run["results"]:
-            it, n = budget.get((r["benchmark"], r["row"]), (run["config"]["iters"], 0))
-            budget[(r["benchmark"], r["row"])] = (it, n + 1)
+            own = r["trials"] + 1 if "trials" in r else run["config"]["iters"]   # + the one SysID trial
+            it, n = budget.get((r["benchmark"], r["row"]), (own, 0))
+            budget[(r["benchmark"], r["row"])] = (min(it, own), n + 1)
     for b in sorted({r["benchmark"] for r in results}):
         rows_b = {row: v for (bb, row), v in budget.items() if bb == b}
         small = {row: v for row, v in rows_b.items() if v[0] < 100 or v[1] < 3}

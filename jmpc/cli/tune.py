@@ -30,6 +30,9 @@ def add_parser(sub):
     p.add_argument("--dask", action="store_true", help="run workers on a Dask LocalCluster")
     p.add_argument("--inprocess", action="store_true", help="no worker processes (no isolation)")
     p.add_argument("--trial-timeout", type=float, default=None, help="seconds per configuration")
+    p.add_argument("--walltime", type=float, default=None, metavar="SECONDS",
+                   help="start no new trial after SECONDS of this call: the run ends with the trials it has "
+                        "(saved controller included) and --resume continues it (e.g. within a bounded job)")
     p.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE", help="fix a hyperparameter")
     p.add_argument("--kstep", type=int, default=1, help="SysID validation horizon")
     p.add_argument("--true-scores", default="incumbent", choices=["incumbent", "all"],
@@ -106,7 +109,7 @@ def run(args):
             saved = json.load(fh)
         extend = args.iters                  # --iters on --resume: the run's new total budget
         for k, v in saved.items():           # the original run's settings win
-            if k not in ("resume", "json", "out", "workers", "scheduler", "dask", "inprocess"):
+            if k not in ("resume", "json", "out", "workers", "scheduler", "dask", "inprocess", "walltime"):
                 setattr(args, k, v)
         if extend is not None and extend != saved.get("iters"):
             args.iters = extend
@@ -169,7 +172,7 @@ def run(args):
                       kstep=args.kstep, true_scores=getattr(args, "true_scores", "incumbent"))
     execution = Execution(backend, workers, args.scheduler, args.trial_timeout, batch=args.batch,
                           imports=tuple(args.imports), progress=not args.json,
-                          batch_pool=getattr(args, "batch_pool", 3))
+                          batch_pool=getattr(args, "batch_pool", 3), walltime=getattr(args, "walltime", None))
     tuner = AutoMPC(system, tasks, data, mode=args.mode, space=space, scoring=scoring, execution=execution,
                     plant=plant, seed=args.seed, out=args.out,
                     refine=Refinement(getattr(args, "refine", 0), getattr(args, "refine_steps", 5)))
@@ -188,11 +191,15 @@ def run(args):
            "programs_compiled": int(sum(r.get("compiles", 0) for r in res.history)),
            "programs_loaded": int(sum(r.get("loaded", 0) for r in res.history)),
            "true_programs_compiled": int(sum(r.get("true_compiles", 0) for r in res.history)),
-           "trials_per_second": round(new / res.seconds, 4) if res.seconds > 0 else None}
+           "trials_per_second": round(new / res.seconds, 4) if res.seconds > 0 else None,
+           "stopped_by_walltime": bool(res.stopped)}
     if args.json:
         print(json.dumps(out))
     else:
         print(f"best surrogate score {res.surrogate_score}  true score {res.true_score}  "
               f"({res.iterations} trials, {res.seconds:.1f} s, {out['programs_compiled']} programs compiled)")
         print(f"saved in {args.out}: history.csv, incumbent.json, controller/, tuning_curve.png, trajectory.png")
+        if res.stopped:
+            print(f"the walltime ended this call after {res.iterations} of {args.iters} trials; "
+                  f"`jmpc tune --out {args.out} --resume` continues it")
     return 0

@@ -38,6 +38,10 @@ class Execution(NamedTuple):
       batch_pool: with ``batch`` > 1, each model-based round asks SMAC for ``batch_pool * batch``
         candidates and keeps a diverse ``batch`` of them (:mod:`jmpc.tune._batch`); 1 = SMAC's
         own consecutive asks.
+      walltime: seconds, from the start of :meth:`AutoMPC.tune`, after which no new trial starts
+        (a call always evaluates at least one): the trials running finish, the run ends with what
+        it has (incumbent, saved controller), and ``tune(..., resume=True)`` on the same ``out``
+        continues it. None: no limit.
     """
 
     backend: str = "process"
@@ -50,6 +54,7 @@ class Execution(NamedTuple):
     sys_path: Sequence[str] = ()
     progress: bool = False
     batch_pool: int = 3
+    walltime: float | None = None
 
 
 def check_execution(ex: Execution) -> Execution:
@@ -59,6 +64,8 @@ def check_execution(ex: Execution) -> Execution:
         raise JmpcError(f"unknown backend {backend!r} (inprocess, process, dask)")
     if ex.trial_timeout is not None and not ex.trial_timeout > 0:
         raise JmpcError("--trial-timeout must be positive")
+    if ex.walltime is not None and not ex.walltime > 0:
+        raise JmpcError("--walltime must be positive")
     if not ex.stall_timeout > 0:
         raise JmpcError("the stall timeout must be positive")
     if backend == "inprocess" and ex.trial_timeout is not None:

@@ -46,6 +46,7 @@ class PhaseResult(NamedTuple):
     history: list               # trial records (dicts) in index order
     best: dict | None           # the incumbent's record
     model_params: Any           # the incumbent's fitted model (NumPy pytree), kept from its trial
+    stopped: bool = False       # the deadline came before the phase's last trial
 
 
 def read_history(path: str) -> list:
@@ -138,7 +139,8 @@ def unseen(cs, seen: Sequence[dict], k: int, draws: int = 2000) -> list:
 
 def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial: Sequence[dict] = (),
               out: str | None = None, refine: Refinement = Refinement(), prior: Sequence[dict] = (),
-              incumbent: tuple | None = None, shared: dict | None = None) -> PhaseResult:
+              incumbent: tuple | None = None, shared: dict | None = None,
+              deadline: dict | None = None) -> PhaseResult:
     """SMAC ask/tell for ``phase.trials`` trials (fewer if the space is smaller); replays recorded trials.
 
     With ``refine.every``, after every ``refine.every`` SMAC trials the incumbent's quadratic weights
@@ -151,7 +153,10 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
     model params)`` of the earlier phase's best, the refinement's starting point until this phase
     beats it. ``shared``: a dict holding the backend across phases (``shared["backend"]``): a
     later phase with the same spec reuses its workers and their compiled programs; the caller
-    closes it.
+    closes it. ``deadline``: ``{"at": time.perf_counter() value, "new": trials evaluated so far}``,
+    shared by a call's phases: past ``at``, no new trial starts once the call has evaluated one
+    (so each call makes progress; recorded trials always replay); the phase then ends early,
+    ``stopped`` set.
     """
     from ConfigSpace import Configuration
     from smac import HyperparameterOptimizationFacade as HPO, Scenario
@@ -230,6 +235,8 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
                     fh.flush()
                     os.fsync(fh.fileno())
             keep(rec, tr)
+            if deadline is not None:
+                deadline["new"] += 1
             if bar is not None:
                 bar.set_postfix(best=None if kept["best"] is None else round(kept["best"]["score"], 3))
                 bar.update(1)
@@ -249,6 +256,17 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
             continue
         smac.tell(TrialInfo(conf, seed=0), TrialValue(cost=float(r["cost"]), time=float(r["seconds"]),
                                                         status=status_map.get(r["status"], StatusType.CRASHED)))
+    stopped = False
+
+    def late() -> bool:
+        nonlocal stopped
+        if deadline is not None and deadline["new"] > 0 and time.perf_counter() >= deadline["at"]:
+            if not stopped:
+                _log.warning("%s phase: the walltime is up after %d of its %d trials; the run keeps them and "
+                             "resuming it goes on", phase.name, len(history), n_trials)
+            stopped = True
+        return stopped
+
     try:
         i, since = 0, 0
         while i < n_trials:
@@ -273,6 +291,10 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
                         configs[b] = r["config"]
                     results[b] = r
             todo = [b for b in range(B) if b not in results]
+            if todo and late():   # a new trial would start past the deadline: stop here
+                for b in sorted(results):   # the batch's replayed trials stay in the run
+                    tell(infos[b], results[b])
+                break
             if todo:
                 for b, rec in zip(todo, evaluate([configs[b] for b in todo], [phase.offset + i + b for b in todo])):
                     results[b] = rec
@@ -285,6 +307,8 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
                 if r is None:
                     continue
                 if "status" not in r:    # a new refined configuration: score it like any trial
+                    if late():
+                        break
                     r = evaluate([r.pop("config")], [phase.offset + i], r)[0]
                     _log.info("refinement trial %d: %s", r["index"], r["status"])
                 tell(TrialInfo(Configuration(cs, values=_complete(cs, r["config"])), seed=0), r)
@@ -297,4 +321,4 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
     best = best_record(history)
     params = kept["params"] if (best is not None and kept["best"] is not None
                                 and kept["best"]["index"] == best["index"]) else None
-    return PhaseResult(history, best, params)
+    return PhaseResult(history, best, params, stopped)

@@ -145,6 +145,7 @@ class TuneResult(NamedTuple):
       out: output directory (or None).
       model_params: the incumbent's fitted model parameters (kept from its trial).
       test: :func:`tune_model`'s held-out test figures, else None.
+      stopped: ``Execution.walltime`` ended the call before ``iters`` trials (resume to go on).
     """
 
     best_config: dict
@@ -156,6 +157,7 @@ class TuneResult(NamedTuple):
     out: str | None
     model_params: Any = None
     test: dict | None = None
+    stopped: bool = False
 
 
 def focus_narrowing(cs, config: Mapping) -> dict:
@@ -324,7 +326,7 @@ class AutoMPC:
             initial = ([] if kw.get("prior") else self._initial(phase, train) if train is not None
                        else list(self.space_options.initial))
         return run_phase(phase, self.execution, self.seed, self.scoring.crash_cost, initial, self.out, refine,
-                         shared=shared, **kw)
+                         shared=shared, deadline=getattr(self, "_deadline", None), **kw)
 
     # --- the modes -----------------------------------------------------------------------------
     def _sysid(self, iters: int, run: _Run, offset: int = 0) -> PhaseResult:
@@ -368,12 +370,14 @@ class AutoMPC:
         best = best_record(history)
         params = focus.model_params if focus.best is not None and best["index"] == focus.best["index"] \
             else first.model_params
-        return PhaseResult(history, best, params)
+        return PhaseResult(history, best, params, first.stopped or focus.stopped)
 
     def _decoupled(self, iters: int, run: _Run) -> PhaseResult:
         n1 = self.sysid_iters if self.sysid_iters is not None else max(1, iters // 2)
         n1 = min(n1, iters - 1) if iters > 1 else 1
         ident = self._sysid(n1, run)
+        if ident.stopped:   # the walltime came within the SysID phase: no controller yet
+            return ident._replace(best=None)
         if ident.best is None:
             raise JmpcError("decoupled tuning: every SysID trial failed")
         mname, mcfg = split_config(ident.best["config"])["model"]
@@ -388,12 +392,14 @@ class AutoMPC:
         model_part = {k: v for k, v in ident.best["config"].items() if k == "model" or k.startswith(mname + ":")}
         history = ident.history + [{**r, "config": {**model_part, **r["config"]}} for r in control.history]
         best = None if control.best is None else {**control.best, "config": {**model_part, **control.best["config"]}}
-        return PhaseResult(history, best, mparams)
+        return PhaseResult(history, best, mparams, control.stopped)
 
     # ------------------------------------------------------------------------------------------
     def tune(self, iters: int, resume: bool = False) -> TuneResult:
         """Run (or, with ``resume``, continue) ``iters`` trials and save the results in ``out``."""
         t_start = time.perf_counter()
+        wall = self.execution.walltime
+        self._deadline = None if wall is None else {"at": t_start + float(wall), "new": 0}
         if iters < 1:
             raise JmpcError(f"--iters must be positive, got {iters}")
         if self.out:
@@ -413,7 +419,7 @@ class AutoMPC:
             params = build_model(*split_config(run_config(best))["model"], self.system).fit(d_i, keys.fit)
         out = TuneResult(best["config"] if best else {}, best["score"] if best else None,
                          best.get("true_score") if best else None, len(res.history), time.perf_counter() - t_start,
-                         res.history, self.out, params)
+                         res.history, self.out, params, stopped=bool(res.stopped))
         if self.out:
             self._save(out, d_i, run_config(best) if best else {})
         return out

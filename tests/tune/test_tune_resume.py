@@ -124,3 +124,52 @@ def test_resume_with_a_larger_iters_extends_the_run(tmp_path):
     recs = [json.loads(l) for l in open(os.path.join(out, "history.jsonl"))]
     assert [x["index"] for x in recs] == list(range(5)) and recs[:3] == first
     assert json.load(open(os.path.join(out, "run.json")))["iters"] == 5
+
+
+@pytest.mark.slow   # five toy tuning calls, about 30 s on one core
+def test_walltime_stops_each_call_after_its_first_new_trial_and_resuming_continues_the_same_run(tmp_path):
+    """``Execution(walltime=...)``: past it no new trial starts, but a call always evaluates one.
+    With a walltime no trial fits in, each call adds exactly one trial and says it stopped; resuming
+    without one finishes the run, and the trials are those of an uninterrupted run."""
+    from jmpc.tune import AutoMPC, Execution, Scoring, SearchSpace
+
+    ds = T.dataset(jax.random.key(0))
+    kw = dict(space=SearchSpace(["toylin"], ["toyquad"], ["toygreedy"]), scoring=Scoring("toylin"), seed=3)
+    out = str(tmp_path / "stopped")
+    for n in (1, 2):
+        res = AutoMPC(T.SYSTEM, T.TASK, ds, out=out, **kw,
+                      execution=Execution("inprocess", imports=["tune_toys"], walltime=1e-9)).tune(4, resume=n > 1)
+        assert res.stopped and res.iterations == n and res.best_config   # the incumbent so far, saved
+        assert os.path.exists(os.path.join(out, "controller"))
+    done = AutoMPC(T.SYSTEM, T.TASK, ds, out=out, **kw,
+                   execution=Execution("inprocess", imports=["tune_toys"])).tune(4, resume=True)
+    whole = AutoMPC(T.SYSTEM, T.TASK, ds, out=str(tmp_path / "whole"), **kw,
+                    execution=Execution("inprocess", imports=["tune_toys"])).tune(4)
+    assert not done.stopped and done.iterations == 4
+    assert [(r["config"], r["cost"]) for r in done.history] == [(r["config"], r["cost"]) for r in whole.history]
+    with pytest.raises(Exception, match="--walltime must be positive"):
+        AutoMPC(T.SYSTEM, T.TASK, ds, **kw, execution=Execution("inprocess", imports=["tune_toys"], walltime=0))
+
+
+@pytest.mark.slow   # two CLI toy runs, about 25 s on one core
+def test_cli_walltime_reports_the_stop_and_a_resume_without_it_finishes(tmp_path):
+    """``jmpc tune --walltime S``: exit 0, ``"stopped_by_walltime": true`` and a note; the walltime
+    belongs to that call, so ``--resume`` without one runs to ``--iters``."""
+    ds = T.dataset(jax.random.key(0))
+    data, task = str(tmp_path / "d.npz"), str(tmp_path / "task.json")
+    save_npz(data, ds)
+    json.dump(task_to_dict(T.TASK), open(task, "w"))
+    out = str(tmp_path / "run")
+    env = dict(os.environ, PYTHONPATH=HERE + os.pathsep + os.environ.get("PYTHONPATH", ""), JAX_ENABLE_X64="1")
+    args = ["--data", data, "--task", task, "--import", "tune_toys", "--model", "toylin", "--objective", "toyquad",
+            "--optimizer", "toygreedy", "--surrogate", "toylin", "--inprocess", "--iters", "3", "--seed", "3",
+            "--out", out]
+    r = subprocess.run([sys.executable, "-m", "jmpc", "tune", *args, "--walltime", "1e-9"], env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "the walltime ended this call after 1 of 3 trials" in r.stdout and "--resume" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "jmpc", "tune", "--out", out, "--resume", "--json"], env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    final = json.loads(r.stdout.strip().splitlines()[-1])
+    assert final["iterations"] == 3 and final["stopped_by_walltime"] is False
