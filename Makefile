@@ -19,10 +19,10 @@ demo: $(STAMP)
 TEST_XLA_FLAGS ?= --xla_force_host_platform_device_count=2 --xla_backend_optimization_level=0
 
 test: $(STAMP)
-	XLA_FLAGS="$${XLA_FLAGS:-$(TEST_XLA_FLAGS)}" $(PY) -m pytest -n 2 --dist loadfile --durations=30
+	XLA_FLAGS="$${XLA_FLAGS:-$(TEST_XLA_FLAGS)}" $(PY) -m pytest -n 2 --dist loadfile --no-loadscope-reorder --durations=30
 
 test-slow: $(STAMP)
-	$(PY) -m pytest -n 2 --dist loadfile --durations=30 -m slow
+	$(PY) -m pytest -n 2 --dist loadfile --no-loadscope-reorder --durations=30 -m slow
 
 bench: $(STAMP)
 	$(PY) benchmarks/perf.py --quick

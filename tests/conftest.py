@@ -58,3 +58,27 @@ def _room_for_memory_mappings():
     if got is not None and got[0] > 0.5 * got[1]:
         jax.clear_caches()
     yield
+
+
+def pytest_collection_modifyitems(config, items):
+    """Run the test files longest first (``tests/durations.json``, written by
+    ``tests/update_durations.py``; files it does not list keep their order, after the listed ones).
+
+    ``make test`` runs two ``loadfile`` workers, each taking the next whole file. xdist's own order
+    (most tests first) put one-test files such as the needle smoke (about 90 s) near the end, where
+    the other worker idles while it runs; longest first keeps the two workers' ends close. The
+    order changes nothing that a test checks: each file's tests keep theirs."""
+    import json
+
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "durations.json")
+    try:
+        with open(path) as fh:
+            seconds = json.load(fh)
+    except (OSError, ValueError):
+        return
+    root = str(config.rootpath)
+    rank = {}
+    for item in items:
+        f = os.path.relpath(str(item.path), root).replace(os.sep, "/")
+        rank.setdefault(f, -seconds.get(f, 0.0))
+    items.sort(key=lambda it: rank[os.path.relpath(str(it.path), root).replace(os.sep, "/")])
