@@ -23,8 +23,9 @@ def _cli(args, env):
     return [sys.executable, "-m", "jmpc", "tune", *args], env
 
 
-@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
-def test_sigkill_then_resume(tmp_path):
+def _toy_run(tmp_path, iters):
+    """A toy problem's data and task files, and ``jmpc tune`` arguments for it (in-process, seed 3,
+    ``--out tmp_path/run``): (args, env, out)."""
     ds = T.dataset(jax.random.key(0))
     data, task = str(tmp_path / "d.npz"), str(tmp_path / "task.json")
     save_npz(data, ds)
@@ -32,8 +33,15 @@ def test_sigkill_then_resume(tmp_path):
     out = str(tmp_path / "run")
     env = dict(os.environ, PYTHONPATH=HERE + os.pathsep + os.environ.get("PYTHONPATH", ""), JAX_ENABLE_X64="1")
     args = ["--data", data, "--task", task, "--import", "tune_toys", "--model", "toylin", "--objective", "toyquad",
-            "--optimizer", "toygreedy", "--surrogate", "toylin", "--inprocess", "--iters", str(N), "--seed", "3",
-            "--out", out, "--json"]
+            "--optimizer", "toygreedy", "--surrogate", "toylin", "--inprocess", "--iters", str(iters), "--seed", "3",
+            "--out", out]
+    return args, env, out
+
+
+@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
+def test_sigkill_then_resume(tmp_path):
+    args, env, out = _toy_run(tmp_path, N)
+    args = args + ["--json"]
     p = subprocess.Popen([sys.executable, "-m", "jmpc", "tune", *args], env=env, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE)
     hist = os.path.join(out, "history.jsonl")
@@ -153,17 +161,10 @@ def test_walltime_stops_each_call_after_its_first_new_trial_and_resuming_continu
 
 @pytest.mark.slow   # two CLI toy runs, about 25 s on one core
 def test_cli_walltime_reports_the_stop_and_a_resume_without_it_finishes(tmp_path):
-    """``jmpc tune --walltime S``: exit 0, ``"stopped_by_walltime": true`` and a note; the walltime
-    belongs to that call, so ``--resume`` without one runs to ``--iters``."""
-    ds = T.dataset(jax.random.key(0))
-    data, task = str(tmp_path / "d.npz"), str(tmp_path / "task.json")
-    save_npz(data, ds)
-    json.dump(task_to_dict(T.TASK), open(task, "w"))
-    out = str(tmp_path / "run")
-    env = dict(os.environ, PYTHONPATH=HERE + os.pathsep + os.environ.get("PYTHONPATH", ""), JAX_ENABLE_X64="1")
-    args = ["--data", data, "--task", task, "--import", "tune_toys", "--model", "toylin", "--objective", "toyquad",
-            "--optimizer", "toygreedy", "--surrogate", "toylin", "--inprocess", "--iters", "3", "--seed", "3",
-            "--out", out]
+    """``jmpc tune --walltime S``: exit 0 and a note that the walltime stopped it; the walltime
+    belongs to that call, so ``--resume`` without one runs to ``--iters`` (``"stopped_by_walltime":
+    false`` in its JSON)."""
+    args, env, out = _toy_run(tmp_path, 3)
     r = subprocess.run([sys.executable, "-m", "jmpc", "tune", *args, "--walltime", "1e-9"], env=env,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
