@@ -209,8 +209,18 @@ def spd_inverse(A: jax.Array) -> jax.Array:
     product instead of 2 M sequential substitution steps. Accuracy is that of a Cholesky solve
     (relative error ~ cond(A) * eps). Reads the lower triangle of ``A``. JVP: d(A^{-1}) =
     -A^{-1} dA A^{-1}.
+
+    On a CPU the factor is this module's plain-JAX scans (the module docstring says why). Anywhere
+    else (``jax.lax.platform_dependent``, chosen when the program is lowered) it is the backend's
+    own factorisation, :func:`spd_inverse_native`: on a GPU the scans are about ``M`` sequential
+    steps of tiny kernels each, which for direct transcription's KKT matrices (hundreds of rows,
+    one per SQP iteration and MPC step) cost more than everything else in a trial.
     """
     A = jnp.asarray(A)
+    return jax.lax.platform_dependent(A, cpu=_spd_inverse_plain, default=spd_inverse_native)
+
+
+def _spd_inverse_plain(A: jax.Array) -> jax.Array:
     M = A.shape[-1]
     eye = jnp.eye(M, dtype=A.dtype)
     if M <= INVERSE_PLAIN:   # forward only (its JVP is below); blocks were no faster at direct transcription's ~100 rows
@@ -218,6 +228,16 @@ def spd_inverse(A: jax.Array) -> jax.Array:
     else:
         Li = solve_lower(cholesky(A), eye)
     return Li.T @ Li
+
+
+def spd_inverse_native(A: jax.Array) -> jax.Array:
+    """:func:`spd_inverse` by the backend's Cholesky and triangular solve (``jnp.linalg.cholesky``,
+    ``lax.linalg.triangular_solve``: cuSOLVER and cuBLAS on a GPU, LAPACK on a CPU, where
+    :func:`spd_inverse` does not use it). Reads the lower triangle of ``A``."""
+    A = jnp.asarray(A)
+    L = jax.lax.linalg.cholesky(jnp.tril(A) + jnp.swapaxes(jnp.tril(A, -1), -1, -2), symmetrize_input=False)
+    Li = jax.lax.linalg.triangular_solve(L, jnp.eye(A.shape[-1], dtype=A.dtype), left_side=True, lower=True)
+    return jnp.swapaxes(Li, -1, -2) @ Li
 
 
 @spd_inverse.defjvp

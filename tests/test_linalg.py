@@ -179,6 +179,21 @@ def test_spd_inverse_values_vmap_gradient():
     assert _lapack_calls(jax.vmap(jax.grad(f_ours)), jnp.asarray(As)) == []
 
 
+def test_spd_inverse_is_the_plain_scans_on_a_cpu_and_the_backends_factorisation_on_a_gpu():
+    """``spd_inverse`` picks its factor when lowered: a CPU program has no custom call (no LAPACK:
+    module docstring), a CUDA program (cross-lowered here) calls cuSOLVER's Cholesky. The GPU
+    branch, ``spd_inverse_native``, run here on LAPACK, is NumPy's inverse, batched too."""
+    rng = np.random.default_rng(3)
+    As = np.stack([_spd(rng, M) for M in (40,) * 3])
+    got = vjit(la.spd_inverse_native)(jnp.asarray(As))
+    np.testing.assert_allclose(np.asarray(got), np.linalg.inv(As), rtol=1e-9, atol=1e-12)
+    A32 = jnp.asarray(As[0], jnp.float32)
+    cpu = jax.jit(la.spd_inverse).trace(A32).lower(lowering_platforms=("cpu",)).as_text()
+    cuda = jax.jit(la.spd_inverse).trace(A32).lower(lowering_platforms=("cuda",)).as_text()
+    assert "custom_call" not in cpu
+    assert "cusolver_potrf" in cuda
+
+
 @pytest.mark.parametrize("M", [1, 2, 5, 12])
 def test_solve_with_pivoting_against_scipy(M):
     rng = np.random.default_rng(M)
