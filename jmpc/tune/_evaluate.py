@@ -74,6 +74,8 @@ class ProblemSpec(NamedTuple):
     x64: bool = False               # the tuner's jax_enable_x64: workers compute in the same precision
     token: str = ""                 # identifies this problem on long-lived (Dask) workers
     true_scores: str = "all"        # with a plant: "all" trials or each new "incumbent" (Scoring.true_scores)
+    best_known: float = float("inf")  # the run's lowest successful cost when the evaluator starts (a resumed
+                                      # run's replayed trials): with "incumbent", only a trial below it is scored
 
 
 def new_token() -> str:
@@ -159,7 +161,7 @@ class Evaluator:
             self.goals = np.stack([t.goal for t in self.tasks])          # (N, n)
         self._programs: dict = {}
         self._true_programs: dict = {}   # the true plant's scorers (``true_scores="incumbent"``)
-        self._best = np.inf              # the lowest successful cost this evaluator has returned
+        self._best = float(spec.best_known)   # the lowest successful cost this evaluator knows of
         self._member_params = None
         # compile-ahead (:meth:`_compile_ahead`): scorer programs compiled in a thread while models fit
         self.compile_ahead = compile_ahead_default()

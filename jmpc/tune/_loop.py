@@ -211,7 +211,10 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
     def evaluate(configs: list, indices: list, extra: dict | None = None) -> list:
         """Trial records of ``configs`` (history ``indices``), run by the backend."""
         nonlocal backend
-        backend = backend or make_backend(phase.spec, ex)
+        if backend is None:   # its evaluator knows the run's best so far: a resumed run's new trials get a
+            # true score only when they beat every trial before them, replayed ones included
+            best = kept["best"]
+            backend = make_backend(phase.spec if best is None else phase.spec._replace(best_known=float(best["cost"])), ex)
         if shared is not None:
             shared["backend"] = backend
         results: dict = {}

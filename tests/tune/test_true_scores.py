@@ -97,3 +97,22 @@ def test_a_batch_mixing_structures_scores_only_trials_that_beat_every_earlier_on
     c = [r["cost"] for r in hist]
     assert [r["status"] for r in hist] == ["success"] * 3 and c[1] < c[2] < c[0]   # the case this test is for
     assert [r["true_score"] is not None for r in hist] == [True, True, False]
+
+
+@pytest.mark.slow   # the module fixture's tunes plus four one-trial calls (about 40 s on one core)
+def test_a_resumed_run_scores_on_the_plant_the_trials_an_uninterrupted_run_does(runs, tmp_path):
+    """Each call of a run stopped by its walltime after one new trial (then resumed, four times)
+    gives the true scores of the uninterrupted run: its fresh evaluator starts from the replayed
+    trials' best, so its first trial is scored only if it is a new incumbent."""
+    data = T.dataset(jax.random.key(0))
+    n = 4
+    for k in range(n):
+        res = AutoMPC(T.SYSTEM, T.TASK, data, space=SPACE,
+                      scoring=Scoring("toylin", ensemble=2, aggregate="mean", true_scores="incumbent"),
+                      execution=Execution("inprocess", imports=["tune_toys"], progress=False, walltime=1e-9),
+                      plant=T.PLANT, seed=3, out=str(tmp_path)).tune(ITERS, resume=k > 0)
+        assert res.iterations == k + 1
+    whole = runs["incumbent"].history[:n]
+    assert [r["config"] for r in res.history] == [r["config"] for r in whole]
+    assert [r["true_score"] is not None for r in res.history] == [r["true_score"] is not None for r in whole]
+    assert sum(r["true_score"] is None for r in whole) >= 1   # some first trial of a call is no incumbent
