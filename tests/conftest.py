@@ -66,8 +66,9 @@ def pytest_collection_modifyitems(config, items):
 
     ``make test`` runs two ``loadfile`` workers, each taking the next whole file. xdist's own order
     (most tests first) put one-test files such as the needle smoke (about 90 s) near the end, where
-    the other worker idles while it runs; longest first keeps the two workers' ends close. The
-    order changes nothing that a test checks: each file's tests keep theirs."""
+    the other worker idles while it runs; longest first aims to keep the two workers' ends close
+    (docs/results/ci.md, session 28: one A/B pair 13 % faster, another equal). The order changes
+    nothing that a test checks: each file's tests keep theirs."""
     import json
 
     path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "durations.json")
