@@ -220,6 +220,11 @@ def main(argv=None):
     write(args.out, [dict(run, results=results, wall_s=time.perf_counter() - t0)])
 
 
+def _short(budget: tuple) -> bool:
+    """(trials per tune, tunes) below the thesis's protocol of 100 trials, best of 3."""
+    return budget[0] < 100 or budget[1] < 3
+
+
 def write(out, runs, quiet=False, rendered=None, notes=()):
     """``OUT/optimizer_table.md`` and ``.json`` from ``runs`` (dicts: mode, config, command, machine,
     jobs, wall_s, results); a page of several runs states each one's protocol."""
@@ -257,7 +262,7 @@ def write(out, runs, quiet=False, rendered=None, notes=()):
             budget[(r["benchmark"], r["row"])] = (min(it, own), n + 1)
     for b in sorted({r["benchmark"] for r in results}):
         rows_b = {row: v for (bb, row), v in budget.items() if bb == b}
-        small = {row: v for row, v in rows_b.items() if v[0] < 100 or v[1] < 3}
+        small = {row: v for row, v in rows_b.items() if _short(v)}
         if not small:
             continue
         if len(small) == len(rows_b) and len(set(small.values())) == 1:
@@ -266,8 +271,7 @@ def write(out, runs, quiet=False, rendered=None, notes=()):
                   "of 3. A cell that is not met here is not the full protocol's verdict"
                   + (" (a met one is: the best of 3 tunes is at most the best of these)." if iters >= 100 else "."), ""]
         else:
-            rows = [f"{row} ({v[0]} trials, {v[1]} tune(s))" for (bb, row), v in sorted(budget.items())
-                    if bb == b and (v[0] < 100 or v[1] < 3)]
+            rows = [f"{row} ({v[0]} trials, {v[1]} tune(s))" for row, v in sorted(small.items())]
             L += [f"**{b}: below the thesis's 100 trials and best of 3 in {', '.join(rows)}**; the verdict of such a "
                   "cell names its budget.", ""]
     benches = [b for b in ("pendulum", "cartpole", "halfcheetah") if any(r["benchmark"] == b for r in results)]
@@ -282,7 +286,7 @@ def write(out, runs, quiet=False, rendered=None, notes=()):
             th = THESIS[row][b]
             word = "-" if v is None else ("met" if v <= th else "not met")
             it, n = budget.get((b, row), (100, 3))
-            if v is not None and (it < 100 or n < 3) and len({x for (bb, _), x in budget.items() if bb == b}) > 1:
+            if v is not None and _short((it, n)) and len({x for (bb, _), x in budget.items() if bb == b}) > 1:
                 word += f" ({it} trials, {n} tune{'s' * (n > 1)})"
             cells += ["-" if v is None else f"{v:g}", f"{th:g}", word]
         L.append(f"| {row} | " + " | ".join(cells) + " |")

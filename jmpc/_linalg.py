@@ -231,7 +231,7 @@ def _spd_inverse_plain(A: jax.Array) -> jax.Array:
 
 
 def spd_inverse_native(A: jax.Array) -> jax.Array:
-    """:func:`spd_inverse` by the backend's Cholesky and triangular solve (``jnp.linalg.cholesky``,
+    """:func:`spd_inverse` by the backend's Cholesky and triangular solve (``lax.linalg.cholesky``,
     ``lax.linalg.triangular_solve``: cuSOLVER and cuBLAS on a GPU, LAPACK on a CPU, where
     :func:`spd_inverse` does not use it). Reads the lower triangle of ``A``."""
     A = jnp.asarray(A)

@@ -78,8 +78,5 @@ def pytest_collection_modifyitems(config, items):
     except (OSError, ValueError):
         return
     root = str(config.rootpath)
-    rank = {}
-    for item in items:
-        f = os.path.relpath(str(item.path), root).replace(os.sep, "/")
-        rank.setdefault(f, -seconds.get(f, 0.0))
-    items.sort(key=lambda it: rank[os.path.relpath(str(it.path), root).replace(os.sep, "/")])
+    files = {id(it): os.path.relpath(str(it.path), root).replace(os.sep, "/") for it in items}
+    items.sort(key=lambda it: -seconds.get(files[id(it)], 0.0))   # stable: each file's tests keep their order
