@@ -57,8 +57,10 @@ MODES = {
     "quick": dict(acc=["rigid", "ARX1-NDA", "ARX4-NDA", "ARX4-NA", "ARX4-NDAS", "MLP"], mlp_iters=5,
                   cands=[ALL_CANDS[1], ALL_CANDS[5]], trials=20, corneas=6, per=8, max_h=20, starts=30,
                   settings=[ALL_SETTINGS[0], ALL_SETTINGS[2], ALL_SETTINGS[5]]),
+    # smoke: two stop_dists without a ceiling share one compiled program (a finite d_max compiles the
+    # ceiling's; that path runs in --quick and in tests/needle/test_needle_mpc.py)
     "smoke": dict(acc=["rigid", "ARX4-NDA", "ARX4-NDAS"], mlp_iters=0, cands=[ALL_CANDS[1]], trials=4, corneas=2, per=4,
-                  max_h=20, starts=30, settings=[ALL_SETTINGS[0], ALL_SETTINGS[4]]),
+                  max_h=20, starts=30, settings=[ALL_SETTINGS[0], ALL_SETTINGS[1]]),
 }
 
 
