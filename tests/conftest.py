@@ -61,8 +61,9 @@ def _room_for_memory_mappings():
 
 
 def pytest_collection_modifyitems(config, items):
-    """Run the test files longest first (``tests/durations.json``, written by
-    ``tests/update_durations.py``; files it does not list keep their order, after the listed ones).
+    """Run the test files longest first (``tests/durations.json`` for the default tier,
+    ``tests/durations_slow.json`` for ``-m slow``, both written by ``tests/update_durations.py``;
+    files it does not list keep their order, after the listed ones).
 
     ``make test`` runs two ``loadfile`` workers, each taking the next whole file. xdist's own order
     (most tests first) put one-test files such as the needle smoke (about 90 s) near the end, where
@@ -71,7 +72,8 @@ def pytest_collection_modifyitems(config, items):
     nothing that a test checks: each file's tests keep theirs."""
     import json
 
-    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "durations.json")
+    slow = (config.getoption("markexpr", "") or "").strip() == "slow"   # make test-slow: the slow tier's own times
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "durations_slow.json" if slow else "durations.json")
     try:
         with open(path) as fh:
             seconds = json.load(fh)

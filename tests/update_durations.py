@@ -6,6 +6,10 @@ entry only changes the order, never what runs. Usage::
 
     XLA_FLAGS="--xla_force_host_platform_device_count=2 --xla_backend_optimization_level=0" \\
         .venv/bin/python -m pytest -n 2 --dist loadfile --durations=0 > LOG; python tests/update_durations.py LOG
+
+For the slow tier (``make test-slow``'s order, ``tests/durations_slow.json``)::
+
+    .venv/bin/python -m pytest -n 2 --dist loadfile --durations=0 -m slow > LOG; python tests/update_durations.py --slow LOG
 """
 import collections
 import json
@@ -17,14 +21,16 @@ LINE = re.compile(r"^([\d.]+)s (?:call|setup|teardown)\s+(\S+?)::")
 
 
 def main(argv=None):
-    log = (argv if argv is not None else sys.argv[1:])[0]
+    args = list(argv if argv is not None else sys.argv[1:])
+    slow = "--slow" in args
+    log = [a for a in args if a != "--slow"][0]
     per = collections.Counter()
     with open(log) as fh:
         for line in fh:
             m = LINE.match(line)
             if m:
                 per[m.group(2)] += float(m.group(1))
-    out = os.path.join(os.path.dirname(os.path.abspath(__file__)), "durations.json")
+    out = os.path.join(os.path.dirname(os.path.abspath(__file__)), "durations_slow.json" if slow else "durations.json")
     with open(out, "w") as fh:
         json.dump({f: round(s, 1) for f, s in sorted(per.items())}, fh, indent=0)
         fh.write("\n")
