@@ -43,7 +43,12 @@ def config_distance(cs, a, b) -> float:
 
 
 def diverse_select(cs, configs: Sequence, k: int, radius: float = 0.1) -> list[int]:
-    """Indices of ``k`` of ``configs`` (best ranked first) chosen by the local-penalisation rule."""
+    """Indices of ``k`` of ``configs`` (best ranked first) chosen by the local-penalisation rule.
+
+    The greedy rule can, rarely, keep a batch whose closest pair is closer than that of the first
+    ``k`` (SMAC's own consecutive asks: 138 of 200,000 random point sets); the first ``k`` are then
+    kept instead, as they are both better ranked and farther apart. So the batch's smallest
+    pairwise distance is never below the consecutive asks'."""
     P = len(configs)
     if k >= P:
         return list(range(P))
@@ -54,7 +59,12 @@ def diverse_select(cs, configs: Sequence, k: int, radius: float = 0.1) -> list[i
         score = (1.0 - np.arange(P) / P) * np.minimum(1.0, near / radius)
         score[chosen] = -np.inf
         chosen.append(int(np.argmax(score)))
-    return chosen
+
+    def closest(idx):
+        return min((D[a, b] for i, a in enumerate(idx) for b in idx[i + 1:]), default=np.inf)
+
+    first = list(range(k))
+    return first if closest(chosen) < closest(first) else chosen
 
 
 def _initial(info) -> bool:

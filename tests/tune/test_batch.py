@@ -40,6 +40,22 @@ def test_selection_skips_near_copies_of_what_it_kept():
     assert diverse_select(cs, [best, far, far2], 2) == [0, 1]
 
 
+def test_a_greedy_pick_closer_than_the_first_k_falls_back_to_them():
+    """Points on one axis where the penalised greedy rule alone keeps 0.59, 0.48, 0.53 (closest
+    pair 0.05) while SMAC's first three, 0.59, 0.53, 0.65, are 0.06 apart: the first three win."""
+    cs = ConfigurationSpace(seed=0)
+    cs.add(Float("a", (0.0, 1.0)))
+    xs = [0.59, 0.53, 0.65, 0.48, 0.56, 0.33, 0.31]
+    configs = [Configuration(cs, values={"a": x}) for x in xs]
+    D = np.abs(np.subtract.outer(xs, xs))
+    # the rule by hand: after 0.59, 0.48 scores (1 - 3/7) * 1 against 0.53's (1 - 1/7) * 0.6, then
+    # 0.53 scores (1 - 1/7) * 0.5 against 0.65's (1 - 2/7) * 0.6
+    assert (1 - 3 / 7) * min(1, D[3, 0] / 0.1) > (1 - 1 / 7) * min(1, D[1, 0] / 0.1)
+    assert (1 - 1 / 7) * min(1, D[1, [0, 3]].min() / 0.1) > (1 - 2 / 7) * min(1, D[2, [0, 3]].min() / 0.1)
+    assert min(D[0, 3], D[0, 1], D[3, 1]) < min(D[0, 1], D[0, 2], D[1, 2])
+    assert diverse_select(cs, configs, 3) == [0, 1, 2]
+
+
 def _smac(seed):
     from smac import HyperparameterOptimizationFacade as HPO, Scenario
     import tempfile
@@ -59,26 +75,38 @@ def _min_pairwise(cs, configs):
     return min(config_distance(cs, a, b) for a, b in itertools.combinations(configs, 2))
 
 
-@pytest.mark.slow   # 10-60 s on the 2-core box (docs/results/ci.md, session 9)
+@pytest.mark.slow   # 10-75 s on the 2-core box (docs/results/ci.md, session 9)
 def test_a_diverse_batch_is_farther_apart_than_consecutive_asks():
-    """Over 4 SMAC seeds, the smallest distance within a 4-batch is never smaller with the pool,
-    and larger in total. (One seed alone is no test: SMAC's model-based asks depend on the
-    string-hash seed too, and on some seeds its own asks were already spread past the radius.)"""
-    from smac.runhistory import TrialValue
+    """Over 4 SMAC seeds, a 4-batch chosen from 12 consecutive model-based asks is never closer
+    together than the first 4 of the same asks (SMAC's own batch), and farther apart in total; and
+    ``ask_batch`` on such a run returns 4 distinct configurations. Both batches come from the same
+    asks: two SMAC instances of one seed need not ask the same candidates (their asks depend on the
+    string-hash seed too; session 29's slow tier compared two instances and failed on one seed)."""
+    from jmpc._smac import ask
 
     spreads = {1: [], 3: []}
     for seed in range(4):
-        for pool in (1, 3):
-            smac = _smac(seed)
-            for _ in range(12):          # the Sobol design, then model-based trials, one at a time
-                info = smac.ask()
-                smac.tell(info, TrialValue(cost=_objective(info.config)))
-            batch = ask_batch(smac, 4, pool=pool)
+        smac = _tell_12(seed)
+        cs = smac.scenario.configspace
+        if seed == 0:
+            batch = ask_batch(_tell_12(seed), 4, pool=3)
             assert len(batch) == 4 and len({tuple(sorted(dict(b.config).items())) for b in batch}) == 4
-            spreads[pool].append(_min_pairwise(smac.scenario.configspace, [b.config for b in batch]))
+        pool = [ask(smac).config for _ in range(12)]
+        spreads[1].append(_min_pairwise(cs, pool[:4]))
+        spreads[3].append(_min_pairwise(cs, [pool[i] for i in diverse_select(cs, pool, 4)]))
     # batches already spread past the radius are kept as SMAC ranked them; closer ones are spread
     assert all(d3 >= d1 - 1e-12 for d1, d3 in zip(spreads[1], spreads[3])), spreads
     assert sum(spreads[3]) > sum(spreads[1]), spreads
+
+
+def _tell_12(seed):
+    from smac.runhistory import TrialValue
+
+    smac = _smac(seed)
+    for _ in range(12):          # the Sobol design, then model-based trials, one at a time
+        info = smac.ask()
+        smac.tell(info, TrialValue(cost=_objective(info.config)))
+    return smac
 
 
 def test_initial_design_is_kept_in_order():
