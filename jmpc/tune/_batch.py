@@ -14,6 +14,7 @@ out stay pending in SMAC's run history, so SMAC does not propose them again.
 """
 from __future__ import annotations
 
+import itertools
 from typing import Sequence
 
 import numpy as np
@@ -61,7 +62,7 @@ def diverse_select(cs, configs: Sequence, k: int, radius: float = 0.1) -> list[i
         chosen.append(int(np.argmax(score)))
 
     def closest(idx):
-        return min((D[a, b] for i, a in enumerate(idx) for b in idx[i + 1:]), default=np.inf)
+        return min((D[a, b] for a, b in itertools.combinations(idx, 2)), default=np.inf)
 
     first = list(range(k))
     return first if closest(chosen) < closest(first) else chosen

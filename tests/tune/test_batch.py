@@ -88,12 +88,12 @@ def test_a_diverse_batch_is_farther_apart_than_consecutive_asks():
     for seed in range(4):
         smac = _tell_12(seed)
         cs = smac.scenario.configspace
-        if seed == 0:
-            batch = ask_batch(_tell_12(seed), 4, pool=3)
-            assert len(batch) == 4 and len({tuple(sorted(dict(b.config).items())) for b in batch}) == 4
         pool = [ask(smac).config for _ in range(12)]
         spreads[1].append(_min_pairwise(cs, pool[:4]))
         spreads[3].append(_min_pairwise(cs, [pool[i] for i in diverse_select(cs, pool, 4)]))
+        if seed == 0:   # the same run, asked on: its next batch
+            batch = ask_batch(smac, 4, pool=3)
+            assert len(batch) == 4 and len({tuple(sorted(dict(b.config).items())) for b in batch}) == 4
     # batches already spread past the radius are kept as SMAC ranked them; closer ones are spread
     assert all(d3 >= d1 - 1e-12 for d1, d3 in zip(spreads[1], spreads[3])), spreads
     assert sum(spreads[3]) > sum(spreads[1]), spreads
