@@ -47,7 +47,7 @@ def diverse_select(cs, configs: Sequence, k: int, radius: float = 0.1) -> list[i
     """Indices of ``k`` of ``configs`` (best ranked first) chosen by the local-penalisation rule.
 
     The greedy rule can, rarely, keep a batch whose closest pair is closer than that of the first
-    ``k`` (SMAC's own consecutive asks: 138 of 200,000 random point sets); the first ``k`` are then
+    ``k`` (SMAC's own consecutive asks; ``tests/tune/test_batch.py`` has such a case); the first ``k`` are then
     kept instead, as they are both better ranked and farther apart. So the batch's smallest
     pairwise distance is never below the consecutive asks'."""
     P = len(configs)
