@@ -212,9 +212,11 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
         """Trial records of ``configs`` (history ``indices``), run by the backend."""
         nonlocal backend
         if backend is None:   # its evaluator knows the run's best so far: a resumed run's new trials get a
-            # true score only when they beat every trial before them, replayed ones included
-            best = kept["best"]
-            backend = make_backend(phase.spec if best is None else phase.spec._replace(best_known=float(best["cost"])), ex)
+            # true score only when they beat every trial before them, replayed ones included (also when
+            # no incumbent model was saved, as in a decoupled run's control phase, whose model is fixed)
+            known = [r["cost"] for r in recorded.values() if r["status"] == STATUS_OK and r["index"] < min(indices)]
+            known += [] if kept["best"] is None else [kept["best"]["cost"]]
+            backend = make_backend(phase.spec._replace(best_known=float(min(known))) if known else phase.spec, ex)
         if shared is not None:
             shared["backend"] = backend
         results: dict = {}

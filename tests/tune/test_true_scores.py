@@ -116,3 +116,27 @@ def test_a_resumed_run_scores_on_the_plant_the_trials_an_uninterrupted_run_does(
     assert [r["config"] for r in res.history] == [r["config"] for r in whole]
     assert [r["true_score"] is not None for r in res.history] == [r["true_score"] is not None for r in whole]
     assert sum(r["true_score"] is None for r in whole) >= 1   # some first trial of a call is no incumbent
+
+
+@pytest.mark.slow   # seven calls of one new trial each (about 40 s on one core)
+def test_a_resumed_decoupled_run_with_a_fixed_model_scores_only_new_leaders(tmp_path):
+    """Table 5.2's protocol (one SysID trial, the control phase on that fixed model) stopped by its
+    walltime after each new trial and resumed: a call's first trial gets a true score only when it
+    beats every trial of the calls before (no incumbent model is saved in this phase, so the
+    evaluator's start has to come from the replayed records)."""
+    data = T.dataset(jax.random.key(0))
+    space = SearchSpace(["toylin"], ["toyquad"], ["toygreedy"], fixed={"toylin:ridge": 0.01})
+    for k in range(7):   # the first call's one new trial is the SysID one
+        res = AutoMPC(T.SYSTEM, T.TASK, data, mode="decoupled", sysid_iters=1, space=space,
+                      scoring=Scoring("toylin"), plant=T.PLANT, seed=0, out=str(tmp_path),
+                      execution=Execution("inprocess", progress=False, walltime=1e-9)).tune(7, resume=k > 0)
+    control = [r for r in res.history if r["phase"] == "control"]
+    assert len(control) == 6
+    best, skipped = np.inf, 0
+    for r in control:
+        lead = r["status"] == "success" and r["cost"] < best
+        assert (r["true_score"] is not None) == lead, r["index"]
+        skipped += not lead
+        if r["status"] == "success":
+            best = min(best, r["cost"])
+    assert skipped >= 1   # some call's first trial is no new leader: the case this test is for
