@@ -274,14 +274,20 @@ def osqp_solve_numpy(P, q, G, l, h, w0=None, y0=None, maxiter=4000, tol=1e-3):
 
     P = np.asarray(P, dtype=np.float64)
     Pu = sp.triu(sp.csc_matrix(0.5 * (P + P.T)), format="csc")
-    G = sp.csc_matrix(np.asarray(G, dtype=np.float64))
+    G = np.asarray(G, dtype=np.float64)
     lo = np.clip(np.asarray(l, np.float64), -_OSQP_INF, _OSQP_INF)
     hi = np.clip(np.asarray(h, np.float64), -_OSQP_INF, _OSQP_INF)
+    # a row bounded on neither side constrains nothing (its multiplier is 0): OSQP gets the others
+    # only, so a padded horizon's unused (often dense) state-bound rows cost neither its KKT
+    # factorisation nor its iterations; one row stays when every row is free (OSQP wants m >= 1)
+    keep = (lo > -_OSQP_INF) | (hi < _OSQP_INF)
+    if not keep.any():
+        keep[:1] = True
     solver = osqp.OSQP()
-    solver.setup(Pu, np.asarray(q, np.float64), G, lo, hi, verbose=False, eps_abs=tol, eps_rel=tol,
-                 max_iter=int(maxiter), polishing=True)
+    solver.setup(Pu, np.asarray(q, np.float64), sp.csc_matrix(G[keep]), lo[keep], hi[keep], verbose=False,
+                 eps_abs=tol, eps_rel=tol, max_iter=int(maxiter), polishing=True)
     if w0 is not None:
-        solver.warm_start(x=np.asarray(w0, np.float64), y=np.asarray(y0, np.float64))
+        solver.warm_start(x=np.asarray(w0, np.float64), y=np.asarray(y0, np.float64)[keep])
     res = solver.solve(raise_error=False)
     st = res.info.status_val
     if st == osqp.SolverStatus.OSQP_SOLVED:
@@ -291,7 +297,9 @@ def osqp_solve_numpy(P, q, G, l, h, w0=None, y0=None, maxiter=4000, tol=1e-3):
     else:
         code = RESULT.INFEASIBLE
     w = res.x if res.x is not None and np.all(np.isfinite(res.x)) else np.zeros(P.shape[0])
-    y = res.y if res.y is not None and np.all(np.isfinite(res.y)) else np.zeros(G.shape[0])
+    y = np.zeros(G.shape[0])
+    if res.y is not None and np.all(np.isfinite(res.y)):
+        y[keep] = res.y
     return w, y, int(res.info.iter), int(code)
 
 

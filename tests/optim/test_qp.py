@@ -9,7 +9,7 @@ import scipy.sparse as sp
 from jmpc.costs import quadratic, quadratic_params
 from jmpc.errors import JmpcError
 from jmpc.optim import qp, tracking_cost
-from jmpc.optim.qp import COMPONENT
+from jmpc.optim.qp import COMPONENT, osqp_solve_numpy
 from jmpc.optim.base import RESULT, Problem, ProblemParams
 
 H, N, M = 8, 3, 2
@@ -19,6 +19,7 @@ B = np.array([[0.0, 0.01], [0.1, 0.0], [0.0, 0.1]])
 C_OFF = np.array([0.01, -0.02, 0.0])
 A2 = 0.03 * RNG.normal(size=(N, N))
 B2 = 0.02 * RNG.normal(size=(N, M))
+L_TRACK = RNG.normal(size=(N, N))   # the tracking cost's Q factor, drawn once: every test gets the same Q
 U_MIN, U_MAX = np.array([-0.5, -0.4]), np.array([0.5, 0.4])
 X_MIN, X_MAX = np.array([-np.inf, -0.05, -np.inf]), np.array([np.inf, np.inf, 0.6])
 X0 = np.array([1.0, 0.5, -0.2])
@@ -95,8 +96,7 @@ def costs():
     Qd, Rd, Fd, goal = np.array([2.0, 1.0, 0.5]), np.array([0.1, 0.2]), np.array([10.0, 5.0, 5.0]), np.array([0.2, 0.0, 0.1])
     quad = (quadratic(), quadratic_params(Qd, Fd, Rd, goal),
             (np.diag(Qd), np.diag(Rd), np.diag(Fd), np.tile(goal, (H + 1, 1)), np.zeros((H, M))))
-    L = RNG.normal(size=(N, N))
-    Qm, Fm, Rm = L @ L.T + 0.5 * np.eye(N), 3 * np.eye(N), np.array([[0.3, 0.1], [0.1, 0.2]])
+    Qm, Fm, Rm = L_TRACK @ L_TRACK.T + 0.5 * np.eye(N), 3 * np.eye(N), np.array([[0.3, 0.1], [0.1, 0.2]])
     xref = np.linspace(X0, [0.0, 0.2, 0.8], H + 1)
     uref = 0.1 * np.ones((H, M))
     p = {"track": {"xref": jnp.asarray(xref), "uref": jnp.asarray(uref), "Q": jnp.asarray(Qm), "R": jnp.asarray(Rm),
@@ -250,3 +250,31 @@ def test_bad_arguments_and_registry():
     assert {"horizon", "horizon_max"} <= set(cs.keys())
     solver, sp_ = comp.build({"horizon": 10}, None)                   # saved before padding: unpadded
     assert solver is qp(horizon=10) and sp_ == {}
+
+
+def test_osqp_host_solve_of_a_qp_with_free_rows_is_osqps_own_solve_of_the_whole_qp():
+    """Rows bounded on neither side (a padded horizon's unused state bounds) are left out of the
+    OSQP problem: the plan and the other rows' multipliers are those of OSQP given every row, and
+    a free row's multiplier is 0. A QP whose rows are all free is its unconstrained minimum."""
+    rng = np.random.default_rng(3)
+    n, m_box, m_free = 6, 4, 5
+    L = rng.normal(size=(n, n))
+    P = L @ L.T + 0.1 * np.eye(n)
+    q = rng.normal(size=n)
+    G = np.vstack([np.eye(n)[:m_box], rng.normal(size=(m_free, n))])
+    lo = np.concatenate([-0.2 * np.ones(m_box), -np.inf * np.ones(m_free)])
+    hi = np.concatenate([0.2 * np.ones(m_box), np.inf * np.ones(m_free)])
+    s = osqp.OSQP()
+    s.setup(sp.triu(sp.csc_matrix(P), format="csc"), q, sp.csc_matrix(G), np.clip(lo, -1e30, 1e30),
+            np.clip(hi, -1e30, 1e30), verbose=False, eps_abs=1e-10, eps_rel=1e-10, max_iter=200000, polishing=True)
+    ref = s.solve(raise_error=False)
+    w, y, _, status = osqp_solve_numpy(P, q, G, lo, hi, maxiter=200000, tol=1e-10)
+    assert status == RESULT.SUCCESS
+    assert np.sum(np.abs(ref.x[:m_box]) > 0.2 - 1e-6) >= 1   # a box row is active: the multipliers have teeth
+    np.testing.assert_allclose(w, ref.x, atol=1e-7)
+    np.testing.assert_allclose(y[:m_box], ref.y[:m_box], atol=1e-6)
+    np.testing.assert_array_equal(y[m_box:], 0.0)
+    w, y, _, status = osqp_solve_numpy(P, q, G[m_box:], lo[m_box:], hi[m_box:], maxiter=200000, tol=1e-10)
+    assert status == RESULT.SUCCESS
+    np.testing.assert_allclose(w, np.linalg.solve(P, -q), atol=1e-7)
+    np.testing.assert_array_equal(y, 0.0)
