@@ -287,7 +287,7 @@ def osqp_solve_numpy(P, q, G, l, h, w0=None, y0=None, maxiter=4000, tol=1e-3):
     solver.setup(Pu, np.asarray(q, np.float64), sp.csc_matrix(G[keep]), lo[keep], hi[keep], verbose=False,
                  eps_abs=tol, eps_rel=tol, max_iter=int(maxiter), polishing=True)
     if w0 is not None:
-        solver.warm_start(x=np.asarray(w0, np.float64), y=np.asarray(y0, np.float64)[keep])
+        solver.warm_start(x=np.asarray(w0, np.float64), **({} if y0 is None else {"y": np.asarray(y0, np.float64)[keep]}))
     res = solver.solve(raise_error=False)
     st = res.info.status_val
     if st == osqp.SolverStatus.OSQP_SOLVED:
