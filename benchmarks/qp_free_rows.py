@@ -113,12 +113,12 @@ def main(argv=None):
                 w_j = w
         diff = max(diff, float(np.max(np.abs(w_j - w))))
     P, _, G, l, h = qps[0][:5]
-    free = int(np.sum(np.isinf(l) & np.isinf(h) | ((np.abs(l) >= 1e30) & (np.abs(h) >= 1e30))))
+    free = (np.abs(l) >= 1e30) & (np.abs(h) >= 1e30)   # inf or OSQP's 1e30: bounded on neither side
     out = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}, {platform.processor() or ''}".strip(", "),
            "command": "python benchmarks/qp_free_rows.py " + " ".join(sys.argv[1:] if argv is None else argv),
-           "qps": len(qps), "variables": int(P.shape[0]), "rows": int(G.shape[0]), "free_rows": free,
+           "qps": len(qps), "variables": int(P.shape[0]), "rows": int(G.shape[0]), "free_rows": int(free.sum()),
            "nonzeros_of_G": int(np.count_nonzero(G)),
-           "nonzeros_of_G_in_bounded_rows": int(np.count_nonzero(G[~(np.abs(l) >= 1e30) | ~(np.abs(h) >= 1e30)])),
+           "nonzeros_of_G_in_bounded_rows": int(np.count_nonzero(G[~free])),
            "record_s": record_s,
            "total_s": {k: float(np.sum(v)) for k, v in times.items()},
            "median_ms": {k: 1e3 * float(np.median(v)) for k, v in times.items()},

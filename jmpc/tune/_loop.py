@@ -214,9 +214,9 @@ def run_phase(phase: Phase, ex: Execution, seed: int, crash_cost: float, initial
         if backend is None:   # its evaluator knows the run's best so far: a resumed run's new trials get a
             # true score only when they beat every trial before them, replayed ones included (also when
             # no incumbent model was saved, as in a decoupled run's control phase, whose model is fixed)
-            known = [r["cost"] for r in recorded.values() if r["status"] == STATUS_OK and r["index"] < min(indices)]
-            known += [] if kept["best"] is None else [kept["best"]["cost"]]
-            backend = make_backend(phase.spec._replace(best_known=float(min(known))) if known else phase.spec, ex)
+            best = best_record([r for r in recorded.values() if r["index"] < min(indices)]
+                               + ([] if kept["best"] is None else [kept["best"]]))
+            backend = make_backend(phase.spec if best is None else phase.spec._replace(best_known=float(best["cost"])), ex)
         if shared is not None:
             shared["backend"] = backend
         results: dict = {}
