@@ -32,6 +32,16 @@ and ``OUT/ensemble_fig62.png``; the tuner runs go to ``--runs`` (default
         --out docs/results/ensemble_tasks_portfolio   # Fig. 6.2, each run's first trial at the task's weights
     PYTHONHASHSEED=0 .venv/bin/python benchmarks/ensemble_tasks.py --only fig62 --horizon free \
         --out docs/results/ensemble_tasks_horizon     # Fig. 6.2 with the iLQR horizon tuned (5-40)
+    PYTHONHASHSEED=0 .venv/bin/python benchmarks/ensemble_tasks.py --only fig62 --aggregate mean \
+        --singles docs/results/ensemble_tasks/ensemble_tasks.json --out /tmp/f62mean
+        # the multi-task run's aggregate set to the mean over members x goals (the thesis: median), its
+        # single-task baselines read from an earlier report of the same settings instead of re-run
+
+``--aggregate`` changes only the multi-task run's aggregate (``jmpc.tasks.AGGREGATES``): the median
+over members x goals leaves every goal above the median without pull on the search, while the mean
+or a ``cvarXX`` weighs each goal. The single-task baselines keep the median over their members, so
+they are the same runs whatever ``--aggregate`` says, and ``--singles FILE`` takes them from an earlier
+report (``ensemble_tasks.json``) whose seed, start, horizon, iterations, trajectories and goals match.
     .venv/bin/python benchmarks/ensemble_tasks.py --smoke --out /tmp/et       # the test's: 40 traj., 3 iterations
 """
 from __future__ import annotations
@@ -201,9 +211,9 @@ def fig62(bm, data, cfg: dict, args, runs: str) -> dict:
     every = multitask_tasks()
     tasks = [t for t in every if float(t.goal[2]) in cfg["goals"]]
     goals = [float(t.goal[2]) for t in tasks]
-    E, how = cfg["ensemble62"], "median"
+    E, how = cfg["ensemble62"], args.aggregate
     res, wall = tune(bm, tasks, data, E, how, cfg["iters"], args.seed, args.backend,
-                     os.path.join(runs, "fig62", "multitask"), args.progress, args.start, args.horizon)
+                     os.path.join(runs, "fig62", "multitask" + ("" if how == "median" else "-" + how)), args.progress, args.start, args.horizon)
     rows, cache, scored, pipe = incumbents(res.history), {}, {}, None
     for r in rows:
         if r is not None and r["index"] not in scored:
@@ -211,7 +221,11 @@ def fig62(bm, data, cfg: dict, args, runs: str) -> dict:
             scored[r["index"]] = true_per_task(pipe, cps, bm, tasks, args.seed, cache)
     per_it = [scored[r["index"]] if r is not None else None for r in rows]
     rec_true = [None if r is None else r.get("true_score") for r in rows]
-    agree = [abs(float(np.median(p)) - t) < 1e-6 for p, t in zip(per_it, rec_true) if p is not None and t is not None]
+    from jmpc.tasks import aggregate
+
+    # the tuner's recorded true score aggregates the goals as the run does (one initial state per goal)
+    agree = [abs(aggregate(np.asarray(p), how) - t) < 1e-4 * max(1.0, abs(t))
+             for p, t in zip(per_it, rec_true) if p is not None and t is not None]
     # the table's per-goal scores: the saved controller (its kept model, not a refit), on the true plant
     final_goal = (true_per_task(pipe, saved_params(res.out, tasks), bm, tasks, args.seed, cache)
                   if res.best_config and pipe is not None else [None] * len(goals))
@@ -222,9 +236,11 @@ def fig62(bm, data, cfg: dict, args, runs: str) -> dict:
              "true_max": [None if p is None else float(max(p)) for p in per_it],
              "true_recorded": [_num(v) if v is not None else None for v in rec_true],
              "true_per_goal": per_it}
-    single = {}
+    single = dict(args.singles["fig62"]["single"]) if args.singles else {}
     for t, gx in zip(tasks, goals):
-        rs, ws = tune(bm, [t], data, E, how, cfg["iters"], args.seed, args.backend,
+        if f"{gx:+g}" in single:
+            continue
+        rs, ws = tune(bm, [t], data, E, "median", cfg["iters"], args.seed, args.backend,
                       os.path.join(runs, "fig62", f"single_x{gx:+g}"), args.progress, args.start, args.horizon)
         single[f"{gx:+g}"] = {"true_score": rs.true_score, "surrogate_score": rs.surrogate_score,
                               "curve_true": [_num(v) for v in _curve_true(rs.history)],
@@ -235,8 +251,9 @@ def fig62(bm, data, cfg: dict, args, runs: str) -> dict:
         d = None if m is None or s is None else m - s
         per_goal.append({"goal_x": gx, "multitask_true": m, "single_true": s, "difference": d,
                          "within_2": None if d is None else bool(d <= WITHIN)})
-    _plot62(curve, per_goal, os.path.join(args.out, "ensemble_fig62.png"))
-    return {"ensemble": E, "aggregate": how, "goals": goals, "curve": curve, "per_goal": per_goal,
+    _plot62(curve, per_goal, os.path.join(args.out, "ensemble_fig62.png"), how)
+    return {"ensemble": E, "aggregate": how, "single_aggregate": "median",
+            "singles_from": args.singles_path, "goals": goals, "curve": curve, "per_goal": per_goal,
             "all_within_2": all(p["within_2"] for p in per_goal) if per_goal else None,
             "final_true": res.true_score, "final_surrogate": res.surrogate_score,
             "rescore_agrees": [sum(agree), len(agree)],
@@ -250,9 +267,9 @@ def _curve_true(history):
     return incumbent_curve(history)["true_score"]
 
 
-def _plot62(curve: dict, per_goal: list, path: str) -> str:
+def _plot62(curve: dict, per_goal: list, path: str, how: str = "median") -> str:
     """Left: the incumbent's true score per iteration, median over goals (line) and range (shaded),
-    and its surrogate median (dotted); right: per goal, multi-task vs single-task true score."""
+    and its surrogate aggregate ``how`` (dotted); right: per goal, multi-task vs single-task true score."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -263,7 +280,7 @@ def _plot62(curve: dict, per_goal: list, path: str) -> str:
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": [3, 2]})
     ax.fill_between(it, f("true_min"), f("true_max"), step="post", alpha=0.25, label="true score, range over goals")
     ax.step(it, f("true_median"), where="post", label="true score, median over goals")
-    ax.step(it, f("score"), where="post", ls=":", label="surrogate median (members x goals)")
+    ax.step(it, f("score"), where="post", ls=":", label=f"surrogate {how} (members x goals)")
     ax.set_xlabel("tuning iteration")
     ax.set_ylabel("J (steps outside the goal region)")
     ax.set_title("multi-task cart-pole: incumbent")
@@ -290,14 +307,16 @@ def _fmt(v, spec=".3g"):
     return "-" if v is None else format(v, spec)
 
 
-def write_markdown(path: str, rep: dict) -> None:
+def write_markdown(path: str, rep: dict, rendered: str | None = None) -> None:
     L = ["# Thesis Fig. 6.1 and Fig. 6.2 with jmpc: ensemble-based and multi-task tuning (cart-pole)", "",
-         f"Command: `{rep['command']}`  ", f"Mode: {rep['mode']}; seed {rep['seed']}; backend {rep['backend']}; "
+         f"Command: `{rep['command']}`  ",
+         *([f"This page{' and its plot' if '--redraw' in rendered else ''}, from the run's JSON: `{rendered}`  "]
+           if rendered else []), f"Mode: {rep['mode']}; seed {rep['seed']}; backend {rep['backend']}; "
          f"{rep['trajectories']} trajectories x 200 steps, {rep['iters']} iterations per run.  ",
          f"Machine: {rep['machine']['platform']}, {rep['machine']['cpus']} CPUs, JAX {rep['machine']['jax']} on "
          f"{rep['machine']['devices']}.  ", f"Wall time: {rep['wall_s']:.0f} s.", "",
          "Protocol: `benchmarks/tuning.py --affine` (MLP 2 x 64 tanh control-affine + quadratic + iLQR "
-         + (f"horizon {rep['horizon']}" if rep.get("horizon", 20) is not None
+         + (f"horizon {rep.get('horizon', 20)}" if rep.get("horizon", 20) is not None
             else "with its horizon tuned (5-40, padded to 40: one program)") + ", "
          "surrogate = the MLP component's default configuration, control-affine, on bootstrap resamples of D_H; "
          "50/50 split; " + ("SMAC Sobol initial design then model-based, no hand-set hints" if rep.get("start", "sobol") == "sobol"
@@ -359,12 +378,14 @@ def write_markdown(path: str, rep: dict) -> None:
                      f"{'-' if w is None else ('yes' if w else 'no')} |")
         ok, tot = r["rescore_agrees"]
         L += ["", f"Multi-task run: {r['run']['trials']} trials ({r['run']['failed']} failed) in "
-              f"{r['run']['wall_s']:.0f} s; final surrogate median {_fmt(r['final_surrogate'])}, true median "
-              f"{_fmt(r['final_true'])}. Per-goal true scores of each incumbent come from refitting its model "
-              f"(their median equals the recorded true score for {ok} of {tot} incumbents); the table's come from "
+              f"{r['run']['wall_s']:.0f} s; final surrogate {r['aggregate']} {_fmt(r['final_surrogate'])}, true "
+              f"{r['aggregate']} {_fmt(r['final_true'])}. Per-goal true scores of each incumbent come from refitting its model "
+              f"(their {r['aggregate']} equals the recorded true score for {ok} of {tot} incumbents); the table's come from "
               "the saved controller. Single-task runs: "
               + "; ".join(f"x = {k}: {v['run']['trials']} trials, {v['run']['wall_s']:.0f} s" for k, v in r["single"].items())
-              + ".", "", "![Fig. 6.2](ensemble_fig62.png)", ""]
+              + (f" (aggregate median over their {r['ensemble']} members; read from `{r['singles_from']}`, an earlier "
+                 "report of the same seed, start, horizon, iterations, trajectories and goals, not re-run here)"
+                 if r.get("singles_from") else "") + ".", "", "![Fig. 6.2](ensemble_fig62.png)", ""]
     L += ["Raw numbers: `ensemble_tasks.json`.", ""]
     with open(path, "w") as fh:
         fh.write("\n".join(L))
@@ -389,7 +410,17 @@ def parse(argv=None):
     ap.add_argument("--iters", type=int, default=None, help="override the mode's iterations per run")
     ap.add_argument("--trajectories", type=int, default=None, help="override the mode's trajectories")
     ap.add_argument("--goals", type=float, nargs="+", default=None, help="override the mode's goals (cart x)")
+    ap.add_argument("--render", default=None, metavar="JSON",
+                    help="only rewrite ensemble_tasks.md beside this earlier ensemble_tasks.json (no tuning)")
+    ap.add_argument("--redraw", action="store_true", help="with --render: redraw ensemble_fig62.png from the JSON too")
+    ap.add_argument("--aggregate", default="median", metavar="HOW",
+                    help="Fig. 6.2's multi-task aggregate over members x goals (default median, the thesis's; "
+                         "mean, worst, pXX, cvarXX); the single-task baselines keep the median")
+    ap.add_argument("--singles", default=None, metavar="FILE",
+                    help="Fig. 6.2's single-task baselines from this earlier ensemble_tasks.json (same seed, start, "
+                         "horizon, iterations, trajectories and goals) instead of re-running them")
     args = ap.parse_args(argv)
+    args.singles_path, args.singles = args.singles, None
     args.mode = "smoke" if args.smoke else "quick" if args.quick else "full"
     args.backend = args.backend or ("inprocess" if args.smoke else "process")
     args.progress = not args.smoke
@@ -405,8 +436,40 @@ def parse(argv=None):
     return args
 
 
+def _singles(path: str, args, cfg: dict) -> dict:
+    """The earlier report at ``path``, checked to hold Fig. 6.2 single-task runs of these settings."""
+    from jmpc.errors import JmpcError
+
+    try:
+        with open(path) as fh:
+            old = json.load(fh)
+    except (OSError, ValueError) as e:
+        raise JmpcError(f"--singles {path}: cannot read it as JSON ({e})") from None
+    want = {"seed": args.seed, "start": args.start, "horizon": args.horizon, "iters": cfg["iters"],
+            "trajectories": cfg["trajectories"]}
+    diff = [f"{k} {old.get(k)!r} (here {v!r})" for k, v in want.items() if old.get(k) != v]
+    goals = list(old.get("fig62", {}).get("goals", []))
+    if goals != list(cfg["goals"]):
+        diff.append(f"goals {goals} (here {list(cfg['goals'])})")
+    if diff or not old.get("fig62", {}).get("single"):
+        raise JmpcError(f"--singles {path}: not single-task runs of these settings: "
+                        + (", ".join(diff) if diff else "it holds no Fig. 6.2 single-task runs"))
+    return old
+
+
 def main(argv=None) -> dict:
     args = parse(argv)
+    if args.render:
+        with open(args.render) as fh:
+            rep = json.load(fh)
+        out = os.path.dirname(os.path.abspath(args.render))
+        argv_s = sys.argv[1:] if argv is None else list(argv)
+        write_markdown(os.path.join(out, "ensemble_tasks.md"), rep,
+                       rendered="python benchmarks/ensemble_tasks.py " + shlex.join(argv_s))
+        if args.redraw and "fig62" in rep:
+            r = rep["fig62"]
+            _plot62(r["curve"], r["per_goal"], os.path.join(out, "ensemble_fig62.png"), r["aggregate"])
+        return rep
     import jmpc.runtime
 
     # before JAX starts: one host device; the persistent compilation cache, so the later runs load the
@@ -422,6 +485,11 @@ def main(argv=None) -> dict:
             cfg[k] = getattr(args, k)
     if args.goals is not None:
         cfg["goals"] = tuple(float(g) for g in args.goals)
+    from jmpc.tasks import check_aggregate
+
+    check_aggregate(args.aggregate)
+    if args.singles_path:
+        args.singles = _singles(args.singles_path, args, cfg)
     runs = args.runs or (os.path.join(args.out, "runs") if args.smoke
                          else os.path.join(ROOT, "runs", "ensemble_tasks", args.mode,
                                       f"seed{args.seed}" + ("" if args.start == "sobol" else "-" + args.start)
@@ -456,4 +524,9 @@ def main(argv=None) -> dict:
 if __name__ == "__main__":
     if os.environ.get("PYTHONHASHSEED") is None:   # SMAC's model-based asks depend on it (jmpc tune does the same)
         os.execve(sys.executable, [sys.executable, *sys.argv], dict(os.environ, PYTHONHASHSEED="0"))
-    main()
+    from jmpc.errors import JmpcError
+
+    try:
+        main()
+    except JmpcError as e:     # bad --aggregate or --singles: one line, no traceback
+        sys.exit(f"ensemble_tasks.py: {e}")

@@ -10,7 +10,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 SCRIPT = os.path.join(ROOT, "benchmarks", "ensemble_tasks.py")
 
 
-@pytest.mark.slow   # four tiny SMAC runs of 3 trials (about 100 s on a loaded 2-core machine)
+@pytest.mark.slow   # five tiny SMAC runs of 3 trials (about 130 s on a loaded 2-core machine)
 def test_smoke_writes_both_figures(tmp_path):
     env = dict(os.environ, PYTHONHASHSEED="0", JMPC_COMPILE_CACHE=str(tmp_path / "xla"))
     p = subprocess.run([sys.executable, SCRIPT, "--smoke", "--out", str(tmp_path)], capture_output=True, text=True,
@@ -46,6 +46,28 @@ def test_smoke_writes_both_figures(tmp_path):
     text = (tmp_path / "ensemble_tasks.md").read_text()
     assert "Fig. 6.1" in text and "Fig. 6.2" in text and ("| met" in text or "| not met" in text)
 
+    # the multi-task run again with the mean over members x goals, its single-task runs read from the report
+    mean = tmp_path / "mean"
+    p = subprocess.run([sys.executable, SCRIPT, "--smoke", "--only", "fig62", "--aggregate", "mean", "--singles",
+                        str(tmp_path / "ensemble_tasks.json"), "--out", str(mean), "--runs", str(tmp_path / "runs")],
+                       capture_output=True, text=True, timeout=900, env=env, cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-3000:]
+    m62 = json.loads((mean / "ensemble_tasks.json").read_text())["fig62"]
+    assert m62["aggregate"] == "mean" and m62["single"] == f62["single"]
+    assert m62["run_dir"] != f62["run_dir"] and m62["run_dir"].endswith("multitask-mean")
+    ok, total = m62["rescore_agrees"]   # the recorded true score is the mean over the goals' refitted scores
+    assert total >= 1 and ok == total
+    page = (mean / "ensemble_tasks.md").read_text()
+    assert "not re-run here" in page and "aggregate mean over members x goals" in page
+    (mean / "ensemble_tasks.md").unlink()   # --render rewrites the page from the JSON alone
+    p = subprocess.run([sys.executable, SCRIPT, "--render", str(mean / "ensemble_tasks.json")],
+                       capture_output=True, text=True, timeout=300, env=env, cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-3000:]
+    again = (mean / "ensemble_tasks.md").read_text().splitlines(keepends=True)
+    told = [line for line in again if line.startswith("This page, from the run's JSON: ")]
+    assert len(told) == 1 and "--render" in told[0]
+    assert "".join(line for line in again if line not in told) == page
+
 
 def _load_script():
     import importlib.util
@@ -69,3 +91,39 @@ def test_free_horizon_leaves_the_ilqr_horizon_to_smac():
     assert mod.parse(["--horizon", "free"]).horizon is None and mod.parse([]).horizon == 20
     with pytest.raises(SystemExit):
         mod.parse(["--horizon", "3"])
+
+
+def test_singles_are_reused_only_from_a_report_of_the_same_settings(tmp_path):
+    from jmpc.errors import JmpcError
+
+    mod = _load_script()
+    args = mod.parse(["--only", "fig62", "--horizon", "free", "--start", "portfolio", "--seed", "1",
+                      "--aggregate", "mean"])
+    cfg = dict(mod.MODES["full"])
+    single = {f"{g:+g}": {"true_score": 30.0 + g} for g in cfg["goals"]}
+    report = {"seed": 1, "start": "portfolio", "horizon": None, "iters": cfg["iters"],
+              "trajectories": cfg["trajectories"], "fig62": {"goals": list(cfg["goals"]), "single": single}}
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps(report))
+    assert mod._singles(str(good), args, cfg)["fig62"]["single"] == single
+    for key, value in (("seed", 0), ("start", "sobol"), ("horizon", 20), ("iters", 20)):
+        bad = tmp_path / f"bad_{key}.json"
+        bad.write_text(json.dumps({**report, key: value}))
+        with pytest.raises(JmpcError, match=f"{key} {value!r}"):
+            mod._singles(str(bad), args, cfg)
+    fewer = tmp_path / "fewer_goals.json"
+    fewer.write_text(json.dumps({**report, "fig62": {"goals": [-6.0, 6.0], "single": single}}))
+    with pytest.raises(JmpcError, match="goals"):
+        mod._singles(str(fewer), args, cfg)
+    with pytest.raises(JmpcError, match="cannot read"):
+        mod._singles(str(tmp_path / "missing.json"), args, cfg)
+
+
+def test_a_bad_aggregate_or_singles_file_is_one_line_and_a_nonzero_exit(tmp_path):
+    for extra in (["--aggregate", "bogus"], ["--singles", str(tmp_path / "missing.json")]):
+        p = subprocess.run([sys.executable, SCRIPT, "--only", "fig62", "--out", str(tmp_path), *extra],
+                           capture_output=True, text=True, timeout=300, cwd=ROOT,
+                           env=dict(os.environ, PYTHONHASHSEED="0"))
+        assert p.returncode != 0
+        assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+        assert ("aggregate" if extra[0] == "--aggregate" else "--singles") in p.stderr
