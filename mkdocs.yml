@@ -125,6 +125,11 @@ nav:
       - Multi-task, iLQR horizon tuned (Fig. 6.2): results/ensemble_tasks_horizon/ensemble_tasks.md
       - Multi-task, horizon tuned, portfolio start (Fig. 6.2): results/ensemble_tasks_horizon_portfolio/ensemble_tasks.md
       - Multi-task, horizon tuned, portfolio start, seed 1 (Fig. 6.2): results/ensemble_tasks_horizon_portfolio_s1/ensemble_tasks.md
+      - Multi-task, median over members x goals, seed 0 (Fig. 6.2, session 31): results/fig62_aggregates/median_s0/ensemble_tasks.md
+      - Multi-task, median, seed 1 (Fig. 6.2, session 31): results/fig62_aggregates/median_s1/ensemble_tasks.md
+      - Multi-task, mean over members x goals, seed 0 (Fig. 6.2, session 31): results/fig62_aggregates/mean_s0/ensemble_tasks.md
+      - Multi-task, mean, seed 1 (Fig. 6.2, session 31): results/fig62_aggregates/mean_s1/ensemble_tasks.md
+      - Rounding floor of the Fig. 6.2 controllers' true scores: results/fig62_aggregates/rounding.md
       - Tuning-time scaling (Table 6.1): results/scaling.md
       - End-to-end tuning: results/tuning.md
       - Torque-limited pendulum: results/torque_pendulum.md

@@ -21,6 +21,10 @@ design, then model-based; no hand-set hints, as in ``benchmarks/tuning.py`` and 
   model). Baselines: the same protocol tuned on each goal alone. The
   issue's target: every goal's multi-task true score within 2 of its single-task one (read as
   multi - single <= 2: being better is no failure).
+  Beside the true scores, the per-goal table gives the final multi-task controller's J on the
+  run's own surrogate ensemble (median over its members, per goal; the aggregate over members x
+  goals is checked against the recorded surrogate score), so a reader sees where the surrogate
+  misjudges a goal.
 
 Writes ``OUT/ensemble_tasks.md``, ``OUT/ensemble_tasks.json`` (raw numbers), ``OUT/ensemble_fig61.png``
 and ``OUT/ensemble_fig62.png``; the tuner runs go to ``--runs`` (default
@@ -53,6 +57,7 @@ import platform
 import shlex
 import sys
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -106,17 +111,20 @@ def split_data(bm, trajectories: int, seed: int, holdout: float = 0.5):
 
 def tune(bm, tasks, data, ensemble: int, how: str, iters: int, seed: int, backend: str, out: str, progress: bool,
          start: str = "sobol", horizon: int | None = 20):
-    """One end-to-end run of the protocol; resumes ``out`` when it holds a history."""
+    """(result, wall seconds of this call, trials replayed from ``out``): one end-to-end run of the
+    protocol; resumes ``out`` when it holds a history."""
     from jmpc.tune import AutoMPC, Execution, Scoring
 
     space, scoring = protocol(horizon=horizon, start=start)
-    resume = os.path.exists(os.path.join(out, "history.jsonl"))
+    path = os.path.join(out, "history.jsonl")
+    resume = os.path.exists(path)
+    replayed = sum(1 for line in open(path) if line.strip()) if resume else 0
     t0 = time.perf_counter()
     res = AutoMPC(bm.system, list(tasks), data, space=space,
                   scoring=Scoring(**scoring, ensemble=ensemble, aggregate=how),
                   execution=Execution(backend, progress=progress), plant=bm.plant, seed=seed, out=out
                   ).tune(iters, resume=resume)
-    return res, time.perf_counter() - t0
+    return res, time.perf_counter() - t0, replayed
 
 
 def incumbents(history: list) -> list:
@@ -126,9 +134,9 @@ def incumbents(history: list) -> list:
     return incumbent_records(history)
 
 
-def trial_stats(history: list, wall: float) -> dict:
+def trial_stats(history: list, wall: float, replayed: int = 0) -> dict:
     s = [r["seconds"] for r in history]
-    return {"trials": len(history), "wall_s": wall, "first_trial_s": s[0] if s else None,
+    return {"trials": len(history), "wall_s": wall, "replayed": replayed, "first_trial_s": s[0] if s else None,
             "median_trial_s": float(np.median(s[1:])) if len(s) > 1 else None,
             "failed": sum(r["status"] != "success" for r in history)}
 
@@ -148,15 +156,27 @@ def refitted_params(config: dict, bm, tasks, d_i, seed: int):
     return pipe, jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *cps)
 
 
-def saved_params(directory: str, tasks):
-    """Controller params of the saved controller in ``directory``, stacked over its ``tasks``."""
+class Deployed(NamedTuple):
+    """The saved controller as :func:`jmpc.tune.load_controller` rebuilds it (the tuned sizes,
+    unpadded), in the place of a pipeline for :func:`true_per_task` and :func:`surrogate_per_task`."""
+    controller: object
+    key: tuple
+
+
+def saved_params(directory: str, tasks) -> tuple:
+    """(the saved controller in ``directory`` as :class:`Deployed`, its params stacked over ``tasks``).
+
+    Its params belong to that controller only: a padded pipeline's controller reads the tuned
+    horizon from ``params.solver["horizon"]``, which the deployed (unpadded) params do not hold, so
+    it would plan over ``horizon_max`` instead."""
     import jax
     import jax.numpy as jnp
 
     from jmpc.tune import load_controller
 
-    cps = [load_controller(directory, i).params for i in range(len(tasks))]
-    return jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *cps)
+    loaded = [load_controller(directory, i) for i in range(len(tasks))]
+    cps = jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *[c.params for c in loaded])
+    return Deployed(loaded[0].controller, ("deployed", os.path.abspath(directory))), cps
 
 
 def true_per_task(pipe, cps, bm, tasks, seed: int, cache: dict) -> list:
@@ -178,13 +198,38 @@ def true_per_task(pipe, cps, bm, tasks, seed: int, cache: dict) -> list:
             for i, t in enumerate(tasks)]
 
 
+def surrogate_per_task(directory: str, pipe, cps, tasks, seed: int, how: str) -> tuple:
+    """(per task, the median over the surrogate members of its J; the run's aggregate ``how`` over
+    every member x task) for the controller params ``cps`` stacked over ``tasks``, on the surrogate
+    ensemble saved in ``directory`` (``surrogate.npz``) with the tuner's rollout key, as its
+    evaluator scores a trial. The aggregate is checked against the run's final surrogate score."""
+    import jax
+    import jax.numpy as jnp
+
+    from jmpc.sim import batched_closed_loop
+    from jmpc.tasks import aggregate
+    from jmpc.tune import key_schedule
+    from jmpc.tune._pipeline import build_model
+    from jmpc.tune._store import load_pytree
+
+    with open(os.path.join(directory, "controller", "controller.json")) as fh:
+        name, cfg = json.load(fh)["surrogate"]
+    members = jax.tree_util.tree_map(jnp.asarray, load_pytree(os.path.join(directory, "surrogate.npz")))
+    dyn = build_model(name, cfg, tasks[0].system)
+    run = jax.jit(lambda mp, cp, x0s, k: batched_closed_loop(dyn, mp, pipe.controller, cp, x0s, tasks[0].steps, k))
+    ro = run(members, cps, jnp.asarray(np.stack([t.init_states for t in tasks])), key_schedule(seed).rollout)
+    J = np.array([[[float(t.score(ro.xs[m, i, j], ro.us[m, i, j])) for j in range(t.init_states.shape[0])]
+                   for i, t in enumerate(tasks)] for m in range(ro.xs.shape[0])])      # (M, K, S)
+    return [float(np.median(J[:, i])) for i in range(len(tasks))], aggregate(J, how)
+
+
 # ----------------------------------------------------------------------------------------------
 
 def fig61(bm, data, cfg: dict, args, runs: str) -> dict:
     """Ensemble tuning, p80 of ``ensemble61`` members; per-iteration curves and the band fraction."""
     from jmpc.plots import band_coverage, plot_tuning_curve
 
-    res, wall = tune(bm, [bm.task], data, cfg["ensemble61"], "p80", cfg["iters"], args.seed, args.backend,
+    res, wall, replayed = tune(bm, [bm.task], data, cfg["ensemble61"], "p80", cfg["iters"], args.seed, args.backend,
                      os.path.join(runs, "fig61"), args.progress, args.start, args.horizon)
     c = band_coverage(res.history)
     lo, hi, true, defined, inside = c["band"][:, 0], c["band"][:, 1], c["true_score"], c["defined"], c["inside"]
@@ -200,7 +245,7 @@ def fig61(bm, data, cfg: dict, args, runs: str) -> dict:
         "band_fraction": c["fraction"],
         "first_true": float(finite_true[0]) if finite_true.size else None,
         "final_true": res.true_score, "final_surrogate": res.surrogate_score, "best_config": res.best_config,
-        "run": trial_stats(res.history, wall), "run_dir": res.out,
+        "run": trial_stats(res.history, wall, replayed), "run_dir": res.out,
     }
 
 
@@ -212,7 +257,7 @@ def fig62(bm, data, cfg: dict, args, runs: str) -> dict:
     tasks = [t for t in every if float(t.goal[2]) in cfg["goals"]]
     goals = [float(t.goal[2]) for t in tasks]
     E, how = cfg["ensemble62"], args.aggregate
-    res, wall = tune(bm, tasks, data, E, how, cfg["iters"], args.seed, args.backend,
+    res, wall, replayed = tune(bm, tasks, data, E, how, cfg["iters"], args.seed, args.backend,
                      os.path.join(runs, "fig62", "multitask" + ("" if how == "median" else "-" + how)), args.progress, args.start, args.horizon)
     rows, cache, scored, pipe = incumbents(res.history), {}, {}, None
     for r in rows:
@@ -227,8 +272,11 @@ def fig62(bm, data, cfg: dict, args, runs: str) -> dict:
     agree = [abs(aggregate(np.asarray(p), how) - t) < 1e-4 * max(1.0, abs(t))
              for p, t in zip(per_it, rec_true) if p is not None and t is not None]
     # the table's per-goal scores: the saved controller (its kept model, not a refit), on the true plant
-    final_goal = (true_per_task(pipe, saved_params(res.out, tasks), bm, tasks, args.seed, cache)
-                  if res.best_config and pipe is not None else [None] * len(goals))
+    final_goal, final_sur, sur_agg = [None] * len(goals), [None] * len(goals), None
+    if res.best_config and pipe is not None:
+        deployed, final_cps = saved_params(res.out, tasks)
+        final_goal = true_per_task(deployed, final_cps, bm, tasks, args.seed, cache)
+        final_sur, sur_agg = surrogate_per_task(res.out, deployed, final_cps, tasks, args.seed, how)
     curve = {"iteration": [i + 1 for i in range(len(rows))],
              "score": [None if r is None else _num(r.get("score")) for r in rows],
              "true_median": [None if p is None else float(np.median(p)) for p in per_it],
@@ -240,24 +288,26 @@ def fig62(bm, data, cfg: dict, args, runs: str) -> dict:
     for t, gx in zip(tasks, goals):
         if f"{gx:+g}" in single:
             continue
-        rs, ws = tune(bm, [t], data, E, "median", cfg["iters"], args.seed, args.backend,
+        rs, ws, rp = tune(bm, [t], data, E, "median", cfg["iters"], args.seed, args.backend,
                       os.path.join(runs, "fig62", f"single_x{gx:+g}"), args.progress, args.start, args.horizon)
         single[f"{gx:+g}"] = {"true_score": rs.true_score, "surrogate_score": rs.surrogate_score,
                               "curve_true": [_num(v) for v in _curve_true(rs.history)],
-                              "best_config": rs.best_config, "run": trial_stats(rs.history, ws), "run_dir": rs.out}
+                              "best_config": rs.best_config, "run": trial_stats(rs.history, ws, rp), "run_dir": rs.out}
     per_goal = []
-    for gx, m in zip(goals, final_goal):
+    for gx, m, ms in zip(goals, final_goal, final_sur):
         s = single[f"{gx:+g}"]["true_score"]
         d = None if m is None or s is None else m - s
-        per_goal.append({"goal_x": gx, "multitask_true": m, "single_true": s, "difference": d,
+        per_goal.append({"goal_x": gx, "multitask_true": m, "multitask_surrogate": ms,
+                         "single_surrogate": single[f"{gx:+g}"]["surrogate_score"], "single_true": s, "difference": d,
                          "within_2": None if d is None else bool(d <= WITHIN)})
     _plot62(curve, per_goal, os.path.join(args.out, "ensemble_fig62.png"), how)
     return {"ensemble": E, "aggregate": how, "single_aggregate": "median",
             "singles_from": args.singles_path, "goals": goals, "curve": curve, "per_goal": per_goal,
             "all_within_2": all(p["within_2"] for p in per_goal) if per_goal else None,
             "final_true": res.true_score, "final_surrogate": res.surrogate_score,
+            "final_surrogate_recomputed": sur_agg,
             "rescore_agrees": [sum(agree), len(agree)],
-            "best_config": res.best_config, "run": trial_stats(res.history, wall), "run_dir": res.out,
+            "best_config": res.best_config, "run": trial_stats(res.history, wall, replayed), "run_dir": res.out,
             "single": single}
 
 
@@ -360,6 +410,7 @@ def write_markdown(path: str, rep: dict, rendered: str | None = None) -> None:
         met = bool(r["all_within_2"])
         med = [v for v in r["curve"]["true_median"] if v is not None]
         progress = len(med) > 1 and med[-1] < med[0]
+        sur = any(p.get("multitask_surrogate") is not None for p in r["per_goal"])
         L += [f"## Fig. 6.2: one controller for goals x = {', '.join(f'{g:g}' for g in r['goals'])}; "
               f"ensemble of {r['ensemble']}, aggregate {r['aggregate']} over members x goals", "",
               "| | thesis | jmpc | |", "|---|---|---|---|",
@@ -369,16 +420,25 @@ def write_markdown(path: str, rep: dict, rendered: str | None = None) -> None:
               f"| the median over goals improves | \"consistent progress in improving the median task performance\" "
               f"| {_fmt(med[0] if med else None)} -> {_fmt(med[-1] if med else None)} "
               f"| {'met' if progress else 'not met'} |", "",
-              "| goal x | multi-task true J | single-task true J | multi - single | within 2 |",
-              "|---|---|---|---|---|"]
+              "| goal x | multi-task true J | single-task true J | multi - single | within 2 |"
+              + (" multi-task surrogate J (median of members) | single-task surrogate J |" if sur else ""),
+              "|---|---|---|---|---|" + ("---|---|" if sur else "")]
         for p in r["per_goal"]:
             w = p["within_2"]
             L.append(f"| {p['goal_x']:g} | {_fmt(p['multitask_true'])} | {_fmt(p['single_true'])} | "
                      f"{_fmt(p['difference'], '+.3g') if p['difference'] is not None else '-'} | "
-                     f"{'-' if w is None else ('yes' if w else 'no')} |")
+                     f"{'-' if w is None else ('yes' if w else 'no')} |"
+                     + (f" {_fmt(p.get('multitask_surrogate'))} | {_fmt(p.get('single_surrogate'))} |" if sur else ""))
+        if sur:
+            L += ["", "The surrogate columns: the same final controllers on the run's surrogate ensemble (the "
+                  "single-task runs' own final surrogate scores, the median over their members). Recomputed "
+                  f"here, the multi-task run's {r['aggregate']} over members x goals is "
+                  f"{_fmt(r.get('final_surrogate_recomputed'))}, against its recorded {_fmt(r['final_surrogate'])}."]
         ok, tot = r["rescore_agrees"]
         L += ["", f"Multi-task run: {r['run']['trials']} trials ({r['run']['failed']} failed) in "
-              f"{r['run']['wall_s']:.0f} s; final surrogate {r['aggregate']} {_fmt(r['final_surrogate'])}, true "
+              f"{r['run']['wall_s']:.0f} s" + (f" of this call, which replayed {r['run']['replayed']} of them from the "
+                                               "run directory (the rest is the re-scoring below)"
+                                               if r['run'].get('replayed') else "") + "; final surrogate {r['aggregate']} {_fmt(r['final_surrogate'])}, true "
               f"{r['aggregate']} {_fmt(r['final_true'])}. Per-goal true scores of each incumbent come from refitting its model "
               f"(their {r['aggregate']} equals the recorded true score for {ok} of {tot} incumbents); the table's come from "
               "the saved controller. Single-task runs: "
@@ -386,7 +446,7 @@ def write_markdown(path: str, rep: dict, rendered: str | None = None) -> None:
               + (f" (aggregate median over their {r['ensemble']} members; read from `{r['singles_from']}`, an earlier "
                  "report of the same seed, start, horizon, iterations, trajectories and goals, not re-run here)"
                  if r.get("singles_from") else "") + ".", "", "![Fig. 6.2](ensemble_fig62.png)", ""]
-    L += ["Raw numbers: `ensemble_tasks.json`.", ""]
+    L += [*(x for n in rep.get("notes", []) for x in (n, "")), "Raw numbers: `ensemble_tasks.json`.", ""]
     with open(path, "w") as fh:
         fh.write("\n".join(L))
 
@@ -413,6 +473,8 @@ def parse(argv=None):
     ap.add_argument("--render", default=None, metavar="JSON",
                     help="only rewrite ensemble_tasks.md beside this earlier ensemble_tasks.json (no tuning)")
     ap.add_argument("--redraw", action="store_true", help="with --render: redraw ensemble_fig62.png from the JSON too")
+    ap.add_argument("--note", action="append", default=[], metavar="TEXT",
+                    help="with --render: a paragraph kept in the JSON and printed after the tables (repeatable)")
     ap.add_argument("--aggregate", default="median", metavar="HOW",
                     help="Fig. 6.2's multi-task aggregate over members x goals (default median, the thesis's; "
                          "mean, worst, pXX, cvarXX); the single-task baselines keep the median")
@@ -462,6 +524,10 @@ def main(argv=None) -> dict:
     if args.render:
         with open(args.render) as fh:
             rep = json.load(fh)
+        if args.note:
+            rep["notes"] = list(args.note)
+            with open(args.render, "w") as fh:
+                json.dump(rep, fh, indent=1)
         out = os.path.dirname(os.path.abspath(args.render))
         argv_s = sys.argv[1:] if argv is None else list(argv)
         write_markdown(os.path.join(out, "ensemble_tasks.md"), rep,

@@ -4,6 +4,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -42,6 +43,9 @@ def test_smoke_writes_both_figures(tmp_path):
         assert row["within_2"] == (row["multitask_true"] - row["single_true"] <= 2)
     ok, total = f62["rescore_agrees"]   # per-goal refits reproduce the tuner's recorded true medians
     assert total >= 1 and ok == total
+    # the final controller re-run on the saved surrogate ensemble gives the tuner's recorded surrogate score
+    assert f62["final_surrogate_recomputed"] == pytest.approx(f62["final_surrogate"], rel=1e-5)
+    assert all(row["multitask_surrogate"] is not None for row in f62["per_goal"])
 
     text = (tmp_path / "ensemble_tasks.md").read_text()
     assert "Fig. 6.1" in text and "Fig. 6.2" in text and ("| met" in text or "| not met" in text)
@@ -127,3 +131,70 @@ def test_a_bad_aggregate_or_singles_file_is_one_line_and_a_nonzero_exit(tmp_path
         assert p.returncode != 0
         assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
         assert ("aggregate" if extra[0] == "--aggregate" else "--singles") in p.stderr
+
+
+def _saved_padded_controller(directory):
+    """(benchmark, its first two tasks, padded pipeline, model params, stats): an ARX + iLQR controller
+    tuned at horizon 7 of a padded 12, saved to ``directory`` as the tuner saves its incumbent."""
+    import jax
+
+    from jmpc import benchmarks
+    from jmpc.tasks import task_to_dict
+    from jmpc.tune import build_pipeline, config_space, key_schedule
+    from jmpc.tune._store import save_controller, save_pytree
+
+    bm = benchmarks.get("cartpole-multitask")
+    tasks = list(bm.tasks)[:2]
+    config = dict(config_space(bm.system, ["arx"], ["quad"], ["ilqr"]).get_default_configuration())
+    config.update({"ilqr:horizon": 7, "ilqr:horizon_max": 12, "quad:qdiagvals1": 50.0, "quad:qdiagvals3": 5.0})
+    data = bm.generate(jax.random.key(3), 20, 60)
+    pipe = build_pipeline(config, bm.system)
+    mp = pipe.model.fit(data, key_schedule(0).fit)
+    stats = data.statistics()
+    d = save_controller(str(directory), config, bm.system, [task_to_dict(t) for t in tasks], mp, 0)
+    save_pytree(os.path.join(d, "stats.npz"), list(stats))
+    return bm, tasks, pipe, mp, stats
+
+
+def test_the_saved_controller_is_scored_at_its_tuned_horizon_not_the_padded_maximum(tmp_path):
+    """Fig. 6.2's per-goal table scores the saved controller. Its params are the deployed
+    (unpadded) controller's: they hold no traced horizon, so the padded pipeline's controller
+    would plan over ``horizon_max`` with them (the bug before session 31)."""
+    import jax
+    import jax.numpy as jnp
+
+    mod = _load_script()
+    bm, tasks, pipe, mp, stats = _saved_padded_controller(tmp_path)
+    deployed, saved = mod.saved_params(str(tmp_path), tasks)
+    assert "horizon" not in saved.solver                  # the deployed controller's own, unpadded params
+    tuned = jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]),
+                                   *[pipe.params(mp, t, stats) for t in tasks])
+    x0 = jnp.asarray(tasks[0].init_states[0])
+
+    def first(ctrl, cps):   # the first MPC control from x0, task 0's params
+        cp = jax.tree_util.tree_map(lambda a: a[0], cps)
+        return np.asarray(ctrl.step(ctrl.init(x0, cp, jax.random.key(0)), x0, cp)[0])
+
+    u_tuned, u_deployed = first(pipe.controller, tuned), first(deployed.controller, saved)
+    u_padded_max = first(pipe.controller, saved)          # what the old code ran: horizon 12, not 7
+    np.testing.assert_allclose(u_deployed, u_tuned, rtol=1e-4, atol=1e-4)
+    assert np.max(np.abs(u_padded_max - u_tuned)) > 1e-3
+
+
+@pytest.mark.slow   # three closed-loop programs and a float64 child process (about 20 s)
+def test_rounding_script_scores_a_saved_controller_four_ways(tmp_path):
+    _saved_padded_controller(tmp_path / "run")
+    out = tmp_path / "rounding.md"
+    p = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "closed_loop_rounding.py"), str(tmp_path / "run"),
+                        "--draws", "2", "--out", str(out)], capture_output=True, text=True, timeout=900, cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-3000:]
+    rep = json.loads(out.with_suffix(".json").read_text())
+    (d,) = rep["dirs"]
+    assert len(d["tasks"]) == 2
+    for k in ("per_task", "batched", "float64"):
+        assert len(d[k]) == 2 and all(0 <= v <= 201 for v in d[k]), k
+    assert [len(v) for v in d["perturbed"]] == [2, 2]
+    # the batched call and the one-task call run one controller on one plant: the same J here
+    # (a short, non-chaotic ARX tracking loop), and the page tabulates every variant
+    assert d["batched"] == d["per_task"]
+    assert "| range of all |" in out.read_text()
