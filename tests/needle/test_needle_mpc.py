@@ -95,7 +95,7 @@ def osqp_plan(coef, hist_x, hist_u, x_init, goal, m, p, d_max=None):
     solver = osqp.OSQP()
     solver.setup(sp.triu(sp.csc_matrix(P), format="csc"), q, Am, np.concatenate(lo), np.concatenate(hi),
                  verbose=False, eps_abs=1e-9, eps_rel=1e-9, max_iter=200000, polishing=True)
-    res = solver.solve()
+    res = solver.solve(raise_error=True)   # the reference must be a solved QP
     w = res.x
     return w[nx:].reshape(m, nu), w[:nx].reshape(S, n)
 
