@@ -118,7 +118,10 @@ def tune(bm, tasks, data, ensemble: int, how: str, iters: int, seed: int, backen
     space, scoring = protocol(horizon=horizon, start=start)
     path = os.path.join(out, "history.jsonl")
     resume = os.path.exists(path)
-    replayed = sum(1 for line in open(path) if line.strip()) if resume else 0
+    replayed = 0
+    if resume:
+        with open(path) as fh:
+            replayed = sum(1 for line in fh if line.strip())
     t0 = time.perf_counter()
     res = AutoMPC(bm.system, list(tasks), data, space=space,
                   scoring=Scoring(**scoring, ensemble=ensemble, aggregate=how),
@@ -194,8 +197,14 @@ def true_per_task(pipe, cps, bm, tasks, seed: int, cache: dict) -> list:
         cache[pipe.key] = jax.jit(lambda pp, cp, x0s, k: batched_closed_loop(step, pp, ctrl, cp, x0s, steps, k))
     one = jax.tree_util.tree_map(lambda a: jnp.asarray(a)[None], bm.plant.params)
     ro = cache[pipe.key](one, cps, jnp.asarray(np.stack([t.init_states for t in tasks])), key_schedule(seed).rollout)
-    return [float(np.median([float(t.score(ro.xs[0, i, j], ro.us[0, i, j])) for j in range(t.init_states.shape[0])]))
-            for i, t in enumerate(tasks)]
+    return [float(np.median(v)) for v in _task_scores(ro, tasks)[0]]
+
+
+def _task_scores(ro, tasks) -> np.ndarray:
+    """(M, K, S) task metric of each member x task x initial state of a batched rollout."""
+    xs, us = np.asarray(ro.xs), np.asarray(ro.us)      # to the host once, not per closed loop
+    return np.array([[[float(t.score(xs[m, i, j], us[m, i, j])) for j in range(t.init_states.shape[0])]
+                      for i, t in enumerate(tasks)] for m in range(xs.shape[0])])
 
 
 def surrogate_per_task(directory: str, pipe, cps, tasks, seed: int, how: str) -> tuple:
@@ -218,8 +227,7 @@ def surrogate_per_task(directory: str, pipe, cps, tasks, seed: int, how: str) ->
     dyn = build_model(name, cfg, tasks[0].system)
     run = jax.jit(lambda mp, cp, x0s, k: batched_closed_loop(dyn, mp, pipe.controller, cp, x0s, tasks[0].steps, k))
     ro = run(members, cps, jnp.asarray(np.stack([t.init_states for t in tasks])), key_schedule(seed).rollout)
-    J = np.array([[[float(t.score(ro.xs[m, i, j], ro.us[m, i, j])) for j in range(t.init_states.shape[0])]
-                   for i, t in enumerate(tasks)] for m in range(ro.xs.shape[0])])      # (M, K, S)
+    J = _task_scores(ro, tasks)      # (M, K, S)
     return [float(np.median(J[:, i])) for i in range(len(tasks))], aggregate(J, how)
 
 
@@ -438,7 +446,7 @@ def write_markdown(path: str, rep: dict, rendered: str | None = None) -> None:
         L += ["", f"Multi-task run: {r['run']['trials']} trials ({r['run']['failed']} failed) in "
               f"{r['run']['wall_s']:.0f} s" + (f" of this call, which replayed {r['run']['replayed']} of them from the "
                                                "run directory (the rest is the re-scoring below)"
-                                               if r['run'].get('replayed') else "") + "; final surrogate {r['aggregate']} {_fmt(r['final_surrogate'])}, true "
+                                               if r['run'].get('replayed') else "") + f"; final surrogate {r['aggregate']} {_fmt(r['final_surrogate'])}, true "
               f"{r['aggregate']} {_fmt(r['final_true'])}. Per-goal true scores of each incumbent come from refitting its model "
               f"(their {r['aggregate']} equals the recorded true score for {ok} of {tot} incumbents); the table's come from "
               "the saved controller. Single-task runs: "

@@ -49,6 +49,7 @@ def test_smoke_writes_both_figures(tmp_path):
 
     text = (tmp_path / "ensemble_tasks.md").read_text()
     assert "Fig. 6.1" in text and "Fig. 6.2" in text and ("| met" in text or "| not met" in text)
+    assert "{r[" not in text and "{_fmt(" not in text      # every placeholder filled in
 
     # the multi-task run again with the mean over members x goals, its single-task runs read from the report
     mean = tmp_path / "mean"
@@ -63,6 +64,7 @@ def test_smoke_writes_both_figures(tmp_path):
     assert total >= 1 and ok == total
     page = (mean / "ensemble_tasks.md").read_text()
     assert "not re-run here" in page and "aggregate mean over members x goals" in page
+    assert "final surrogate mean" in page and "{r[" not in page
     (mean / "ensemble_tasks.md").unlink()   # --render rewrites the page from the JSON alone
     p = subprocess.run([sys.executable, SCRIPT, "--render", str(mean / "ensemble_tasks.json")],
                        capture_output=True, text=True, timeout=300, env=env, cwd=ROOT)
