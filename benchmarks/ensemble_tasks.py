@@ -43,7 +43,8 @@ and ``OUT/ensemble_fig62.png``; the tuner runs go to ``--runs`` (default
 
 ``--aggregate`` changes only the multi-task run's aggregate (``jmpc.tasks.AGGREGATES``): the median
 over members x goals leaves every goal above the median without pull on the search, while the mean
-or a ``cvarXX`` weighs each goal. The single-task baselines keep the median over their members, so
+or a ``cvarXX`` weighs each goal, and a nested ``median/worst`` scores a configuration by its worst
+goal (each goal's median over the members, then the maximum over the goals). The single-task baselines keep the median over their members, so
 they are the same runs whatever ``--aggregate`` says, and ``--singles FILE`` takes them from an earlier
 report (``ensemble_tasks.json``) whose seed, start, horizon, iterations, trajectories and goals match.
     .venv/bin/python benchmarks/ensemble_tasks.py --smoke --out /tmp/et       # the test's: 40 traj., 3 iterations
@@ -257,6 +258,14 @@ def fig61(bm, data, cfg: dict, args, runs: str) -> dict:
     }
 
 
+def _over(how: str) -> str:
+    """The aggregate in words: a flat one pools members x goals, a nested one reduces each goal first."""
+    if "/" in how:
+        within, across = how.split("/")
+        return f"{how} ({within} over each goal's members, then {across} over the goals)"
+    return f"{how} over members x goals"
+
+
 def fig62(bm, data, cfg: dict, args, runs: str) -> dict:
     """Multi-task tuning over the goals, median of ``ensemble62`` members x goals, and single-task baselines."""
     from jmpc.benchmarks.cartpole import multitask_tasks
@@ -266,7 +275,7 @@ def fig62(bm, data, cfg: dict, args, runs: str) -> dict:
     goals = [float(t.goal[2]) for t in tasks]
     E, how = cfg["ensemble62"], args.aggregate
     res, wall, replayed = tune(bm, tasks, data, E, how, cfg["iters"], args.seed, args.backend,
-                     os.path.join(runs, "fig62", "multitask" + ("" if how == "median" else "-" + how)), args.progress, args.start, args.horizon)
+                     os.path.join(runs, "fig62", "multitask" + ("" if how == "median" else "-" + how.replace("/", "_"))), args.progress, args.start, args.horizon)
     rows, cache, scored, pipe = incumbents(res.history), {}, {}, None
     for r in rows:
         if r is not None and r["index"] not in scored:
@@ -420,7 +429,7 @@ def write_markdown(path: str, rep: dict, rendered: str | None = None) -> None:
         progress = len(med) > 1 and med[-1] < med[0]
         sur = any(p.get("multitask_surrogate") is not None for p in r["per_goal"])
         L += [f"## Fig. 6.2: one controller for goals x = {', '.join(f'{g:g}' for g in r['goals'])}; "
-              f"ensemble of {r['ensemble']}, aggregate {r['aggregate']} over members x goals", "",
+              f"ensemble of {r['ensemble']}, aggregate {_over(r['aggregate'])}", "",
               "| | thesis | jmpc | |", "|---|---|---|---|",
               f"| consistent performance on every goal | \"a controller which achieves consistent performance across "
               f"all tasks\" | true J per goal {', '.join(_fmt(v) for v in vals)} (range {_fmt(spread)}) "
@@ -440,7 +449,7 @@ def write_markdown(path: str, rep: dict, rendered: str | None = None) -> None:
         if sur:
             L += ["", "The surrogate columns: the same final controllers on the run's surrogate ensemble (the "
                   "single-task runs' own final surrogate scores, the median over their members). Recomputed "
-                  f"here, the multi-task run's {r['aggregate']} over members x goals is "
+                  f"here, the multi-task run's {_over(r['aggregate'])} is "
                   f"{_fmt(r.get('final_surrogate_recomputed'))}, against its recorded {_fmt(r['final_surrogate'])}."]
         ok, tot = r["rescore_agrees"]
         L += ["", f"Multi-task run: {r['run']['trials']} trials ({r['run']['failed']} failed) in "
@@ -485,7 +494,8 @@ def parse(argv=None):
                     help="with --render: a paragraph kept in the JSON and printed after the tables (repeatable)")
     ap.add_argument("--aggregate", default="median", metavar="HOW",
                     help="Fig. 6.2's multi-task aggregate over members x goals (default median, the thesis's; "
-                         "mean, worst, pXX, cvarXX); the single-task baselines keep the median")
+                         "mean, worst, pXX, cvarXX, or nested WITHIN/ACROSS such as median/worst: per goal, then over "
+                         "goals); the single-task baselines keep the median")
     ap.add_argument("--singles", default=None, metavar="FILE",
                     help="Fig. 6.2's single-task baselines from this earlier ensemble_tasks.json (same seed, start, "
                          "horizon, iterations, trajectories and goals) instead of re-running them")

@@ -309,7 +309,8 @@ def integer_valued(spec: dict) -> bool:
     return spec.get("kind") in ("threshold", "goal_region")
 
 
-AGGREGATES = "mean, median, worst, pXX (percentile) or cvarXX (mean of the worst XX %), 0 < XX <= 100"
+AGGREGATES = ("mean, median, worst, pXX (percentile) or cvarXX (mean of the worst XX %), 0 < XX <= 100; "
+              "or WITHIN/ACROSS (e.g. median/worst: WITHIN over each task's lanes, then ACROSS over the tasks)")
 
 
 def _level(how: str, prefix: str) -> float | None:
@@ -320,13 +321,17 @@ def _level(how: str, prefix: str) -> float | None:
     return q if (0 <= q <= 100 if prefix == "p" else 0 < q <= 100) else None
 
 
+def _check_flat(how: str) -> bool:
+    if how in ("mean", "median", "worst"):
+        return True
+    return any(how.startswith(prefix) and _level(how, prefix) is not None for prefix in ("cvar", "p"))
+
+
 def check_aggregate(how: str) -> str:
     """``how`` if it names an aggregate (:data:`AGGREGATES`), else a one-line JmpcError."""
-    if how in ("mean", "median", "worst"):
+    parts = str(how).split("/")
+    if len(parts) <= 2 and all(_check_flat(p) for p in parts):
         return how
-    for prefix in ("cvar", "p"):
-        if how.startswith(prefix) and _level(how, prefix) is not None:
-            return how
     raise JmpcError(f"unknown aggregate {how!r}; use {AGGREGATES}")
 
 
@@ -348,10 +353,20 @@ def aggregate(values: np.ndarray, how: str) -> float:
 
     ``how``: ``mean``, ``median``, ``worst`` (max), ``pXX`` (the XX-th percentile, nearest rank,
     so integer-valued metrics stay on their lattice) or ``cvarXX`` (:func:`cvar`: the mean of the
-    worst XX %, a risk-aware score between the mean and the worst).
+    worst XX %, a risk-aware score between the mean and the worst) over every lane at once; or a
+    nested ``WITHIN/ACROSS`` (e.g. ``median/worst``): ``WITHIN`` over each task's lanes (its
+    members x initial states), then ``ACROSS`` over the tasks' values, so a task whose lanes are
+    bad counts however many other tasks are good. For a nested aggregate ``values`` is laid out
+    ``(..., tasks, initial states)`` (the tuner's order: members lead); a 1-D array is one lane per
+    task.
     """
-    v = np.asarray(values, dtype=float).reshape(-1)
     how = check_aggregate(how)
+    if "/" in how:
+        within, across = how.split("/")
+        v = np.asarray(values, dtype=float)
+        v = v[:, None] if v.ndim == 1 else v
+        return aggregate_tasks(np.moveaxis(v, -2, 0).reshape(v.shape[-2], -1), how)
+    v = np.asarray(values, dtype=float).reshape(-1)
     if how == "mean":
         return float(v.mean())
     if how == "median":
@@ -361,3 +376,15 @@ def aggregate(values: np.ndarray, how: str) -> float:
     if how.startswith("cvar"):
         return cvar(v, _level(how, "cvar"))
     return float(np.percentile(v, float(how[1:]), method="nearest"))
+
+
+def aggregate_tasks(per_task, how: str) -> float:
+    """:func:`aggregate` of scores given per task (a sequence of each task's lane scores, which may
+    differ in number): a flat ``how`` pools every lane, a nested ``WITHIN/ACROSS`` reduces each
+    task's lanes by ``WITHIN`` and the tasks' values by ``ACROSS``."""
+    how = check_aggregate(how)
+    rows = [np.asarray(t, dtype=float).reshape(-1) for t in per_task]
+    if "/" not in how:
+        return aggregate(np.concatenate(rows) if rows else np.zeros(0), how)
+    within, across = how.split("/")
+    return aggregate(np.array([aggregate(r, within) for r in rows]), across)

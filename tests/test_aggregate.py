@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from jmpc.errors import JmpcError
-from jmpc.tasks import aggregate, check_aggregate
+from jmpc.tasks import aggregate, aggregate_tasks, check_aggregate
 
 
 def _ru_cvar(v, alpha):
@@ -37,7 +37,35 @@ def test_other_aggregates_match_numpy():
     assert aggregate(v, "p80") == np.percentile(v, 80, method="nearest")
 
 
-@pytest.mark.parametrize("bad", ["cvar0", "cvar101", "cvarx", "p-1", "p101", "best", ""])
+@pytest.mark.parametrize("within, across, ref_within, ref_across", [
+    ("median", "worst", lambda a: np.median(a, axis=1), np.max),
+    ("mean", "p80", lambda a: np.mean(a, axis=1), lambda t: np.percentile(t, 80, method="nearest")),
+    ("worst", "median", lambda a: np.max(a, axis=1), np.median),
+    ("p50", "mean", lambda a: np.percentile(a, 50, axis=1, method="nearest"), np.mean),
+])
+def test_nested_aggregate_reduces_each_tasks_lanes_then_the_tasks(within, across, ref_within, ref_across):
+    v = np.random.default_rng(2).gamma(2.0, 10.0, size=(4, 5, 3))     # members x tasks x x0
+    per_task = np.moveaxis(v, 1, 0).reshape(5, -1)                      # each task's 12 lanes
+    want = ref_across(ref_within(per_task))
+    assert aggregate(v, f"{within}/{across}") == pytest.approx(want, rel=1e-12)
+    # the same from per-task lists, and from (tasks, x0) without a member axis
+    assert aggregate_tasks(list(per_task), f"{within}/{across}") == pytest.approx(want, rel=1e-12)
+    assert aggregate(per_task.reshape(5, 12), f"{within}/{across}") == pytest.approx(want, rel=1e-12)
+
+
+def test_a_nested_worst_sees_one_bad_task_that_the_flat_median_ignores():
+    v = np.full((4, 5, 1), 30.0)
+    v[:, 0, 0] = 120.0                          # every member is bad on the first task
+    assert aggregate(v, "median") == 30.0
+    assert aggregate(v, "median/worst") == 120.0
+    assert aggregate(v[:, :, 0].T.reshape(-1), "median") == 30.0   # flat: the layout does not matter
+    # ragged tasks (different numbers of initial states): per-task lists
+    assert aggregate_tasks([[1.0, 2.0, 9.0], [4.0]], "median/mean") == pytest.approx(3.0)
+    assert aggregate_tasks([[1.0, 2.0, 9.0], [4.0]], "median") == pytest.approx(3.0)
+
+
+@pytest.mark.parametrize("bad", ["cvar0", "cvar101", "cvarx", "p-1", "p101", "best", "",
+                                 "median/", "/worst", "median/worst/mean", "median/best"])
 def test_unknown_aggregates_are_one_line_errors(bad):
     with pytest.raises(JmpcError, match="unknown aggregate") as e:
         check_aggregate(bad)

@@ -9,7 +9,7 @@ def add_parser(sub):
     p = sub.add_parser("evaluate", help="score a saved controller on a benchmark's true dynamics")
     p.add_argument("dir", help="tuning output directory (or its controller/)")
     p.add_argument("--benchmark", required=True)
-    p.add_argument("--aggregate", default=None, help="median | mean | worst | pXX | cvarXX (default: the run's)")
+    p.add_argument("--aggregate", default=None, help="median | mean | worst | pXX | cvarXX | WITHIN/ACROSS (default: the run's)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
 
@@ -50,7 +50,7 @@ def _controller_json(directory):
 def run(args):
     from jmpc import benchmarks
     from jmpc.errors import JmpcError
-    from jmpc.tune import aggregate
+    from jmpc.tasks import aggregate, aggregate_tasks
 
     if not os.path.isdir(args.dir):
         raise JmpcError(f"directory not found: {args.dir}")
@@ -66,7 +66,7 @@ def run(args):
         how = json.load(open(run_json)).get("aggregate", "median") if os.path.exists(run_json) else "median"
     aggregate([0.0], how)   # an unknown aggregate: one line, before any work
     per = true_scores(args.dir, bm)
-    score = aggregate([v for t in per for v in t], how)
+    score = aggregate_tasks(per, how)
     out = {"true_score": score, "aggregate": how, "per_task": per, "benchmark": bm.name}
     print(json.dumps(out) if args.json else f"true score ({how}) on {bm.name}: {score}  per task: {per}")
     return 0

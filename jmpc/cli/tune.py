@@ -20,7 +20,7 @@ def add_parser(sub):
     p.add_argument("--mode", default="end-to-end", choices=["end-to-end", "sysid", "decoupled"])
     p.add_argument("--iters", type=int, required=False, help="total number of trials")
     p.add_argument("--ensemble", type=int, default=1, help="surrogate ensemble size M (bootstrap)")
-    p.add_argument("--aggregate", default="median", help="median | mean | worst | pXX | cvarXX (mean of the worst XX %%)")
+    p.add_argument("--aggregate", default="median", help="median | mean | worst | pXX | cvarXX (mean of the worst XX %%) over every lane, or WITHIN/ACROSS, e.g. median/worst (per task, then over tasks)")
     p.add_argument("--holdout", type=float, default=0.5, help="fraction of trajectories for the surrogate")
     p.add_argument("--batch", type=int, default=1, help="configurations per SMAC round")
     p.add_argument("--batch-pool", type=int, default=3,

@@ -19,6 +19,8 @@ def _no_reexec(monkeypatch):
       "--length", "5"], "unknown model"),
     (["tune", "--benchmark", "cartpole", "--aggregate", "p200", "--iters", "2", "--trajectories", "4",
       "--length", "5"], "unknown aggregate"),
+    (["tune", "--benchmark", "cartpole", "--aggregate", "median/best", "--iters", "2", "--trajectories", "4",
+      "--length", "5"], "unknown aggregate 'median/best'"),
     (["tune", "--iters", "2"], "--benchmark"),
     (["evaluate", "nosuchdir", "--benchmark", "cartpole"], "directory not found"),
 ])

@@ -79,6 +79,35 @@ def test_plausibility_and_multitask(data):
     assert bad.status == "implausible" and bad.cost == tu.scoring.crash_cost
 
 
+def test_a_nested_aggregate_takes_each_tasks_members_then_the_tasks(data):
+    """``median/worst`` on an ensemble x two tasks: the evaluator's score is the worst task's median
+    over the members, each task's median computed by a one-task evaluator on the same members (the
+    tuner's member x task x x0 layout, checked against a flat aggregate that mixes them)."""
+    goals = ([0.0, 0.0], [0.6, 0.0])
+    tasks = [make_task(T.SYSTEM, T.TASK.metric, [-1.0], [1.0], T.TASK.init_states[:1], T.TASK.steps, g, name=f"g{i}")
+             for i, g in enumerate(goals)]
+    fits = [T._fit_linear(r)(data, None) for r in (1e-3, 3.0, 30.0)]
+    members = jax.tree_util.tree_map(lambda *a: np.stack([np.asarray(x) for x in a]), *fits)
+    sur = ("toylin", {"ridge": 1e-3})
+    cfg = {"model": "toylin", "objective": "toyquad", "optimizer": "toygreedy", "toylin:ridge": 1e-3,
+           "toyquad:q1": 10.0, "toyquad:q2": 1.0, "toyquad:r": 0.1, "toygreedy:candidates": 7,
+           "toygreedy:scale": 1.0}
+
+    def score(ts, how):
+        base = dict(space=SearchSpace(["toylin"], ["toyquad"], ["toygreedy"]), execution=Execution("inprocess"),
+                    seed=0, scoring=Scoring(aggregate=how))
+        (r,) = Evaluator(AutoMPC(T.SYSTEM, ts, data, **base)._spec("end-to-end", data, data, (sur, members))).evaluate([cfg])
+        assert r.status == "success"
+        return r.score
+
+    per_task = [score([t], "median") for t in tasks]
+    assert per_task[0] != pytest.approx(per_task[1])          # the two goals score differently
+    assert score(tasks, "median/worst") == pytest.approx(max(per_task), rel=1e-6)
+    assert score(tasks, "median/mean") == pytest.approx(np.mean(per_task), rel=1e-6)
+    assert score(tasks[::-1], "median/worst") == pytest.approx(max(per_task), rel=1e-6)
+    assert score(tasks, "median") != pytest.approx(max(per_task))   # the flat median pools the tasks' lanes
+
+
 @pytest.mark.slow   # about 8 s in one process (the default tier's ~10 minutes, issue 15)
 def test_an_ensembles_band_uses_the_aggregates_percentiles(data):
     """A pXX aggregate and the recorded 20-80 % band read the same percentiles of the members'
