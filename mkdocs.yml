@@ -116,6 +116,7 @@ nav:
       - Half-cheetah end to end: results/halfcheetah.md
       - Half-cheetah seed 1 on an H200: results/halfcheetah_h200_s18/halfcheetah.md
       - Half-cheetah seed 2 on an H200: results/halfcheetah_h200_s24/halfcheetah.md
+      - Half-cheetah seed 3 on an H200: results/halfcheetah_h200_s32/halfcheetah.md
       - Half-cheetah Fig. 6.1 on an H200: results/halfcheetah_fig61_gpu/halfcheetah.md
       - Surrogate vs true (Fig. 5.1): results/surrogate_fidelity.md
       - Tuning procedures (Fig. 5.2): results/tuning_modes.md
@@ -129,6 +130,8 @@ nav:
       - Multi-task, median, seed 1 (Fig. 6.2, session 31): results/fig62_aggregates/median_s1/ensemble_tasks.md
       - Multi-task, mean over members x goals, seed 0 (Fig. 6.2, session 31): results/fig62_aggregates/mean_s0/ensemble_tasks.md
       - Multi-task, mean, seed 1 (Fig. 6.2, session 31): results/fig62_aggregates/mean_s1/ensemble_tasks.md
+      - Multi-task, nested median/worst (worst goal), seed 0 (Fig. 6.2, session 32): results/fig62_aggregates/median_worst_s0/ensemble_tasks.md
+      - Multi-task, median/worst, seed 1 (Fig. 6.2, session 32): results/fig62_aggregates/median_worst_s1/ensemble_tasks.md
       - Rounding floor of the Fig. 6.2 controllers' true scores: results/fig62_aggregates/rounding.md
       - Tuning-time scaling (Table 6.1): results/scaling.md
       - End-to-end tuning: results/tuning.md
