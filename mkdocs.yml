@@ -133,6 +133,7 @@ nav:
       - Multi-task, nested median/worst (worst goal), seed 0 (Fig. 6.2, session 32): results/fig62_aggregates/median_worst_s0/ensemble_tasks.md
       - Multi-task, median/worst, seed 1 (Fig. 6.2, session 32): results/fig62_aggregates/median_worst_s1/ensemble_tasks.md
       - Rounding floor of the Fig. 6.2 controllers' true scores: results/fig62_aggregates/rounding.md
+      - Fig. 6.2's yardstick between seeds (single-task runs against each other): results/fig62_aggregates/noise.md
       - Tuning-time scaling (Table 6.1): results/scaling.md
       - End-to-end tuning: results/tuning.md
       - Torque-limited pendulum: results/torque_pendulum.md
