@@ -14,6 +14,7 @@ Usage::
     python benchmarks/halfcheetah.py --quick --doc      # CPU minutes: 200 trajectories, 10 trials, 1 seed
     python benchmarks/halfcheetah.py --doc              # thesis-sized: 1000 trajectories, 100 trials, 3 seeds
     python benchmarks/halfcheetah.py --ensemble 10 --aggregate p80 --seeds 0 --out OUT   # thesis Fig. 6.1
+    python benchmarks/halfcheetah.py --starts 8 --seeds 4 --iters 100 --trajectories 500 --out OUT   # robust gaits
 
 Writes ``OUT/summary.json`` and, with ``--doc``, ``docs/results/halfcheetah.md`` and
 ``docs/results/halfcheetah_tuning.png`` (surrogate and true score of every trial, per seed); with
@@ -47,15 +48,50 @@ MODES = {"smoke": dict(trajectories=20, iters=2, seeds=[0]),
          "full": dict(trajectories=1000, iters=100, seeds=[0, 1, 2])}
 
 
+START_NOISE = 0.01   # U(-noise, noise) on every dim but root x: the perturbed starts of tuning and evaluation
+
+
+def perturbed_starts(x0, count: int, noise: float, rng) -> np.ndarray:
+    """``x0`` and ``count - 1`` copies of it perturbed by U(-noise, noise) on every dim but root x (kept)."""
+    x0 = np.asarray(x0, dtype=float)
+    xs = [x0]
+    for _ in range(count - 1):
+        x = x0 + rng.uniform(-noise, noise, x0.shape)
+        x[0] = x0[0]
+        xs.append(x)
+    return np.stack(xs)
+
+
+def starts_task_file(out: str, seed: int, starts: int) -> str:
+    """A task file for ``jmpc tune --task``: the benchmark's task with ``starts`` initial states (its own
+    and ``starts - 1`` perturbed ones, drawn from ``seed``'s stream 2000 + seed, apart from the evaluation's
+    perturbed starts), so every trial is scored from all of them and the aggregate sees a fragile gait."""
+    from jmpc.benchmarks import get
+    from jmpc.tasks import task_to_dict
+
+    task = get("halfcheetah").task
+    d = task_to_dict(task)
+    d["init_states"] = perturbed_starts(task.init_states[0], starts, START_NOISE,
+                                        np.random.default_rng(2000 + seed)).tolist()
+    d["name"] = f"{task.name}-{starts}-starts"
+    os.makedirs(out, exist_ok=True)
+    path = os.path.join(out, "task_starts.json")
+    with open(path, "w") as fh:
+        json.dump(d, fh)
+    return path
+
+
 def tune_one(out: str, seed: int, iters: int, trajectories: int, fixed: dict, timeout: float | None,
-             ensemble: int, aggregate: str = "median") -> dict:
-    """One ``jmpc tune --benchmark halfcheetah`` run in a subprocess (resumes a run in ``out``)."""
+             ensemble: int, aggregate: str = "median", starts: int = 1) -> dict:
+    """One ``jmpc tune --benchmark halfcheetah`` run in a subprocess (resumes a run in ``out``); with
+    ``starts`` > 1 every trial is scored from that many initial states (:func:`starts_task_file`)."""
     cmd = [sys.executable, "-m", "jmpc", "tune", "--benchmark", "halfcheetah", "--model", "mlp",
            "--optimizer", "ilqr", "--iters", str(iters), "--trajectories", str(trajectories), "--seed", str(seed),
            "--ensemble", str(ensemble), "--aggregate", aggregate, "--out", out, "--json",
            "--true-scores", "all"]   # every trial's true J: the plot and the oracle column
     cmd += [a for k, v in fixed.items() for a in ("--fix", f"{k}={v}")]
     cmd += ["--trial-timeout", str(timeout)] if timeout else []
+    cmd += ["--task", starts_task_file(out, seed, starts)] if starts > 1 else []
     cmd += ["--resume"] if os.path.exists(os.path.join(out, "history.jsonl")) else []
     t0 = time.perf_counter()
     r = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, PYTHONHASHSEED="0"))
@@ -74,7 +110,7 @@ def tune_one(out: str, seed: int, iters: int, trajectories: int, fixed: dict, ti
                      "p20": [_num(v) for v in cov["band"][:, 0]], "p80": [_num(v) for v in cov["band"][:, 1]],
                      "score": [_num(v) for v in cov["score"]], "true": [_num(v) for v in cov["true_score"]],
                      "iterations": cov["iterations"], "inside": cov["inside_iterations"], "fraction": cov["fraction"]},
-            "seed": seed, "true_score": res["true_score"], "surrogate_score": res["surrogate_score"],
+            "seed": seed, "starts": starts, "true_score": res["true_score"], "surrogate_score": res["surrogate_score"],
             "iterations": res["iterations"], "wall_s": wall,
             "trial_seconds": sum(h.get("seconds") or 0.0 for h in hist), "programs_compiled": res["programs_compiled"],
             "programs_loaded": res["programs_loaded"],
@@ -85,7 +121,7 @@ def tune_one(out: str, seed: int, iters: int, trajectories: int, fixed: dict, ti
                         "true": h.get("true_score"), "seconds": h.get("seconds")} for h in hist]}
 
 
-def c_mujoco_score(run_dir: str, starts: int = 10, noise: float = 0.01, seed: int = 0) -> dict:
+def c_mujoco_score(run_dir: str, starts: int = 10, noise: float = START_NOISE, seed: int = 0) -> dict:
     """The saved controller (``jmpc.load_controller``: the deployed, unpadded build) in a NumPy loop
     against C MuJoCo in float64 (gymnasium's engine) instead of the float32 MJX plant: J from the
     task's initial state and from ``starts`` initial states perturbed by U(-noise, noise) (root x
@@ -117,12 +153,7 @@ def c_mujoco_score(run_dir: str, starts: int = 10, noise: float = 0.01, seed: in
 
     x0 = np.asarray(bm.task.init_states[0], dtype=float)
     J_c, dist = rollout(x0)
-    rng = np.random.default_rng(seed)
-    perturbed = []
-    for _ in range(starts):
-        dx = rng.uniform(-noise, noise, x0.shape)
-        dx[0] = 0.0
-        perturbed.append(rollout(x0 + dx)[0])
+    perturbed = [rollout(x)[0] for x in perturbed_starts(x0, starts + 1, noise, np.random.default_rng(seed))[1:]]
     ro = closed_loop(bm.plant.step, bm.plant.params, c.controller, c.params, jnp.asarray(x0, jnp.float32),
                      bm.task.steps, jax.random.key(0))
     return {"J_c_mujoco": J_c, "distance_c_mujoco": dist, "J_mjx_deployed": float(bm.task.score(ro.xs, ro.us)),
@@ -215,7 +246,10 @@ def write_doc(summary: dict, path: str, png: str, command: str) -> None:
              f"Command: `{command}`  ",
              f"Machine: {summary['machine']}  ",
              f"Settings: {summary['trajectories']} trajectories x 200 steps, {summary['iters']} trials a seed, "
-             f"surrogate ensemble {summary['ensemble']} (aggregate {summary.get('aggregate', 'median')}), MLP structure "
+             f"surrogate ensemble {summary['ensemble']} (aggregate {summary.get('aggregate', 'median')}"
+             + (f" over members x {summary['starts']} initial states: the task's and {summary['starts'] - 1} perturbed "
+                f"by U(-{START_NOISE:g}, {START_NOISE:g}), so the true J columns as tuned are that aggregate too"
+                if summary.get("starts", 1) > 1 else "") + "), MLP structure "
              + ("free" if summary["free_structure"] else ", ".join(f"`{k}={v}`" for k, v in MLP_FIXED.items()))
              + f". Data: {summary['trajectories']} trajectories (the thesis: 1000). This call's wall time "
              f"{summary['wall_s'] / 60:.1f} min (a resumed run's earlier calls are not in it; the trial seconds are "
@@ -260,11 +294,16 @@ def main(argv=None):
     ap.add_argument("--ensemble", type=int, default=1, help="surrogate ensemble size")
     ap.add_argument("--aggregate", default="median", help="the ensemble's aggregate (thesis Fig. 6.1: p80)")
     ap.add_argument("--free-structure", action="store_true", help="tune the MLP's sizes and activation too")
+    ap.add_argument("--starts", type=int, default=1, metavar="K",
+                    help="score every trial from K initial states: the task's and K-1 perturbed by U(-0.01, 0.01) "
+                         "(a gait that only works from one start then scores badly); default 1, the thesis's")
     ap.add_argument("--trial-timeout", type=float, default=600.0)
     ap.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "halfcheetah"))
     ap.add_argument("--doc", action="store_true", help="write docs/results/halfcheetah.md and its PNG")
     ap.add_argument("--note", action="append", default=[], help="a line on the run's conditions for the doc")
     args = ap.parse_args(argv)
+    if args.starts < 1:
+        ap.error(f"--starts must be at least 1, got {args.starts}")
     mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
     cfg = mode_config(args, MODES, mode, ("seeds", "iters", "trajectories"))
     fixed = {} if args.free_structure else dict(MLP_FIXED)
@@ -273,11 +312,11 @@ def main(argv=None):
     runs = []
     for seed in cfg["seeds"]:
         row = tune_one(os.path.join(args.out, f"seed{seed}"), seed, cfg["iters"], cfg["trajectories"], fixed,
-                       args.trial_timeout, args.ensemble, args.aggregate)
+                       args.trial_timeout, args.ensemble, args.aggregate, args.starts)
         row.update(c_mujoco_score(os.path.join(args.out, f"seed{seed}")))
         runs.append(row)
         print(json.dumps({k: v for k, v in row.items() if k != "trials"}), flush=True)
-    summary = {"mode": mode, **cfg, "ensemble": args.ensemble, "aggregate": args.aggregate,
+    summary = {"mode": mode, **cfg, "ensemble": args.ensemble, "aggregate": args.aggregate, "starts": args.starts,
                "free_structure": args.free_structure,
                "wall_s": time.perf_counter() - t0, "runs": runs, "notes": args.note,
                "machine": machine()}
