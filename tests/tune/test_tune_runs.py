@@ -60,7 +60,7 @@ def test_dask_local_cluster_matches_inprocess(run_a, data):
     assert incumbent_curve(d.history)["true_score"].tolist() == incumbent_curve(run_a.history)["true_score"].tolist()
 
 
-def test_saved_controller_reproduces_true_score(run_a):
+def test_saved_controller_reproduces_true_score(run_a, capsys):
     ctrl = load_controller(run_a.out)
     assert ctrl.config == run_a.best_config
     Js = []
@@ -80,6 +80,12 @@ def test_saved_controller_reproduces_true_score(run_a):
                        env=env, capture_output=True, text=True, timeout=200)
     assert r.returncode == 0, r.stderr[-1500:]
     assert json.loads(r.stdout.strip().splitlines()[-1])["true_score"] == run_a.true_score
+    # another aggregate, nested: the worst initial state of the one task (NumPy's max of the loop's J)
+    from jmpc.cli import main
+    assert main(["evaluate", run_a.out, "--benchmark", "toy-di", "--aggregate", "worst/mean", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert max(Js) > run_a.true_score      # the starts differ: the worst is not the mean
+    assert out["aggregate"] == "worst/mean" and out["true_score"] == pytest.approx(max(Js), rel=1e-5)
     for f in ("history.csv", "history.json", "incumbent.json", "tuning_curve.png", "trajectory.png"):
         assert os.path.getsize(os.path.join(run_a.out, f)) > 0
 
