@@ -362,7 +362,6 @@ def aggregate(values: np.ndarray, how: str) -> float:
     """
     how = check_aggregate(how)
     if "/" in how:
-        within, across = how.split("/")
         v = np.asarray(values, dtype=float)
         v = v[:, None] if v.ndim == 1 else v
         return aggregate_tasks(np.moveaxis(v, -2, 0).reshape(v.shape[-2], -1), how)
