@@ -142,6 +142,7 @@ nav:
       - jmpc control defaults (half-cheetah): results/control_defaults.md
       - Needle insertion: needle.md
       - Needle results: results/needle.md
+      - "Needle: perforations against the goal depth": results/needle_depth/needle_depth.md
       - Soft arm: softarm.md
       - Soft arm results: results/softarm.md
       - perf.py comparison (W1, W3, W4): results/perf_compare.md
