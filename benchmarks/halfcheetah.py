@@ -232,8 +232,8 @@ def fig61_lines(summary: dict) -> list:
 
 def write_doc(summary: dict, path: str, png: str, command: str) -> None:
     runs = summary["runs"]
-    trues = sorted(r["true_score"] for r in runs)
-    med = trues[len(trues) // 2] if len(trues) % 2 else 0.5 * (trues[len(trues) // 2 - 1] + trues[len(trues) // 2])
+    trues = [r["true_score"] for r in runs]
+    med = float(np.median(trues))
     met = "met" if min(trues) <= THESIS_BEST else "not met"
     lines = ["# Half-cheetah end to end (thesis 5.4-5.5)", "",
              "MuJoCo half-cheetah through MJX as the true plant (`jmpc.benchmarks.get(\"halfcheetah\")`: state 18, "
@@ -258,9 +258,9 @@ def write_doc(summary: dict, path: str, png: str, command: str) -> None:
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in runs:
         oracle = "-" if r["oracle_true"] is None else f"{r['oracle_true']:.1f} (trial {r['oracle_index']})"
-        pert = sorted(r["J_c_perturbed"])
+        pert = r["J_c_perturbed"]
         lines.append(f"| {r['seed']} | {r['true_score']:.1f} | {r['J_mjx_deployed']:.1f} | {r['J_c_mujoco']:.1f} "
-                     f"| {pert[len(pert) // 2]:.1f} [{pert[0]:.1f}, {pert[-1]:.1f}] | {r['distance_c_mujoco']:.1f} "
+                     f"| {float(np.median(pert)):.1f} [{min(pert):.1f}, {max(pert):.1f}] | {r['distance_c_mujoco']:.1f} "
                      f"| {r['surrogate_score']:.1f} | {oracle} | {r['iterations']} "
                      f"| {r['failed']} | {r['programs_compiled']} / {r.get('programs_loaded', 0)} | {r['trial_seconds']:.0f} "
                      f"| {r['wall_s']:.0f} |")
@@ -301,13 +301,19 @@ def main(argv=None):
     ap.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "halfcheetah"))
     ap.add_argument("--doc", action="store_true", help="write docs/results/halfcheetah.md and its PNG")
     ap.add_argument("--note", action="append", default=[], help="a line on the run's conditions for the doc")
+    ap.add_argument("--render", metavar="DIR", default=None,
+                    help="run nothing: re-write DIR/halfcheetah.md and its plots from DIR/summary.json with this code")
     args = ap.parse_args(argv)
+    if args.render:
+        return render(args.render)
     if args.starts < 1:
         ap.error(f"--starts must be at least 1, got {args.starts}")
     mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
     cfg = mode_config(args, MODES, mode, ("seeds", "iters", "trajectories"))
     fixed = {} if args.free_structure else dict(MLP_FIXED)
 
+    command = ("python benchmarks/halfcheetah.py " + " ".join(
+        a for a in (argv if argv is not None else sys.argv[1:]) if a not in args.note)).strip()
     t0 = time.perf_counter()
     runs = []
     for seed in cfg["seeds"]:
@@ -319,7 +325,7 @@ def main(argv=None):
     summary = {"mode": mode, **cfg, "ensemble": args.ensemble, "aggregate": args.aggregate, "starts": args.starts,
                "free_structure": args.free_structure,
                "wall_s": time.perf_counter() - t0, "runs": runs, "notes": args.note,
-               "machine": machine()}
+               "machine": machine(), "command": command}
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "summary.json"), "w") as fh:
         json.dump(summary, fh, indent=1)
@@ -328,13 +334,39 @@ def main(argv=None):
     if args.doc:
         png = os.path.join(ROOT, "docs", "results", "halfcheetah_tuning.png")
         doc = os.path.join(ROOT, "docs", "results", "halfcheetah.md")
-    plot(runs, png)
-    if args.ensemble > 1:   # thesis Fig. 6.1: the incumbent's surrogate band and true score per iteration
-        plot_bands(runs, summary["aggregate"], os.path.join(os.path.dirname(png), "halfcheetah_fig61.png"))
-    command = "python benchmarks/halfcheetah.py " + " ".join(a for a in (argv if argv is not None else sys.argv[1:])
-                                                             if a not in args.note)
-    write_doc(summary, doc, png, command.strip())
+    write_pages(summary, doc, png)
     print("wrote", doc, png)
+    return 0
+
+
+def write_pages(summary: dict, doc: str, png: str) -> None:
+    """The run's plots and page (``write_doc``) from its summary."""
+    plot(summary["runs"], png)
+    if summary["ensemble"] > 1:   # thesis Fig. 6.1: the incumbent's surrogate band and true score per iteration
+        plot_bands(summary["runs"], summary["aggregate"], os.path.join(os.path.dirname(png), "halfcheetah_fig61.png"))
+    write_doc(summary, doc, png, summary["command"])
+
+
+def render(folder: str) -> int:
+    """Re-write ``folder``'s page and plots from its ``summary.json`` (a finished run's; nothing runs).
+    A summary from before the command was recorded takes it from the page's ``Command:`` line."""
+    path = os.path.join(folder, "summary.json")
+    try:
+        with open(path) as fh:
+            summary = json.load(fh)
+    except (OSError, ValueError) as e:
+        raise SystemExit(f"halfcheetah.py --render: cannot read {path}: {e}")
+    if not isinstance(summary, dict) or "runs" not in summary:
+        raise SystemExit(f"halfcheetah.py --render: {path} is not a run summary (no \"runs\"): written by an older script")
+    doc = os.path.join(folder, "halfcheetah.md")
+    if "command" not in summary:
+        line = next((ln for ln in open(doc) if ln.startswith("Command: `")), None) if os.path.exists(doc) else None
+        if line is None:
+            raise SystemExit(f"halfcheetah.py --render: {path} records no command and {doc} has no Command: line")
+        summary["command"] = line.split("`")[1]
+    summary.setdefault("aggregate", "median")
+    write_pages(summary, doc, os.path.join(folder, "halfcheetah_tuning.png"))
+    print("wrote", doc)
     return 0
 
 

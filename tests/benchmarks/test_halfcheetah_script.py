@@ -70,3 +70,52 @@ def test_perturbed_starts_keep_root_x_and_the_evaluations_draws():
     np.testing.assert_array_equal(got[0], x0)
     np.testing.assert_array_equal(got[1:], np.stack(want))
     assert np.all(got[:, 0] == x0[0]) and np.abs(got - x0).max() <= 0.01
+
+
+def _summary(perturbed, trues):
+    runs = []
+    for i, (p, t) in enumerate(zip(perturbed, trues)):
+        trials = [{"index": k, "status": "success", "surrogate": 100.0 - 10 * k, "true": t + 5.0 * (3 - k)}
+                  for k in range(4)]
+        runs.append({"seed": i, "true_score": t, "surrogate_score": 70.0, "iterations": 4, "failed": 0,
+                     "programs_compiled": 1, "programs_loaded": 0, "trial_seconds": 40.0, "wall_s": 50.0,
+                     "oracle_true": t - 1.0, "oracle_index": 2, "J_c_mujoco": t + 1.0, "J_mjx_deployed": t + 2.0,
+                     "distance_c_mujoco": 10.0, "J_c_perturbed": list(p), "perturb_noise": 0.01, "trials": trials})
+    return {"mode": "full", "seeds": list(range(len(runs))), "iters": 4, "trajectories": 10, "ensemble": 1,
+            "aggregate": "median", "starts": 1, "free_structure": False, "wall_s": 60.0, "runs": runs,
+            "notes": ["a note"], "machine": "test box"}
+
+
+def test_render_rewrites_the_page_with_numpys_medians(tmp_path):
+    """``--render DIR`` re-writes a run's page and plot from its summary.json alone; the perturbed
+    starts' median (ten values: the mean of the two middle ones) and the seeds' median are NumPy's;
+    the command comes from the summary or, for an older one, from the page it replaces."""
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import halfcheetah as hc
+
+    rng = np.random.default_rng(3)
+    pert = [rng.normal(-50, 80, 10) for _ in range(2)]
+    summary = _summary(pert, [-100.0, 20.0])
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    (tmp_path / "halfcheetah.md").write_text("# old\n\nCommand: `python benchmarks/halfcheetah.py --seeds 0 1`  \n")
+    assert hc.main(["--render", str(tmp_path)]) == 0
+    text = (tmp_path / "halfcheetah.md").read_text()
+    assert "Command: `python benchmarks/halfcheetah.py --seeds 0 1`" in text and "a note" in text
+    for seed, p in enumerate(pert):
+        row = next(ln for ln in text.splitlines() if ln.startswith(f"| {seed} |"))
+        cell = row.split("|")[5].strip()
+        assert cell == f"{np.median(p):.1f} [{p.min():.1f}, {p.max():.1f}]", cell
+        assert cell.split()[0] != f"{np.sort(p)[5]:.1f}"   # not the upper middle value
+    assert f"| median over 2 seed(s), true J | {np.median([-100.0, 20.0]):.1f} |" in text
+    assert (tmp_path / "halfcheetah_tuning.png").stat().st_size > 10_000
+    summary["command"] = "python benchmarks/halfcheetah.py --seeds 7"
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    hc.main(["--render", str(tmp_path)])
+    assert "Command: `python benchmarks/halfcheetah.py --seeds 7`" in (tmp_path / "halfcheetah.md").read_text()
+
+
+def test_render_refuses_a_file_that_is_not_a_run_summary(tmp_path):
+    (tmp_path / "summary.json").write_text(json.dumps({"seed": 2, "true_score": 1.0}))
+    p = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "halfcheetah.py"), "--render", str(tmp_path)],
+                       capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert p.returncode != 0 and "not a run summary" in p.stderr and "Traceback" not in p.stderr
