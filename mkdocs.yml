@@ -119,6 +119,9 @@ nav:
       - Half-cheetah seed 3 on an H200: results/halfcheetah_h200_s32/halfcheetah.md
       - Half-cheetah seed 4 tuned from four starts (CPU): results/halfcheetah_starts_s32/halfcheetah.md
       - Half-cheetah seed 4 from one start (CPU): results/halfcheetah_starts_s32/without_starts/halfcheetah.md
+      - Half-cheetah seed 5 (CPU): results/halfcheetah_s33/seed5/halfcheetah.md
+      - Half-cheetah seed 6 (CPU): results/halfcheetah_s33/seed6/halfcheetah.md
+      - Half-cheetah seed 7 (H100, then CPU): results/halfcheetah_s33/seed7/halfcheetah.md
       - Half-cheetah Fig. 6.1 on an H200: results/halfcheetah_fig61_gpu/halfcheetah.md
       - Surrogate vs true (Fig. 5.1): results/surrogate_fidelity.md
       - Tuning procedures (Fig. 5.2): results/tuning_modes.md
