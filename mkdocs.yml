@@ -122,7 +122,10 @@ nav:
       - Half-cheetah seed 5 (CPU): results/halfcheetah_s33/seed5/halfcheetah.md
       - Half-cheetah seed 6 (CPU): results/halfcheetah_s33/seed6/halfcheetah.md
       - Half-cheetah seed 7 (H100, then CPU): results/halfcheetah_s33/seed7/halfcheetah.md
+      - Half-cheetah seed 8 (CPU): results/halfcheetah_s33/seed8/halfcheetah.md
+      - Half-cheetah seed 9 (CPU): results/halfcheetah_s33/seed9/halfcheetah.md
       - Half-cheetah Fig. 6.1 on an H200: results/halfcheetah_fig61_gpu/halfcheetah.md
+      - "Half-cheetah: where the surrogate's choice fails": results/halfcheetah_surrogate/halfcheetah_surrogate.md
       - Surrogate vs true (Fig. 5.1): results/surrogate_fidelity.md
       - Tuning procedures (Fig. 5.2): results/tuning_modes.md
       - Offline RL, BCQ (Fig. 5.3): results/offline_rl.md

@@ -40,13 +40,14 @@ DOCS = os.path.join(ROOT, "docs", "results")
 JMPC_RUNS = {
     "cartpole": ["docs/results/tuning_s12/focus80_cartpole_seed[0-4].jsonl", "docs/results/tuning_s14/cartpole_seed[5-9].jsonl"],
     "pendulum": ["docs/results/tuning_s12/focus80_pendulum_seed[0-4].jsonl", "docs/results/tuning_s14/pendulum_seed[5-9].jsonl"],
-    # five 100-trial runs (docs/results/halfcheetah.md: seeds 0 and 4 on the CPU, seeds 1-3 on H200s);
+    # 100-trial runs (docs/results/halfcheetah.md: seeds 0, 4-6, 8, 9 on the CPU, 1-3 on H200s, 7 on an H100 then the CPU);
     # the same data convention: key(1000 + seed)
     "halfcheetah": ["docs/results/halfcheetah_s13/history_seed[0-9].jsonl",
                     "docs/results/halfcheetah_h200_s18/history_seed[0-9].jsonl",
                     "docs/results/halfcheetah_h200_s24/history_seed[0-9].jsonl",
                     "docs/results/halfcheetah_h200_s32/history_seed[0-9].jsonl",
-                    "docs/results/halfcheetah_starts_s32/without_starts/history_seed[0-9].jsonl"],
+                    "docs/results/halfcheetah_starts_s32/without_starts/history_seed[0-9].jsonl",
+                    "docs/results/halfcheetah_s33/seed[0-9]/history_seed[0-9].jsonl"],
 }
 
 
