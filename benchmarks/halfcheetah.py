@@ -15,6 +15,7 @@ Usage::
     python benchmarks/halfcheetah.py --doc              # thesis-sized: 1000 trajectories, 100 trials, 3 seeds
     python benchmarks/halfcheetah.py --ensemble 10 --aggregate p80 --seeds 0 --out OUT   # thesis Fig. 6.1
     python benchmarks/halfcheetah.py --starts 8 --seeds 4 --iters 100 --trajectories 500 --out OUT   # robust gaits
+    python benchmarks/halfcheetah.py --render OUT       # re-write OUT's page and plots from OUT/summary.json
 
 Writes ``OUT/summary.json`` and, with ``--doc``, ``docs/results/halfcheetah.md`` and
 ``docs/results/halfcheetah_tuning.png`` (surrogate and true score of every trial, per seed); with
