@@ -4,8 +4,9 @@ Chapter 3 aims the needle at a depth ratio of 0.9 and reports perforations (base
 0 of 22). Deeper goals favour type II bubbles (Yoo et al., thesis §3.1: > 90 % depth) and bring
 the needle closer to the posterior surface, so the question a surgeon-engineer asks is how often
 each controller perforates as the goal moves towards 1, and, since a controller that stops short
-of its goal is safe for that reason alone, how often each perforates at the same *achieved* depth. This script sweeps the goal depth ratio
-``g_d`` with everything else as in ``benchmarks/needle.py`` (seed, data, the ARX4-NDA planning
+of its goal is safe for that reason alone, how often each perforates at the same *achieved*
+depth. This script sweeps the goal depth ratio ``g_d`` with everything else as in
+``benchmarks/needle.py`` (seed, data, the ARX4-NDA planning
 model, the held-out "ex vivo" corneas), and runs **every controller on every insertion** (same
 cornea, start and noise keys), so perforations are compared pair by pair (McNemar's exact test).
 
