@@ -361,7 +361,10 @@ def render(folder: str) -> int:
         raise SystemExit(f"halfcheetah.py --render: {path} is not a run summary (no \"runs\"): written by an older script")
     doc = os.path.join(folder, "halfcheetah.md")
     if "command" not in summary:
-        line = next((ln for ln in open(doc) if ln.startswith("Command: `")), None) if os.path.exists(doc) else None
+        line = None
+        if os.path.exists(doc):
+            with open(doc) as fh:
+                line = next((ln for ln in fh if ln.startswith("Command: `")), None)
         if line is None:
             raise SystemExit(f"halfcheetah.py --render: {path} records no command and {doc} has no Command: line")
         summary["command"] = line.split("`")[1]

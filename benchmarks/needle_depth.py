@@ -36,6 +36,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 import needle as nb  # noqa: E402  (benchmarks/needle.py: grading, corneas, machine line)
+from _report import save_figure  # noqa: E402
 from jmpc.benchmarks import needle as nd  # noqa: E402
 from jmpc.crosssim import mean_ci  # noqa: E402
 from jmpc.needle import models as nm  # noqa: E402
@@ -164,7 +165,7 @@ def main(argv=None):
     a3.set_xlabel("achieved depth ratio (median of the goal's insertions)"); a3.set_ylabel("perforated insertions (%)")
     a3.set_title("perforations at the depth reached (labels: goal)", fontsize=9); a3.legend(fontsize=8)
     fig.suptitle("SYNTHETIC DALK plant: goal depth sweep", fontsize=10)
-    fig.tight_layout(); png = "needle_depth.png"; fig.savefig(os.path.join(outdir, png), dpi=110); plt.close(fig)
+    png = os.path.basename(save_figure(fig, os.path.join(outdir, "needle_depth.png")))
 
     # --- report
     hashseed = os.environ.get("PYTHONHASHSEED")
