@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import glob
 import json
+import math
 import os
 import sys
 import time
@@ -79,9 +80,11 @@ def mdp_dataset(data, task):
                       np.zeros_like(timeouts), timeouts=timeouts)
 
 
-def train_bcq(dataset, task, steps, seed, action_samples=10):
+def train_bcq(dataset, task, steps, seed, action_samples=10, checkpoints=(), on_checkpoint=None):
     """d3rlpy's BCQ with its default networks, observation standardisation and actions scaled to the
-    box; ``action_samples`` candidate actions per state (d3rlpy's default 100 costs ~3x the time a step)."""
+    box; ``action_samples`` candidate actions per state (d3rlpy's default 100 costs ~3x the time a step).
+    ``on_checkpoint(k, algo)`` is called after the k-th gradient step for every k in ``checkpoints``
+    (one training run, paused at epoch ends: epochs of gcd(checkpoints) steps)."""
     import d3rlpy
     import torch
 
@@ -93,8 +96,15 @@ def train_bcq(dataset, task, steps, seed, action_samples=10):
                                                               maximum=np.asarray(task.u_max, np.float32)),
         n_action_samples=action_samples,
     ).create(device="cpu:0")
-    algo.fit(dataset, n_steps=steps, n_steps_per_epoch=min(steps, 5000), show_progress=False,
-             logger_adapter=d3rlpy.logging.NoopAdapterFactory(), save_interval=10 ** 9)
+    if not checkpoints:
+        algo.fit(dataset, n_steps=steps, n_steps_per_epoch=min(steps, 5000), show_progress=False,
+                 logger_adapter=d3rlpy.logging.NoopAdapterFactory(), save_interval=10 ** 9)
+        return algo
+    every = math.gcd(*checkpoints)
+    for epoch, _ in algo.fitter(dataset, n_steps=max(checkpoints), n_steps_per_epoch=every, show_progress=False,
+                                logger_adapter=d3rlpy.logging.NoopAdapterFactory(), save_interval=10 ** 9):
+        if epoch * every in checkpoints:
+            on_checkpoint(epoch * every, algo)
     return algo
 
 
@@ -115,7 +125,9 @@ def rollout(algo, bm, x0):
     return float(task.score(jnp.asarray(xs), jnp.asarray(us))), xs, us
 
 
-def run_bcq(benchmark, seeds, steps, trajectories):
+def run_bcq(benchmark, seeds, steps, trajectories, checkpoints=()):
+    """One row per seed. With ``checkpoints``, BCQ trains once to the largest and is scored in closed
+    loop at each (row["checkpoints"]: steps, J, training seconds so far, rollouts excluded)."""
     import jax
 
     from jmpc import benchmarks
@@ -127,14 +139,26 @@ def run_bcq(benchmark, seeds, steps, trajectories):
         data = bm.generate(jax.random.key(1000 + seed), trajectories, 200)   # benchmarks/tuning.py's data
         ds = mdp_dataset(data, bm.task)
         t1 = time.perf_counter()
-        algo = train_bcq(ds, bm.task, steps, seed)
-        t2 = time.perf_counter()
+        curve, paused = [], [0.0]
+
+        def scored(k, algo):
+            p0 = time.perf_counter()
+            J = rollout(algo, bm, bm.task.init_states[0])[0]
+            curve.append({"steps": k, "true_score": J, "train_seconds": p0 - t1 - paused[0]})
+            paused[0] += time.perf_counter() - p0
+            print(f"{benchmark} seed {seed}: BCQ J = {J:g} after {k} steps ({curve[-1]['train_seconds']:.0f} s)",
+                  flush=True)
+
+        algo = train_bcq(ds, bm.task, steps, seed, checkpoints=checkpoints, on_checkpoint=scored)
+        t2 = time.perf_counter() - paused[0]
         J, xs, us = rollout(algo, bm, bm.task.init_states[0])
         span = np.asarray(bm.task.u_max) - np.asarray(bm.task.u_min)
         rows.append({"seed": seed, "true_score": J, "train_seconds": t2 - t1, "data_seconds": t1 - t0,
                      "u_mean_abs_over_span": float(np.mean(np.abs(us) / span)),
                      "u_at_bounds": float(np.mean((us <= bm.task.u_min + 1e-3 * span) | (us >= bm.task.u_max - 1e-3 * span))),
                      "transitions": int(ds.transition_count), "finite": bool(np.all(np.isfinite(xs)))})
+        if curve:
+            rows[-1]["checkpoints"] = curve
         print(f"{benchmark} seed {seed}: BCQ J = {J:g} ({steps} steps, {t2 - t1:.0f} s)", flush=True)
     return rows
 
@@ -215,6 +239,58 @@ def render(res, out_dir):
         fh.write("\n".join(L))
 
 
+def render_steps(res, out_dir):
+    """The training-length page: BCQ's closed-loop J after each checkpoint, beside jmpc's median."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    benches = list(res["bcq"])
+    fig, axes = plt.subplots(1, len(benches), figsize=(5.2 * len(benches), 3.8), squeeze=False)
+    ks = res["checkpoints"]
+    L = ["# BCQ against its training length", "",
+         f"Is the offline-RL comparison ([offline_rl.md]({os.path.relpath(os.path.join(DOCS, 'offline_rl.md'), out_dir)})) "
+         "decided by BCQ's short training? "
+         "BCQ is trained once per task and seed, on the same data and with the same settings as there, "
+         "and paused at each checkpoint to run its policy in closed loop on the true plant from the task's "
+         "initial state. jmpc's median is that of its ten committed tuning runs per task, as on that page.", "",
+         f"- command: `{res['command']}`",
+         f"- BCQ: d3rlpy {res['d3rlpy']}, torch {res['torch']}, one torch thread; checkpoints "
+         f"{', '.join(f'{k:,}' for k in ks)} gradient steps (the thesis: 1,000,000)",
+         f"- machine: {res['machine']}; wall time {res['wall_s']:.0f} s", "",
+         "| task | seed | " + " | ".join(f"BCQ J at {k:,}" for k in ks) + " | jmpc median (runs) | "
+         "jmpc median below BCQ's every checkpoint? |",
+         "|---|---|" + "---|" * len(ks) + "---|---|"]
+    for ax, b in zip(axes[0], benches):
+        finals = [r["final"] for r in res["jmpc"].get(b, []) if r["final"] is not None]
+        jm = float(np.median(finals)) if finals else float("nan")
+        for i, r in enumerate(res["bcq"][b]):
+            by = {c["steps"]: c["true_score"] for c in r["checkpoints"]}
+            cells = [f"{by[k]:g}" if k in by else "-" for k in ks]
+            verdict = "-" if not finals else ("**yes**" if all(jm < v for v in by.values()) else "no")
+            L.append(f"| {b} | {r['seed']} | " + " | ".join(cells) + f" | {jm:g} ({len(finals)}) | {verdict} |")
+            ax.plot([c["steps"] for c in r["checkpoints"]], [c["true_score"] for c in r["checkpoints"]],
+                    "o-", color=f"C{3 + i}", label=f"BCQ, seed {r['seed']}")
+        if finals:
+            ax.axhline(jm, color="C0", lw=2, label=f"jmpc median ({len(finals)} runs)")
+        ax.set(title=b, xlabel="BCQ gradient steps", ylabel="true J (lower is better)", xscale="log")
+        ax.legend(fontsize=8)
+    save_figure(fig, os.path.join(out_dir, "offline_rl_steps.png"))
+    L += ["", "![BCQ against training steps](offline_rl_steps.png)", "",
+          "Training seconds at each checkpoint (rollouts excluded):", "",
+          "| task | seed | " + " | ".join(f"{k:,}" for k in ks) + " |", "|---|---|" + "---|" * len(ks)]
+    for b in benches:
+        for r in res["bcq"][b]:
+            by = {c["steps"]: c["train_seconds"] for c in r["checkpoints"]}
+            L.append(f"| {b} | {r['seed']} | " + " | ".join(f"{by[k]:.0f}" if k in by else "-" for k in ks) + " |")
+    if res.get("note"):
+        L += ["", res["note"]]
+    L.append("")
+    with open(os.path.join(out_dir, "offline_rl_steps.md"), "w") as fh:
+        fh.write("\n".join(L))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--benchmarks", nargs="+", default=["cartpole", "pendulum"])
@@ -225,17 +301,27 @@ def main(argv=None):
     ap.add_argument("--doc", action="store_true", help="write docs/results/offline_rl.{md,png,json}")
     ap.add_argument("--out", default=None, help="folder for the report (default: a temporary one; --doc: docs/results)")
     ap.add_argument("--render", nargs="+", default=None, help="re-render the report from these result JSONs (merged)")
+    ap.add_argument("--checkpoints", type=int, nargs="+", default=None,
+                    help="score BCQ after each of these step counts of one training run (offline_rl_steps.md)")
     args = ap.parse_args(argv)
+    if args.checkpoints is not None and (min(args.checkpoints) < 1 or args.steps is not None or args.quick):
+        ap.error("--checkpoints takes positive step counts and sets the steps itself (no --steps, no --quick)")
     out = args.out or (DOCS if args.doc or args.render else os.path.join("benchmarks", "results", "offline_rl"))
     os.makedirs(out, exist_ok=True)
     if args.render:   # BCQ's saved rows (several runs' files merged); jmpc's side read again from the histories
         parts = [json.load(open(f)) for f in args.render]
         res = dict(parts[0], bcq={}, command="; ".join(p["command"] for p in parts),
                    wall_s=sum(p["wall_s"] for p in parts))
+        kinds = {"checkpoints" in p for p in parts}
+        if len(kinds) > 1:
+            print("offline_rl: --render merges checkpoint runs or plain runs, not a mix", file=sys.stderr)
+            return 2
+        if True in kinds:   # checkpoint runs: every step count any of them scored
+            res["checkpoints"] = sorted({k for p in parts for k in p["checkpoints"]})
         for p in parts:
             res["bcq"].update(p["bcq"])
         res["jmpc"] = {b: jmpc_curves(b) for b in res["bcq"]}
-        render(res, out)
+        (render_steps if "checkpoints" in res else render)(res, out)
         return 0
     try:
         import d3rlpy
@@ -244,18 +330,22 @@ def main(argv=None):
         print(f"offline_rl: needs the baselines extra (pip install -e '.[baselines]'): {e}", file=sys.stderr)
         return 2
     seeds = args.seeds or ([0] if args.quick else list(range(10)))
-    steps = args.steps or (1000 if args.quick else 10000)
+    ks = sorted(set(args.checkpoints or ()))
+    steps = ks[-1] if ks else (args.steps or (1000 if args.quick else 10000))
     t0 = time.perf_counter()
     res = {"command": "python benchmarks/offline_rl.py " + " ".join(argv if argv is not None else sys.argv[1:]),
            "d3rlpy": d3rlpy.__version__, "torch": torch.__version__, "steps": steps, "seeds": seeds,
            "machine": machine(), "bcq": {}, "jmpc": {}}
+    if ks:
+        res["checkpoints"] = ks
+    name = "offline_rl_steps.json" if ks else "offline_rl.json"
     for b in args.benchmarks:
-        res["bcq"][b] = run_bcq(b, seeds, steps, args.trajectories)
+        res["bcq"][b] = run_bcq(b, seeds, steps, args.trajectories, checkpoints=ks)
         res["jmpc"][b] = jmpc_curves(b)
-    res["wall_s"] = time.perf_counter() - t0
-    with open(os.path.join(out, "offline_rl.json"), "w") as fh:
-        json.dump(res, fh, indent=1)
-    render(res, out)
+        res["wall_s"] = time.perf_counter() - t0
+        with open(os.path.join(out, name), "w") as fh:   # after every task: a long run keeps what it has
+            json.dump(res, fh, indent=1)
+    (render_steps if ks else render)(res, out)
     print(json.dumps({b: {"bcq_median": float(np.median([r["true_score"] for r in res["bcq"][b]]))}
                       for b in res["bcq"]}))
     return 0

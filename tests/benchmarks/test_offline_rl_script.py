@@ -63,3 +63,53 @@ def test_render_writes_the_table_and_plot_from_a_result_file(orl, tmp_path):
     med = float(np.median([r["final"] for r in jm]))
     assert f"| cartpole | {len(jm)} | {med:g} |" in text and "200.5" in text
     assert (tmp_path / "offline_rl.png").stat().st_size > 5_000
+
+
+def _steps_result(jm, ks=(5, 10, 20)):
+    rows = [{"seed": 0, "true_score": 150.0, "train_seconds": 3.0,
+             "checkpoints": [{"steps": k, "true_score": v, "train_seconds": k / 10}
+                             for k, v in zip(ks, (201.0, 180.0, 150.0))]}]
+    return {"command": "python benchmarks/offline_rl.py --checkpoints 5 10 20", "d3rlpy": "x", "torch": "y",
+            "steps": max(ks), "seeds": [0], "machine": "m", "wall_s": 1.0, "checkpoints": list(ks),
+            "jmpc": {"cartpole": jm}, "bcq": {"cartpole": rows}}
+
+
+def test_render_steps_writes_one_row_per_seed_with_every_checkpoint(orl, tmp_path):
+    jm = orl.jmpc_curves("cartpole")
+    med = float(np.median([r["final"] for r in jm]))
+    orl.render_steps(_steps_result(jm), str(tmp_path))
+    text = (tmp_path / "offline_rl_steps.md").read_text()
+    assert f"| cartpole | 0 | 201 | 180 | 150 | {med:g} ({len(jm)}) | " in text
+    assert ("**yes**" in text) == (med < 150.0)
+    assert "| cartpole | 0 | 0 | 1 | 2 |" in text                     # training seconds per checkpoint
+    assert (tmp_path / "offline_rl_steps.png").stat().st_size > 5_000
+
+
+def test_render_refuses_a_checkpoint_run_merged_with_others(orl, tmp_path, capsys):
+    a = tmp_path / "a.json"
+    a.write_text(json.dumps(_steps_result([])))
+    b = tmp_path / "b.json"
+    plain = {k: v for k, v in _steps_result([]).items() if k != "checkpoints"}
+    b.write_text(json.dumps(plain))
+    assert orl.main(["--render", str(a), str(b), "--out", str(tmp_path)]) == 2
+    assert "not a mix" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [["--checkpoints", "0", "10"], ["--checkpoints", "10", "--steps", "5"],
+                                  ["--checkpoints", "10", "--quick"]])
+def test_checkpoints_refuse_bad_arguments(orl, argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        orl.main(argv)
+    assert e.value.code == 2 and "--checkpoints" in capsys.readouterr().err
+
+
+def test_render_merges_checkpoint_runs_over_every_step_count(orl, tmp_path):
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps(_steps_result([], ks=(5, 10))))
+    hc = _steps_result([], ks=(5, 10, 20))
+    hc["bcq"] = {"pendulum": hc["bcq"]["cartpole"]}
+    b.write_text(json.dumps(hc))
+    assert orl.main(["--render", str(a), str(b), "--out", str(tmp_path)]) == 0
+    text = (tmp_path / "offline_rl_steps.md").read_text()
+    assert "BCQ J at 20 |" in text
+    assert "| cartpole | 0 | 201 | 180 | - |" in text and "| pendulum | 0 | 201 | 180 | 150 |" in text
