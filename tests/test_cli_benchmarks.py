@@ -31,9 +31,10 @@ def _control(capsys, *argv):
 
 @pytest.mark.parametrize("optimizer,benchmark", [
     (o, b) for o in ("ilqr", "mppi") for b in ("cartpole", "pendulum")] + [
-    # direct transcription's closed loop is execution-heavy: 46 s for cart-pole in the default
-    # tier's -O0 build (Makefile), so that case runs in the slow tier
-    pytest.param("dt", "cartpole", marks=pytest.mark.slow), ("dt", "pendulum")])
+    # direct transcription's closed loop is execution-heavy: 46 s for cart-pole and 34 s for the
+    # pendulum in the default tier's -O0 build (Makefile; the pendulum on a loaded box, 2026-12-25),
+    # so both run in the slow tier (issue 15: the default tier's ~10 minutes; CI runs both tiers)
+    pytest.param("dt", "cartpole", marks=pytest.mark.slow), pytest.param("dt", "pendulum", marks=pytest.mark.slow)])
 def test_control_true_model_swings_up(benchmark, optimizer, capsys):
     rc, out, err = _control(capsys, "--benchmark", benchmark, "--optimizer", optimizer)
     assert rc == 0, err

@@ -158,6 +158,7 @@ def _saved_padded_controller(directory):
     return bm, tasks, pipe, mp, stats
 
 
+@pytest.mark.slow   # 25 s on a loaded 2-core box (issue 15: the default tier's ~10 minutes; CI runs it)
 def test_the_saved_controller_is_scored_at_its_tuned_horizon_not_the_padded_maximum(tmp_path):
     """Fig. 6.2's per-goal table scores the saved controller. Its params are the deployed
     (unpadded) controller's: they hold no traced horizon, so the padded pipeline's controller
