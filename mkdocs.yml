@@ -130,6 +130,7 @@ nav:
       - Surrogate vs true (Fig. 5.1): results/surrogate_fidelity.md
       - Tuning procedures (Fig. 5.2): results/tuning_modes.md
       - Offline RL, BCQ (Fig. 5.3): results/offline_rl.md
+      - "Offline RL: BCQ against its training length": results/offline_rl_steps/offline_rl_steps.md
       - Ensembles and multi-task (Figs. 6.1, 6.2): results/ensemble_tasks.md
       - Multi-task, portfolio start (Fig. 6.2): results/ensemble_tasks_portfolio/ensemble_tasks.md
       - Multi-task, iLQR horizon tuned (Fig. 6.2): results/ensemble_tasks_horizon/ensemble_tasks.md

@@ -19,6 +19,7 @@ Usage::
     python benchmarks/offline_rl.py --quick                       # 1 seed, 1000 steps: minutes
     python benchmarks/offline_rl.py --seeds 0 1 2 3 4 5 6 7 8 9 --steps 10000 --doc
     python benchmarks/offline_rl.py --render a.json b.json        # tables + plot from saved runs, merged
+    python benchmarks/offline_rl.py --seeds 0 --checkpoints 5000 10000 50000 --out DIR   # BCQ's J against its steps
 """
 from __future__ import annotations
 
@@ -245,6 +246,7 @@ def render_steps(res, out_dir):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     benches = list(res["bcq"])
     fig, axes = plt.subplots(1, len(benches), figsize=(5.2 * len(benches), 3.8), squeeze=False)
@@ -275,6 +277,8 @@ def render_steps(res, out_dir):
         if finals:
             ax.axhline(jm, color="C0", lw=2, label=f"jmpc median ({len(finals)} runs)")
         ax.set(title=b, xlabel="BCQ gradient steps", ylabel="true J (lower is better)", xscale="log")
+        ax.set_xticks(ks, [f"{k:,}" for k in ks], fontsize=8)
+        ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
         ax.legend(fontsize=8)
     save_figure(fig, os.path.join(out_dir, "offline_rl_steps.png"))
     L += ["", "![BCQ against training steps](offline_rl_steps.png)", "",
