@@ -125,6 +125,7 @@ nav:
       - Half-cheetah seed 8 (CPU): results/halfcheetah_s33/seed8/halfcheetah.md
       - Half-cheetah seed 9 (CPU): results/halfcheetah_s33/seed9/halfcheetah.md
       - Half-cheetah seed 5, ensemble of 10 (H100, then CPU): results/halfcheetah_s34_ensemble/seed5/halfcheetah.md
+      - Half-cheetah seed 6, ensemble of 10 (CPU): results/halfcheetah_s34_ensemble/seed6/halfcheetah.md
       - Half-cheetah Fig. 6.1 on an H200: results/halfcheetah_fig61_gpu/halfcheetah.md
       - "Half-cheetah: where the surrogate's choice fails": results/halfcheetah_surrogate/halfcheetah_surrogate.md
       - Surrogate vs true (Fig. 5.1): results/surrogate_fidelity.md
