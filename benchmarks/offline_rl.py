@@ -140,20 +140,19 @@ def run_bcq(benchmark, seeds, steps, trajectories, checkpoints=()):
         data = bm.generate(jax.random.key(1000 + seed), trajectories, 200)   # benchmarks/tuning.py's data
         ds = mdp_dataset(data, bm.task)
         t1 = time.perf_counter()
-        curve, paused, last = [], [0.0], []
+        curve, paused = [], [0.0]
 
         def scored(k, algo):
             p0 = time.perf_counter()
-            last[:] = rollout(algo, bm, bm.task.init_states[0])
-            curve.append({"steps": k, "true_score": last[0], "train_seconds": p0 - t1 - paused[0]})
+            J = rollout(algo, bm, bm.task.init_states[0])[0]
+            curve.append({"steps": k, "true_score": J, "train_seconds": p0 - t1 - paused[0]})
             paused[0] += time.perf_counter() - p0
-            print(f"{benchmark} seed {seed}: BCQ J = {last[0]:g} after {k} steps "
-                  f"({curve[-1]['train_seconds']:.0f} s)", flush=True)
+            print(f"{benchmark} seed {seed}: BCQ J = {J:g} after {k} steps ({curve[-1]['train_seconds']:.0f} s)",
+                  flush=True)
 
         algo = train_bcq(ds, bm.task, steps, seed, checkpoints=checkpoints, on_checkpoint=scored)
         t2 = time.perf_counter() - paused[0]
-        # the last checkpoint is the trained policy: its rollout is the row's (deterministic policy)
-        J, xs, us = last if last else rollout(algo, bm, bm.task.init_states[0])
+        J, xs, us = rollout(algo, bm, bm.task.init_states[0])
         span = np.asarray(bm.task.u_max) - np.asarray(bm.task.u_min)
         rows.append({"seed": seed, "true_score": J, "train_seconds": t2 - t1, "data_seconds": t1 - t0,
                      "u_mean_abs_over_span": float(np.mean(np.abs(us) / span)),
